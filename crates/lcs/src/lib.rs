@@ -1,0 +1,24 @@
+//! Linear complementarity systems: the model (paper eq. 1), exact LCP solves for
+//! prediction, and learning from transitions by the violation-based loss (paper eq. 2).
+
+pub mod io;
+pub mod model;
+
+pub use model::{Lcs, LcsDims, LcsGrad, LcsParams};
+
+/// Errors of this crate; each names the problem.
+#[derive(Debug, thiserror::Error)]
+pub enum LcsError {
+    #[error("dimension mismatch: {0}")]
+    Dimension(String),
+    #[error("non-finite value: {0}")]
+    NonFinite(String),
+    #[error("malformed model file: {0}")]
+    ModelFile(String),
+    #[error("LCP solver failed: {0}")]
+    Lcp(String),
+    #[error("inner problem not convex: {0}")]
+    NotConvex(String),
+    #[error("{0}")]
+    Io(String),
+}

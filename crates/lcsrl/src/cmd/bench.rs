@@ -1,0 +1,21 @@
+//! `lcsrl bench <target>`: each target prints a table and writes JSON (`--json FILE`).
+
+use clap::Subcommand;
+
+#[derive(Subcommand)]
+pub enum Bench {
+    // (bench targets: one variant each, e.g. `Env(EnvArgs)`, `Lcs(LcsArgs)`, `Mpc(MpcArgs)`)
+}
+
+pub fn run(b: Bench) -> anyhow::Result<()> {
+    match b {}
+}
+
+/// Median and p-th percentile (nearest rank) of a sample, in the sample's units.
+pub fn percentile(sorted: &[f64], p: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    let k = ((p / 100.0) * (sorted.len() - 1) as f64).round() as usize;
+    sorted[k.min(sorted.len() - 1)]
+}

@@ -1,0 +1,31 @@
+//! `lcsrl`: learn LCS contact models from data, plan with LCS-MPC, train by RL through the MPC.
+
+use clap::{Parser, Subcommand};
+
+mod cmd;
+
+#[derive(Parser)]
+#[command(
+    name = "lcsrl",
+    version,
+    about = "LCS-RL: learned linear complementarity models, LCS-MPC and RL through the MPC (Bui & Posa, ICRA 2024)"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Benchmarks: print a table and write JSON.
+    #[command(subcommand)]
+    Bench(cmd::bench::Bench),
+    // (subcommands: one variant per command, its code in src/cmd/<name>.rs)
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Bench(b) => cmd::bench::run(b),
+    }
+}
