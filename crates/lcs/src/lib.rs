@@ -2,8 +2,10 @@
 //! prediction, and learning from transitions by the violation-based loss (paper eq. 2).
 
 pub mod io;
+pub mod lcp;
 pub mod model;
 
+pub use lcp::{lcp_residual, lemke, solve_lcp, LcpSolution, LemkeOptions};
 pub use model::{Lcs, LcsDims, LcsGrad, LcsParams};
 
 /// Errors of this crate; each names the problem.

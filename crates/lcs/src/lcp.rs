@@ -1,0 +1,513 @@
+//! Exact solution of the linear complementarity problem (LCP)
+//!
+//! ```text
+//! find z:  w = M z + q,   0 <= z  ⟂  w >= 0
+//! ```
+//!
+//! by Lemke's complementary pivoting method with the covering vector e = 1 and a
+//! lexicographic ratio test (which makes every pivot well defined under degeneracy, so the
+//! method cannot cycle). After the last pivot the solution is polished: the linear system of
+//! the final complementary basis, M_αα z_α = −q_α, is solved directly by LU, which removes the
+//! rounding the pivots accumulated. For a P-matrix M (every principal minor positive; the LCS
+//! parameterisation F = G Gᵀ + s·I + H − Hᵀ is one) the solution exists, is unique, and Lemke's
+//! method finds it.
+//!
+//! [`Lcs::predict`] uses it for one step of the LCS (paper eq. 1).
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::{Lcs, LcsError};
+
+/// Options of [`lemke`].
+#[derive(Clone, Copy, Debug)]
+pub struct LemkeOptions {
+    /// Maximum number of pivots; `None` picks `1000 + 50·n²`.
+    pub max_pivots: Option<usize>,
+    /// Pivot tolerance: entering-column entries at most this (relative to the column's
+    /// largest magnitude) do not block.
+    pub pivot_tol: f64,
+}
+
+impl Default for LemkeOptions {
+    fn default() -> Self {
+        Self {
+            max_pivots: None,
+            pivot_tol: 1e-12,
+        }
+    }
+}
+
+/// A solution of an LCP and how it was found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LcpSolution {
+    pub z: DVector<f64>,
+    /// w = M z + q.
+    pub w: DVector<f64>,
+    /// Number of Lemke pivots (0 when q >= 0).
+    pub pivots: usize,
+    /// max(‖min(z, 0)‖∞, ‖min(w, 0)‖∞, max_i |z_i w_i|) of the returned solution.
+    pub residual: f64,
+}
+
+/// Complementarity residual of (z, w): the worst violation of z >= 0, w >= 0, z_i w_i = 0.
+pub fn lcp_residual(z: &DVector<f64>, w: &DVector<f64>) -> f64 {
+    let mut r: f64 = 0.0;
+    for (zi, wi) in z.iter().zip(w.iter()) {
+        r = r.max(-zi).max(-wi).max((zi * wi).abs());
+    }
+    r
+}
+
+/// Solves LCP(M, q) by Lemke's method with default options.
+pub fn solve_lcp(m: &DMatrix<f64>, q: &DVector<f64>) -> Result<LcpSolution, LcsError> {
+    lemke(m, q, &LemkeOptions::default())
+}
+
+/// Solves LCP(M, q) by Lemke's method (covering vector e = 1, lexicographic ratio test).
+///
+/// Errors: [`LcsError::Dimension`] / [`LcsError::NonFinite`] for bad input, [`LcsError::Lcp`]
+/// on ray termination (the LCP may have no solution: M is not a P-matrix) or when the pivot
+/// limit is reached.
+pub fn lemke(
+    m: &DMatrix<f64>,
+    q: &DVector<f64>,
+    opts: &LemkeOptions,
+) -> Result<LcpSolution, LcsError> {
+    let n = q.len();
+    if m.shape() != (n, n) {
+        return Err(LcsError::Dimension(format!(
+            "LCP matrix M is {}x{}, q has length {n}",
+            m.nrows(),
+            m.ncols()
+        )));
+    }
+    if let Some(i) = m.iter().position(|v| !v.is_finite()) {
+        return Err(LcsError::NonFinite(format!(
+            "LCP matrix M[{},{}] = {}",
+            i % n,
+            i / n,
+            m[i]
+        )));
+    }
+    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+        return Err(LcsError::NonFinite(format!("LCP vector q[{i}] = {}", q[i])));
+    }
+    if q.iter().all(|&v| v >= 0.0) {
+        let z = DVector::zeros(n);
+        return Ok(LcpSolution {
+            w: q.clone(),
+            residual: lcp_residual(&z, q),
+            z,
+            pivots: 0,
+        });
+    }
+
+    // Tableau B⁻¹ [I | −M | −e | q]; columns 0..n are w, n..2n are z, 2n is z0, 2n+1 the rhs.
+    // Columns 0..n hold B⁻¹ itself, which the lexicographic ratio test reads.
+    let nc = 2 * n + 2;
+    let (z0, rhs) = (2 * n, 2 * n + 1);
+    let mut t = vec![0.0; n * nc];
+    for i in 0..n {
+        let row = &mut t[i * nc..(i + 1) * nc];
+        row[i] = 1.0;
+        for j in 0..n {
+            row[n + j] = -m[(i, j)];
+        }
+        row[z0] = -1.0;
+        row[rhs] = q[i];
+    }
+    let mut basis: Vec<usize> = (0..n).collect();
+    let max_pivots = opts.max_pivots.unwrap_or(1000 + 50 * n * n);
+
+    // Lexicographic key of row i divided by `div`: (rhs_i, B⁻¹_i·) / div.
+    let key = |t: &[f64], i: usize, k: usize, div: f64| -> f64 {
+        let v = if k == 0 {
+            t[i * nc + rhs]
+        } else {
+            t[i * nc + k - 1]
+        };
+        v / div
+    };
+    let lex_less = |t: &[f64], a: usize, da: f64, b: usize, db: f64| -> bool {
+        for k in 0..=n {
+            let (x, y) = (key(t, a, k, da), key(t, b, k, db));
+            let tol = 1e-13 * (1.0 + x.abs().max(y.abs()));
+            if x < y - tol {
+                return true;
+            }
+            if x > y + tol {
+                return false;
+            }
+        }
+        false
+    };
+
+    // Initial pivot: z0 enters; the row with the lexicographically smallest (q_i, e_iᵀ) leaves.
+    let mut r = 0;
+    for i in 1..n {
+        if lex_less(&t, i, 1.0, r, 1.0) {
+            r = i;
+        }
+    }
+    let mut enter = z0;
+    let mut pivots = 0;
+    loop {
+        pivot(&mut t, nc, n, r, enter);
+        pivots += 1;
+        let leaving = basis[r];
+        basis[r] = enter;
+        if leaving == z0 {
+            break;
+        }
+        if pivots >= max_pivots {
+            return Err(LcsError::Lcp(format!(
+                "Lemke's method reached its pivot limit ({max_pivots}) with n = {n}"
+            )));
+        }
+        // The complement of the variable that left enters.
+        enter = if leaving < n {
+            leaving + n
+        } else {
+            leaving - n
+        };
+        let colmax = (0..n).map(|i| t[i * nc + enter].abs()).fold(0.0, f64::max);
+        let tol = opts.pivot_tol * colmax.max(1e-300);
+        let mut best: Option<usize> = None;
+        for i in 0..n {
+            let ci = t[i * nc + enter];
+            if ci <= tol {
+                continue;
+            }
+            best = match best {
+                None => Some(i),
+                Some(b) => {
+                    let cb = t[b * nc + enter];
+                    let (ri, rb) = (t[i * nc + rhs] / ci, t[b * nc + rhs] / cb);
+                    let tie = (ri - rb).abs() <= 1e-13 * (1.0 + ri.abs().max(rb.abs()));
+                    // On a tie of the ratio prefer z0 leaving (it ends the method).
+                    if tie && basis[i] == z0 {
+                        Some(i)
+                    } else if tie && basis[b] == z0 {
+                        Some(b)
+                    } else if lex_less(&t, i, ci, b, cb) {
+                        Some(i)
+                    } else {
+                        Some(b)
+                    }
+                }
+            };
+        }
+        match best {
+            Some(b) => r = b,
+            None => {
+                return Err(LcsError::Lcp(format!(
+                    "Lemke's method ended on a secondary ray after {pivots} pivots \
+                     (n = {n}): the LCP may have no solution (is M a P-matrix?)"
+                )))
+            }
+        }
+    }
+
+    let mut z = DVector::zeros(n);
+    for (i, &bv) in basis.iter().enumerate() {
+        if (n..2 * n).contains(&bv) {
+            z[bv - n] = t[i * nc + rhs].max(0.0);
+        }
+    }
+    let alpha: Vec<usize> = basis
+        .iter()
+        .filter(|&&bv| (n..2 * n).contains(&bv))
+        .map(|&bv| bv - n)
+        .collect();
+    let w = m * &z + q;
+    let mut best = (lcp_residual(&z, &w), z, w);
+    if let Some(zp) = polish(m, q, &alpha) {
+        let wp = m * &zp + q;
+        let rp = lcp_residual(&zp, &wp);
+        if rp <= best.0 {
+            best = (rp, zp, wp);
+        }
+    }
+    let (residual, z, w) = best;
+    let scale = 1.0 + q.amax() + z.amax() * m.amax();
+    if residual > 1e-8 * scale {
+        return Err(LcsError::Lcp(format!(
+            "Lemke's method ended with complementarity residual {residual:e} (n = {n}); \
+             the problem is too ill-conditioned"
+        )));
+    }
+    Ok(LcpSolution {
+        z,
+        w,
+        pivots,
+        residual,
+    })
+}
+
+/// Gauss–Jordan pivot of the tableau on (r, col).
+fn pivot(t: &mut [f64], nc: usize, n: usize, r: usize, col: usize) {
+    let p = t[r * nc + col];
+    for j in 0..nc {
+        t[r * nc + j] /= p;
+    }
+    t[r * nc + col] = 1.0;
+    for i in 0..n {
+        if i == r {
+            continue;
+        }
+        let f = t[i * nc + col];
+        if f == 0.0 {
+            continue;
+        }
+        for j in 0..nc {
+            t[i * nc + j] -= f * t[r * nc + j];
+        }
+        t[i * nc + col] = 0.0;
+    }
+}
+
+/// z with z_α = −M_αα⁻¹ q_α and zero elsewhere, clipped at 0; `None` if M_αα is singular.
+fn polish(m: &DMatrix<f64>, q: &DVector<f64>, alpha: &[usize]) -> Option<DVector<f64>> {
+    let n = q.len();
+    let mut z = DVector::zeros(n);
+    if alpha.is_empty() {
+        return Some(z);
+    }
+    let k = alpha.len();
+    let maa = DMatrix::from_fn(k, k, |i, j| m[(alpha[i], alpha[j])]);
+    let qa = DVector::from_fn(k, |i, _| -q[alpha[i]]);
+    let za = maa.lu().solve(&qa)?;
+    for (i, &a) in alpha.iter().enumerate() {
+        if !za[i].is_finite() {
+            return None;
+        }
+        z[a] = za[i].max(0.0);
+    }
+    Some(z)
+}
+
+impl Lcs {
+    /// One step of the LCS (paper eq. 1): λ solves the LCP 0 <= λ ⟂ D x + E u + F λ + c >= 0
+    /// exactly (Lemke), and x' = A x + B u + C λ + d. Returns (x', λ).
+    pub fn predict(
+        &self,
+        x: &DVector<f64>,
+        u: &DVector<f64>,
+    ) -> Result<(DVector<f64>, DVector<f64>), LcsError> {
+        let dims = self.dims();
+        if x.len() != dims.nx || u.len() != dims.nu {
+            return Err(LcsError::Dimension(format!(
+                "predict: x has length {}, u has length {}; the LCS has nx = {}, nu = {}",
+                x.len(),
+                u.len(),
+                dims.nx,
+                dims.nu
+            )));
+        }
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return Err(LcsError::NonFinite(format!("predict: x[{i}] = {}", x[i])));
+        }
+        if let Some(i) = u.iter().position(|v| !v.is_finite()) {
+            return Err(LcsError::NonFinite(format!("predict: u[{i}] = {}", u[i])));
+        }
+        let sol = solve_lcp(&self.f, &self.lcp_offset(x, u))?;
+        let x_next = self.step_with(x, u, &sol.z);
+        Ok((x_next, sol.z))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Every principal minor of m is positive.
+    fn is_p_matrix(m: &DMatrix<f64>) -> bool {
+        let n = m.nrows();
+        (1u32..(1 << n)).all(|mask| {
+            let idx: Vec<usize> = (0..n).filter(|i| mask >> i & 1 == 1).collect();
+            let sub = DMatrix::from_fn(idx.len(), idx.len(), |i, j| m[(idx[i], idx[j])]);
+            sub.determinant() > 1e-9
+        })
+    }
+
+    /// All solutions of LCP(M, q) by enumerating the complementary index sets α.
+    fn brute_force(m: &DMatrix<f64>, q: &DVector<f64>) -> Vec<DVector<f64>> {
+        let n = q.len();
+        let mut out = vec![];
+        for mask in 0u32..(1 << n) {
+            let alpha: Vec<usize> = (0..n).filter(|i| mask >> i & 1 == 1).collect();
+            let mut z = DVector::zeros(n);
+            if !alpha.is_empty() {
+                let k = alpha.len();
+                let maa = DMatrix::from_fn(k, k, |i, j| m[(alpha[i], alpha[j])]);
+                let qa = DVector::from_fn(k, |i, _| -q[alpha[i]]);
+                let Some(za) = maa.lu().solve(&qa) else {
+                    continue;
+                };
+                for (i, &a) in alpha.iter().enumerate() {
+                    z[a] = za[i];
+                }
+            }
+            let w = m * &z + q;
+            let tol = 1e-10 * (1.0 + q.amax());
+            if z.iter().all(|&v| v >= -tol) && w.iter().all(|&v| v >= -tol) {
+                out.push(z);
+            }
+        }
+        out
+    }
+
+    fn random_p_matrix(n: usize, rng: &mut ChaCha8Rng) -> DMatrix<f64> {
+        loop {
+            let kind = rng.random_range(0..3);
+            let m = match kind {
+                // G Gᵀ + s I + H − Hᵀ: the LCS parameterisation.
+                0 => {
+                    let g = DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
+                    let h = DMatrix::from_fn(n, n, |_, _| rng.random_range(-2.0..2.0));
+                    &g * g.transpose() + DMatrix::identity(n, n) * 0.1 + &h - h.transpose()
+                }
+                // Triangular with positive diagonal and large off-diagonal entries, slightly
+                // perturbed: a P-matrix whose symmetric part is indefinite.
+                1 => DMatrix::from_fn(n, n, |i, j| {
+                    if i == j {
+                        rng.random_range(0.5..2.0)
+                    } else if i < j {
+                        rng.random_range(-3.0..3.0)
+                    } else {
+                        rng.random_range(-0.05..0.05)
+                    }
+                }),
+                // Diagonally dominant with random signs.
+                _ => DMatrix::from_fn(n, n, |i, j| {
+                    if i == j {
+                        n as f64 + rng.random_range(0.0..1.0)
+                    } else {
+                        rng.random_range(-1.0..1.0)
+                    }
+                }),
+            };
+            if is_p_matrix(&m) {
+                return m;
+            }
+        }
+    }
+
+    #[test]
+    fn lemke_matches_brute_force_on_random_p_matrix_lcps() {
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut max_res: f64 = 0.0;
+        let mut nontrivial = 0;
+        for n in 1..=8 {
+            for trial in 0..60 {
+                let m = random_p_matrix(n, &mut rng);
+                let mut q = DVector::from_fn(n, |_, _| rng.random_range(-2.0..2.0));
+                // Degenerate right-hand sides: zeros and repeated values.
+                if trial % 5 == 1 {
+                    q[rng.random_range(0..n)] = 0.0;
+                }
+                if trial % 5 == 2 && n > 1 {
+                    q[1] = q[0];
+                }
+                if trial % 7 == 3 {
+                    q.fill(-1.0);
+                }
+                let sol = solve_lcp(&m, &q).unwrap();
+                let all = brute_force(&m, &q);
+                assert!(!all.is_empty());
+                // A P-matrix LCP has a unique solution.
+                for zb in &all {
+                    assert!(
+                        (zb - &all[0]).amax() <= 1e-8 * (1.0 + all[0].amax()),
+                        "two solutions"
+                    );
+                }
+                let zb = &all[0];
+                assert!(
+                    (&sol.z - zb).amax() <= 1e-9 * (1.0 + zb.amax()),
+                    "n={n} trial={trial}: lemke {} brute {}",
+                    sol.z,
+                    zb
+                );
+                assert!(sol.residual <= 1e-9, "residual {}", sol.residual);
+                assert_eq!(sol.residual, lcp_residual(&sol.z, &(&m * &sol.z + &q)));
+                max_res = max_res.max(sol.residual);
+                if sol.pivots > 0 {
+                    nontrivial += 1;
+                }
+            }
+        }
+        assert!(nontrivial > 300, "{nontrivial}");
+        assert!(max_res <= 1e-9);
+    }
+
+    #[test]
+    fn lemke_handles_fully_degenerate_q() {
+        // q = 0 except one negative entry and M with ties everywhere.
+        let m = DMatrix::from_row_slice(3, 3, &[1.0, 1.0, 1.0, 1.0, 2.0, 1.0, 1.0, 1.0, 3.0]);
+        let q = DVector::from_vec(vec![-1.0, 0.0, 0.0]);
+        let sol = solve_lcp(&m, &q).unwrap();
+        assert!((sol.z[0] - 1.0).abs() < 1e-12, "{}", sol.z);
+        assert!(sol.residual < 1e-12);
+    }
+
+    #[test]
+    fn ray_termination_is_an_error() {
+        // M = −I, q = −1: w = −z − 1 < 0 for every z >= 0, no solution.
+        let m = -DMatrix::<f64>::identity(2, 2);
+        let q = DVector::from_vec(vec![-1.0, -1.0]);
+        let err = solve_lcp(&m, &q).unwrap_err().to_string();
+        assert!(err.contains("secondary ray"), "{err}");
+    }
+
+    #[test]
+    fn pivot_limit_is_an_error() {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let m = random_p_matrix(6, &mut rng);
+        let q = DVector::from_element(6, -1.0);
+        let opts = LemkeOptions {
+            max_pivots: Some(1),
+            ..Default::default()
+        };
+        let err = lemke(&m, &q, &opts).unwrap_err().to_string();
+        assert!(err.contains("pivot limit"), "{err}");
+    }
+
+    #[test]
+    fn bad_input_is_an_error() {
+        let m = DMatrix::<f64>::identity(2, 2);
+        let err = solve_lcp(&m, &DVector::from_vec(vec![1.0, f64::NAN]))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("q[1]"), "{err}");
+        let err = solve_lcp(&m, &DVector::from_vec(vec![1.0]))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("dimension"), "{err}");
+    }
+
+    #[test]
+    fn predict_steps_the_lcs() {
+        use crate::{LcsDims, LcsParams};
+        let dims = LcsDims {
+            nx: 4,
+            nu: 2,
+            nl: 3,
+        };
+        let lcs = LcsParams::random(dims, 0.1, true, 1.0, 4).to_lcs();
+        let x = DVector::from_vec(vec![0.3, -0.2, 0.5, 1.0]);
+        let u = DVector::from_vec(vec![-1.0, 0.4]);
+        let (xn, lam) = lcs.predict(&x, &u).unwrap();
+        let w = &lcs.f * &lam + lcs.lcp_offset(&x, &u);
+        assert!(lcp_residual(&lam, &w) <= 1e-12);
+        assert_eq!(xn, lcs.step_with(&x, &u, &lam));
+        let err = lcs.predict(&DVector::zeros(3), &u).unwrap_err().to_string();
+        assert!(err.contains("nx = 4"), "{err}");
+        let mut xb = x.clone();
+        xb[2] = f64::INFINITY;
+        let err = lcs.predict(&xb, &u).unwrap_err().to_string();
+        assert!(err.contains("x[2]"), "{err}");
+    }
+}
