@@ -1,12 +1,19 @@
 //! Linear complementarity systems: the model (paper eq. 1), exact LCP solves for
 //! prediction, and learning from transitions by the violation-based loss (paper eq. 2).
 
+pub mod data;
 pub mod io;
 pub mod lcp;
 pub mod model;
+pub mod violation;
 
+pub use data::{Dataset, Transition};
 pub use lcp::{lcp_residual, lemke, solve_lcp, LcpSolution, LemkeOptions};
 pub use model::{Lcs, LcsDims, LcsGrad, LcsParams};
+pub use violation::{
+    inner_qp, inner_solution, lcs_violation_loss_and_grad, violation_loss, violation_loss_and_grad,
+    violation_loss_and_grad_subset, InnerSolution, VioConfig,
+};
 
 /// Errors of this crate; each names the problem.
 #[derive(Debug, thiserror::Error)]
@@ -21,6 +28,8 @@ pub enum LcsError {
     Lcp(String),
     #[error("inner problem not convex: {0}")]
     NotConvex(String),
+    #[error("invalid configuration: {0}")]
+    Config(String),
     #[error("{0}")]
     Io(String),
 }
