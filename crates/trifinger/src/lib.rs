@@ -1,6 +1,56 @@
 //! TriFinger moving an object, simulated in MuJoCo (SPEC §6, paper §V).
+//!
+//! State x = [p_obj (2), α_obj (1), p_tips (6)] (eq. 9), action u = Δp_tips (6), |u_i| <=
+//! `action_bound` (eq. 10). [`Env`] is the Gymnasium-style interface (reset with a seed or
+//! an explicit goal, step returning next state, reward, done, info); [`Task`] is the TOML
+//! description of one task (built-in: `cube`, `cube-real`).
+
+pub mod cost;
+pub mod env;
+pub mod model;
+pub mod policy;
+pub mod render;
+pub mod task;
+
+pub use cost::{final_cost, stage_cost, Goal};
+pub use env::{Env, StepInfo, StepResult};
+pub use task::{CostWeights, Shape, Task};
 
 pub use mujoco_rs;
+
+/// Dimension of the state x (eq. 9).
+pub const NX: usize = 9;
+/// Dimension of the action u (eq. 10).
+pub const NU: usize = 6;
+
+/// Every error of this crate; each message names the problem.
+#[derive(Debug, thiserror::Error)]
+pub enum TaskError {
+    #[error("unknown task '{name}' (built-in tasks: {known})")]
+    UnknownTask { name: String, known: String },
+    #[error("cannot read task file {path}: {message}")]
+    Io { path: String, message: String },
+    #[error("malformed task file {source_name}: {message}")]
+    Parse {
+        source_name: String,
+        message: String,
+    },
+    #[error("invalid task {source_name}: {message}")]
+    Invalid {
+        source_name: String,
+        message: String,
+    },
+    #[error("action has length {got}, expected {expected} (Δp of 3 fingertips in xy)")]
+    ActionLength { expected: usize, got: usize },
+    #[error("action component {index} is not finite ({value})")]
+    NonFiniteAction { index: usize, value: f64 },
+    #[error("the episode is over (t = {t} = episode_len); call reset")]
+    EpisodeOver { t: usize },
+    #[error("MuJoCo could not compile the generated model: {0}")]
+    Model(String),
+    #[error("simulation failed: {0}")]
+    Simulation(String),
+}
 
 #[cfg(test)]
 mod link_tests {
@@ -17,6 +67,9 @@ mod link_tests {
         }
         // Free fall for 100 default steps of 2 ms: z = 1 - g t^2 / 2 (semi-implicit Euler).
         let z = data.qpos()[2];
-        assert!((z - (1.0 - 0.5 * 9.81 * 0.2f64.powi(2))).abs() < 0.01, "z = {z}");
+        assert!(
+            (z - (1.0 - 0.5 * 9.81 * 0.2f64.powi(2))).abs() < 0.01,
+            "z = {z}"
+        );
     }
 }
