@@ -1,0 +1,161 @@
+//! Problem instances for tests and benchmarks: random well-posed LCS-MPC problems and a
+//! TriFinger-like LCS (object pushed by three fingertips).
+
+use lcs::{LcsDims, LcsParams};
+use nalgebra::{DMatrix, DVector};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::problem::{x_ref_for_goal, MpcProblem, QuadCost, TrifingerWeights, DEFAULT_EPS};
+
+fn uniform(rng: &mut ChaCha8Rng, r: usize, c: usize, scale: f64) -> DMatrix<f64> {
+    DMatrix::from_fn(r, c, |_, _| rng.random_range(-scale..=scale))
+}
+
+/// Parameters of a random LCS of moderate scale: A near identity, B, C, D, E of order one,
+/// G, H of order 0.3 (so F = GGᵀ + 0.1 I + H − Hᵀ), c of order 0.5 (some contacts active).
+pub fn random_params(dims: LcsDims, rng: &mut ChaCha8Rng) -> LcsParams {
+    let LcsDims { nx, nu, nl } = dims;
+    let mut p = LcsParams::zeros(dims, 0.1, true);
+    p.a = DMatrix::identity(nx, nx) + uniform(rng, nx, nx, 0.15);
+    p.b = uniform(rng, nx, nu, 0.5);
+    p.c = uniform(rng, nx, nl, 0.5);
+    p.d = uniform(rng, nx, 1, 0.1).column(0).into_owned();
+    p.dd = uniform(rng, nl, nx, 1.0);
+    p.e = uniform(rng, nl, nu, 1.0);
+    p.g = uniform(rng, nl, nl, 0.5);
+    p.h = uniform(rng, nl, nl, 0.3);
+    p.lcp_c = uniform(rng, nl, 1, 0.5).column(0).into_owned();
+    p
+}
+
+/// A random instance: random LCS, random SPD cost, random x0 and reference, bounds ±`u_max`.
+pub fn random_problem(
+    dims: LcsDims,
+    horizon: usize,
+    u_max: f64,
+    seed: u64,
+) -> (LcsParams, MpcProblem) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let params = random_params(dims, &mut rng);
+    let LcsDims { nx, nu, .. } = dims;
+    let spd = |rng: &mut ChaCha8Rng, n: usize, w: f64| {
+        let m = uniform(rng, n, n, 1.0);
+        (&m * m.transpose() / n as f64 + DMatrix::identity(n, n) * 0.5) * w
+    };
+    let cost = QuadCost {
+        q: spd(&mut rng, nx, 1.0),
+        r: spd(&mut rng, nu, 0.1),
+        q_f: spd(&mut rng, nx, 2.0),
+        x_ref: uniform(&mut rng, nx, 1, 1.0).column(0).into_owned(),
+    };
+    let x0 = uniform(&mut rng, nx, 1, 1.0).column(0).into_owned();
+    let p = MpcProblem::new(
+        params.to_lcs(),
+        cost,
+        horizon,
+        x0,
+        DVector::from_element(nu, -u_max),
+        DVector::from_element(nu, u_max),
+        DEFAULT_EPS,
+    )
+    .expect("valid random instance");
+    (params, p)
+}
+
+/// TriFinger dimensions: x = [p_obj (2), α, p_tip1..3 (6)], u = Δp_tips (6), nλ = 5.
+pub const TRIFINGER_DIMS: LcsDims = LcsDims {
+    nx: 9,
+    nu: 6,
+    nl: 5,
+};
+
+/// The fingertips' nominal contact radius around the object's centre (m): a 6 cm cube's
+/// half-width plus a 1 cm fingertip radius.
+const CONTACT_RADIUS: f64 = 0.04;
+
+/// A plausible TriFinger LCS (SPEC §6), as a learned model might look: fingertips move by u;
+/// contact j = 0..2 between fingertip j (at 0°, 120°, 240°) and the object has gap
+/// m_jᵀ(p_tip_j + u_j − p_obj) − 0.04 and pushes the object along −m_j; contacts 3, 4 are
+/// random "rotational" contacts acting on the yaw; then every entry gets noise of `noise`
+/// relative scale (learned-like imperfection).
+pub fn trifinger_like_params(noise: f64, seed: u64) -> LcsParams {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut p = LcsParams::zeros(TRIFINGER_DIMS, 0.1, true);
+    p.a = DMatrix::identity(9, 9);
+    for j in 0..6 {
+        p.b[(3 + j, j)] = 1.0;
+    }
+    // Object displacement per unit force: F_jj ≈ 0.1 + g², so C ≈ 0.1 turns a penetration
+    // into an equal displacement.
+    let gain = 0.1;
+    for j in 0..3 {
+        let th = 2.0 * std::f64::consts::PI * j as f64 / 3.0;
+        let m = [th.cos(), th.sin()];
+        for a in 0..2 {
+            p.dd[(j, 3 + 2 * j + a)] = m[a];
+            p.dd[(j, a)] = -m[a];
+            p.e[(j, 2 * j + a)] = m[a];
+            p.c[(a, j)] = -gain * m[a];
+            // the fingertip is pushed back a little
+            p.c[(3 + 2 * j + a, j)] = 0.3 * gain * m[a];
+        }
+        p.lcp_c[j] = -CONTACT_RADIUS;
+    }
+    for j in 3..5 {
+        for i in 0..9 {
+            p.dd[(j, i)] = rng.random_range(-1.0..=1.0);
+        }
+        for i in 0..6 {
+            p.e[(j, i)] = rng.random_range(-1.0..=1.0);
+        }
+        p.lcp_c[j] = rng.random_range(-0.01..=0.01);
+        p.c[(2, j)] = rng.random_range(-0.5..=0.5);
+        p.c[(0, j)] = rng.random_range(-0.05..=0.05);
+        p.c[(1, j)] = rng.random_range(-0.05..=0.05);
+    }
+    p.g = uniform(&mut rng, 5, 5, 0.1);
+    p.h = uniform(&mut rng, 5, 5, 0.05);
+    let mut th = p.theta();
+    for v in th.iter_mut() {
+        *v += noise * rng.random_range(-1.0..=1.0) * v.abs().max(0.01);
+    }
+    p.set_theta(&th).expect("same length");
+    p
+}
+
+/// An initial TriFinger state: the object near the origin (±5 mm, ±0.025 rad), the
+/// fingertips on the contact ring with some gap.
+pub fn trifinger_initial_state(rng: &mut ChaCha8Rng) -> DVector<f64> {
+    let mut x = DVector::zeros(9);
+    x[0] = rng.random_range(-0.005..=0.005);
+    x[1] = rng.random_range(-0.005..=0.005);
+    x[2] = rng.random_range(-0.025..=0.025);
+    for j in 0..3 {
+        let th = 2.0 * std::f64::consts::PI * j as f64 / 3.0;
+        let r = CONTACT_RADIUS + rng.random_range(0.0..=0.01);
+        x[3 + 2 * j] = x[0] + r * th.cos();
+        x[4 + 2 * j] = x[1] + r * th.sin();
+    }
+    x
+}
+
+/// A TriFinger-like MPC problem (paper weights, H, ±0.015 m bounds) at state x0 and a goal.
+pub fn trifinger_problem(
+    params: &LcsParams,
+    x0: DVector<f64>,
+    goal: [f64; 2],
+    yaw: f64,
+    horizon: usize,
+) -> MpcProblem {
+    MpcProblem::new(
+        params.to_lcs(),
+        QuadCost::trifinger(&TrifingerWeights::paper(), x_ref_for_goal(goal, yaw)),
+        horizon,
+        x0,
+        DVector::from_element(6, -0.015),
+        DVector::from_element(6, 0.015),
+        DEFAULT_EPS,
+    )
+    .expect("valid TriFinger instance")
+}

@@ -1,0 +1,542 @@
+//! A primal-dual interior-point solver written for the LCS-MPC's stage structure.
+//!
+//! Newton steps on the KKT conditions of the barrier problem
+//! min f − μ Σ log(u − u_lo) − μ Σ log(u_hi − u) s.t. dynamics, s-definition, λ∘s = τ,
+//! each solved stage by stage by the Riccati recursion of [`crate::kkt`] (O(H)), with
+//! - a homotopy τ = max(ε, μ) on the relaxed complementarity (cold starts; τ = ε when warm),
+//!   μ decreased as in IPOPT's monotone strategy (μ ← min(κ μ, μ^1.5) once the barrier
+//!   problem is solved to 10 μ);
+//! - inertia correction: δ·I added to the u-block until every Riccati Q_uu is positive
+//!   definite (W positive definite on the null space of J);
+//! - fraction-to-the-boundary on λ, s, the input slacks and the bound duals;
+//! - an Armijo backtracking line search on the ℓ1 merit f_μ + ρ‖c‖₁.
+//!
+//! Converged iterates satisfy the exact NLP's KKT conditions (λ∘s = ε) to `tol`.
+
+use nalgebra::DVector;
+
+use crate::kkt::{self, FactorError, HessianExtras, KktFactor, Rhs};
+use crate::problem::{KktResiduals, MpcProblem, MpcSolution, SolveStatus};
+use crate::{MpcError, MpcSolver};
+
+/// Options of [`NativeSolver`].
+#[derive(Clone, Debug)]
+pub struct NativeOptions {
+    /// Converged when every KKT residual of the exact NLP is below this.
+    pub tol: f64,
+    /// Reported as [`SolveStatus::Acceptable`] if the solve stalls below this.
+    pub acceptable_tol: f64,
+    pub max_iter: usize,
+    /// Initial barrier parameter for cold starts.
+    pub mu_init: f64,
+    /// Initial barrier parameter for warm starts.
+    pub mu_init_warm: f64,
+}
+
+impl Default for NativeOptions {
+    fn default() -> Self {
+        Self {
+            tol: 1e-9,
+            acceptable_tol: 1e-6,
+            max_iter: 200,
+            mu_init: 0.1,
+            mu_init_warm: 1e-6,
+        }
+    }
+}
+
+/// The structure-exploiting interior-point solver.
+#[derive(Clone, Debug, Default)]
+pub struct NativeSolver {
+    pub opts: NativeOptions,
+}
+
+impl NativeSolver {
+    pub fn new(opts: NativeOptions) -> Self {
+        Self { opts }
+    }
+}
+
+impl MpcSolver for NativeSolver {
+    fn name(&self) -> &'static str {
+        "native"
+    }
+
+    fn solve(
+        &mut self,
+        p: &MpcProblem,
+        warm: Option<&MpcSolution>,
+    ) -> Result<MpcSolution, MpcError> {
+        p.validate()?;
+        solve_native(p, warm, &self.opts)
+    }
+}
+
+const KAPPA_EPS: f64 = 10.0;
+const KAPPA_MU: f64 = 0.2;
+const THETA_MU: f64 = 1.5;
+const KAPPA_SIGMA: f64 = 1e10;
+const ARMIJO: f64 = 1e-4;
+
+/// Slack of the finite bounds of u: (u − u_lo, u_hi − u), +∞ where the bound is infinite.
+fn slacks(p: &MpcProblem, u: &DVector<f64>) -> (DVector<f64>, DVector<f64>) {
+    let lo = DVector::from_fn(u.len(), |i, _| {
+        if p.u_lo[i].is_finite() {
+            u[i] - p.u_lo[i]
+        } else {
+            f64::INFINITY
+        }
+    });
+    let hi = DVector::from_fn(u.len(), |i, _| {
+        if p.u_hi[i].is_finite() {
+            p.u_hi[i] - u[i]
+        } else {
+            f64::INFINITY
+        }
+    });
+    (lo, hi)
+}
+
+/// Moves u strictly inside its bounds (IPOPT's bound push: 1e-2 relative).
+fn push_inside(p: &MpcProblem, u: &mut DVector<f64>, frac: f64) {
+    for i in 0..u.len() {
+        let (lo, hi) = (p.u_lo[i], p.u_hi[i]);
+        let width = hi - lo;
+        let plo = if lo.is_finite() {
+            (frac * lo.abs().max(1.0)).min(frac * width)
+        } else {
+            0.0
+        };
+        let phi = if hi.is_finite() {
+            (frac * hi.abs().max(1.0)).min(frac * width)
+        } else {
+            0.0
+        };
+        if lo.is_finite() && u[i] < lo + plo {
+            u[i] = lo + plo;
+        }
+        if hi.is_finite() && u[i] > hi - phi {
+            u[i] = hi - phi;
+        }
+    }
+}
+
+/// The point on the central path of the LCP 0 <= λ ⟂ Fλ + q >= 0: λ∘(Fλ + q) = τ, λ, s > 0,
+/// by a small path-following interior point (F is a P-matrix, so the point is unique).
+pub(crate) fn central_lcp(
+    f: &nalgebra::DMatrix<f64>,
+    q: &DVector<f64>,
+    tau: f64,
+) -> (DVector<f64>, DVector<f64>) {
+    let n = q.len();
+    let mut lam = DVector::from_element(n, 1.0);
+    let mut s = DVector::from_element(n, 1.0);
+    for _ in 0..100 {
+        let r_s = f * &lam + q - &s;
+        let mean = lam.dot(&s) / n as f64;
+        let target = tau.max(0.1 * mean);
+        let r_c = lam.component_mul(&s).add_scalar(-target);
+        if r_s.amax() < 1e-12
+            && lam.component_mul(&s).add_scalar(-tau).amax() < 1e-12 * tau.max(1.0)
+        {
+            break;
+        }
+        // s∘Δλ + λ∘Δs = −r_c, Δs = FΔλ + r_s  ⇒  (diag(s) + diag(λ)F)Δλ = −r_c − λ∘r_s
+        let mut m = nalgebra::DMatrix::from_fn(n, n, |i, j| lam[i] * f[(i, j)]);
+        for i in 0..n {
+            m[(i, i)] += s[i];
+        }
+        let Some(dl) = m.lu().solve(&(-r_c - lam.component_mul(&r_s))) else {
+            break;
+        };
+        let ds = f * &dl + r_s;
+        let a = ftb(&lam, &dl, 0.99).min(ftb(&s, &ds, 0.99));
+        lam += a * dl;
+        s += a * ds;
+    }
+    (lam, s)
+}
+
+/// The largest α in (0, 1] with v + αΔv >= (1 − frac) v (fraction to the boundary).
+fn ftb(v: &DVector<f64>, dv: &DVector<f64>, frac: f64) -> f64 {
+    let mut a: f64 = 1.0;
+    for i in 0..v.len() {
+        if dv[i] < 0.0 && v[i].is_finite() {
+            a = a.min(-frac * v[i] / dv[i]);
+        }
+    }
+    a
+}
+
+/// A primal point with zero multipliers: inputs at 0 (pushed inside the bounds), λ on the
+/// central path of each stage's LCP with target τ, x simulated through the dynamics.
+pub(crate) fn cold_start(p: &MpcProblem, tau: f64, mu: f64) -> MpcSolution {
+    let (h, nx, nu, nl) = (p.horizon, p.nx(), p.nu(), p.nl());
+    let l = &p.lcs;
+    let mut sol = MpcSolution {
+        u: Vec::with_capacity(h),
+        x: vec![p.x0.clone()],
+        lam: Vec::with_capacity(h),
+        s: Vec::with_capacity(h),
+        nu: vec![DVector::zeros(nx); h],
+        eta: vec![DVector::zeros(nl); h],
+        zeta: vec![DVector::zeros(nl); h],
+        z_lo: Vec::with_capacity(h),
+        z_hi: Vec::with_capacity(h),
+        status: SolveStatus::Optimal,
+        iterations: 0,
+        objective: f64::NAN,
+        residuals: KktResiduals::default(),
+    };
+    for k in 0..h {
+        let mut u = DVector::zeros(nu);
+        push_inside(p, &mut u, 1e-2);
+        let q = l.lcp_offset(&sol.x[k], &u);
+        let (lam, s) = central_lcp(&l.f, &q, tau);
+        let x_next = l.step_with(&sol.x[k], &u, &lam);
+        let (sl, sh) = slacks(p, &u);
+        sol.z_lo
+            .push(sl.map(|v| if v.is_finite() { mu / v } else { 0.0 }));
+        sol.z_hi
+            .push(sh.map(|v| if v.is_finite() { mu / v } else { 0.0 }));
+        sol.u.push(u);
+        sol.lam.push(lam);
+        sol.s.push(s);
+        sol.x.push(x_next);
+    }
+    sol
+}
+
+fn warm_start(p: &MpcProblem, w: &MpcSolution, mu: f64) -> Result<MpcSolution, MpcError> {
+    w.check_fits(p)?;
+    let mut sol = w.clone();
+    sol.x[0] = p.x0.clone();
+    for k in 0..p.horizon {
+        push_inside(p, &mut sol.u[k], 1e-8);
+        for v in sol.lam[k].iter_mut().chain(sol.s[k].iter_mut()) {
+            *v = v.max(1e-3 * p.eps.sqrt());
+        }
+        let (sl, sh) = slacks(p, &sol.u[k]);
+        for i in 0..p.nu() {
+            sol.z_lo[k][i] = if sl[i].is_finite() {
+                sol.z_lo[k][i].max(mu / sl[i])
+            } else {
+                0.0
+            };
+            sol.z_hi[k][i] = if sh[i].is_finite() {
+                sol.z_hi[k][i].max(mu / sh[i])
+            } else {
+                0.0
+            };
+        }
+    }
+    Ok(sol)
+}
+
+/// Barrier-problem error: max of stationarity, constraints (target τ) and μ-complementarity.
+fn barrier_error(p: &MpcProblem, pt: &MpcSolution, mu: f64, tau: f64) -> (f64, f64, f64) {
+    let st = kkt::stationarity(p, pt);
+    let cons = kkt::constraints(p, pt, tau);
+    let amax = |v: &Vec<DVector<f64>>| v.iter().map(|e| e.amax()).fold(0.0, f64::max);
+    let dual = amax(&st.u)
+        .max(amax(&st.lam))
+        .max(amax(&st.s))
+        .max(amax(&st.x));
+    let mut compl: f64 = 0.0;
+    for k in 0..p.horizon {
+        let (sl, sh) = slacks(p, &pt.u[k]);
+        for i in 0..p.nu() {
+            if sl[i].is_finite() {
+                compl = compl.max((pt.z_lo[k][i] * sl[i] - mu).abs());
+            }
+            if sh[i].is_finite() {
+                compl = compl.max((pt.z_hi[k][i] * sh[i] - mu).abs());
+            }
+        }
+    }
+    (cons.amax(), dual, compl)
+}
+
+/// f − μ Σ log(slacks), or +∞ outside the bounds.
+fn barrier_objective(p: &MpcProblem, pt: &MpcSolution, mu: f64) -> f64 {
+    let mut f = p.objective(&pt.x, &pt.u);
+    for u in &pt.u {
+        let (sl, sh) = slacks(p, u);
+        for v in sl.iter().chain(sh.iter()) {
+            if v.is_finite() {
+                if *v <= 0.0 {
+                    return f64::INFINITY;
+                }
+                f -= mu * v.ln();
+            }
+        }
+    }
+    f
+}
+
+fn solve_native(
+    p: &MpcProblem,
+    warm: Option<&MpcSolution>,
+    o: &NativeOptions,
+) -> Result<MpcSolution, MpcError> {
+    let (h, nu) = (p.horizon, p.nu());
+    let eps = p.eps;
+    let mu_min = o.tol / 10.0;
+    let (mut mu, tau_cap, mut pt) = match warm {
+        Some(w) => {
+            let mu = o.mu_init_warm;
+            (mu, eps, warm_start(p, w, mu)?)
+        }
+        None => {
+            let mu = o.mu_init;
+            (mu, f64::INFINITY, cold_start(p, eps.max(mu), mu))
+        }
+    };
+    let tau_of = |mu: f64| eps.max(mu.min(tau_cap));
+    let mut rho: f64 = 0.0;
+    let mut delta_last: f64 = 0.0;
+    let mut best: Option<(f64, MpcSolution)> = None;
+    let not_conv = |it: usize, reason: String, r: &KktResiduals| MpcError::NotConverged {
+        solver: "native",
+        iterations: it,
+        reason,
+        primal: r.primal,
+        dual: r.dual,
+    };
+    for iter in 0..=o.max_iter {
+        let res = kkt::kkt_residuals(p, &pt);
+        let err = res.max();
+        if err <= o.tol {
+            return Ok(finish(p, pt, iter, SolveStatus::Optimal, res));
+        }
+        if err <= o.acceptable_tol && best.as_ref().is_none_or(|(e, _)| err < *e) {
+            best = Some((err, pt.clone()));
+        }
+        if iter == o.max_iter {
+            break;
+        }
+        // Barrier update (IPOPT's monotone rule).
+        loop {
+            let (pr, du, co) = barrier_error(p, &pt, mu, tau_of(mu));
+            if pr.max(du).max(co) > KAPPA_EPS * mu || mu <= mu_min {
+                break;
+            }
+            mu = mu_min.max((KAPPA_MU * mu).min(mu.powf(THETA_MU)));
+        }
+        let tau = tau_of(mu);
+
+        // The Newton QP: gradient of the barrier objective, residuals of the constraints.
+        let mut sigma = Vec::with_capacity(h);
+        let mut g_u = Vec::with_capacity(h);
+        for k in 0..h {
+            let (sl, sh) = slacks(p, &pt.u[k]);
+            let mut sg = DVector::zeros(nu);
+            let mut g = 2.0 * &p.cost.r * &pt.u[k];
+            for i in 0..nu {
+                if sl[i].is_finite() {
+                    sg[i] += pt.z_lo[k][i] / sl[i];
+                    g[i] -= mu / sl[i];
+                }
+                if sh[i].is_finite() {
+                    sg[i] += pt.z_hi[k][i] / sh[i];
+                    g[i] += mu / sh[i];
+                }
+            }
+            sigma.push(sg);
+            g_u.push(g);
+        }
+        let g_x: Vec<DVector<f64>> = (1..=h)
+            .map(|k| {
+                let w = if k == h { &p.cost.q_f } else { &p.cost.q };
+                2.0 * w * (&pt.x[k] - &p.cost.x_ref)
+            })
+            .collect();
+        let cons = kkt::constraints(p, &pt, tau);
+
+        // Factorise with inertia correction.
+        let mut delta = 0.0;
+        let factor = loop {
+            let extras = HessianExtras {
+                sigma_u: Some(&sigma),
+                delta_u: delta,
+                pinned: None,
+            };
+            match KktFactor::new(p, &pt, &extras) {
+                Ok(f) => break f,
+                Err(FactorError::Inertia(_)) => {
+                    delta = if delta == 0.0 {
+                        if delta_last == 0.0 {
+                            1e-4
+                        } else {
+                            (delta_last / 3.0).max(1e-20)
+                        }
+                    } else if delta_last == 0.0 {
+                        100.0 * delta
+                    } else {
+                        8.0 * delta
+                    };
+                    if delta > 1e40 {
+                        return Err(not_conv(iter, "inertia correction failed".into(), &res));
+                    }
+                }
+                Err(FactorError::Singular(k)) => {
+                    return Err(not_conv(
+                        iter,
+                        format!("singular complementarity block at stage {k}"),
+                        &res,
+                    ))
+                }
+            }
+        };
+        if delta > 0.0 {
+            delta_last = delta;
+        }
+        let rhs = Rhs {
+            g_u: g_u.clone(),
+            g_x: g_x.clone(),
+            g_lam: None,
+            g_s: None,
+            r_dyn: Some(cons.dyn_.clone()),
+            r_sdef: Some(cons.sdef.clone()),
+            r_comp: Some(cons.comp.clone()),
+        };
+        let step = factor.solve(p, &pt, &rhs);
+
+        // Bound-dual steps: z∘slack = μ linearised.
+        let mut dz_lo = Vec::with_capacity(h);
+        let mut dz_hi = Vec::with_capacity(h);
+        for k in 0..h {
+            let (sl, sh) = slacks(p, &pt.u[k]);
+            let du = &step.du[k];
+            dz_lo.push(DVector::from_fn(nu, |i, _| {
+                if sl[i].is_finite() {
+                    (mu - pt.z_lo[k][i] * sl[i] - pt.z_lo[k][i] * du[i]) / sl[i]
+                } else {
+                    0.0
+                }
+            }));
+            dz_hi.push(DVector::from_fn(nu, |i, _| {
+                if sh[i].is_finite() {
+                    (mu - pt.z_hi[k][i] * sh[i] + pt.z_hi[k][i] * du[i]) / sh[i]
+                } else {
+                    0.0
+                }
+            }));
+        }
+
+        // Fraction to the boundary.
+        let frac = (1.0 - mu).max(0.99);
+        let mut a_pr: f64 = 1.0;
+        let mut a_du: f64 = 1.0;
+        for k in 0..h {
+            a_pr = a_pr.min(ftb(&pt.lam[k], &step.dlam[k], frac)).min(ftb(
+                &pt.s[k],
+                &step.ds[k],
+                frac,
+            ));
+            let (sl, sh) = slacks(p, &pt.u[k]);
+            a_pr = a_pr
+                .min(ftb(&sl, &step.du[k], frac))
+                .min(ftb(&sh, &(-&step.du[k]), frac));
+            a_du =
+                a_du.min(ftb(&pt.z_lo[k], &dz_lo[k], frac))
+                    .min(ftb(&pt.z_hi[k], &dz_hi[k], frac));
+        }
+
+        // ℓ1 merit: penalty large enough for a descent direction (Nocedal & Wright 18.36).
+        let c1 = cons.norm1();
+        let mut gtd = 0.0;
+        let mut dwd = 0.0;
+        for k in 0..h {
+            gtd += g_u[k].dot(&step.du[k]) + g_x[k].dot(&step.dx[k]);
+            let wu = (2.0 * &p.cost.r) * &step.du[k]
+                + (&sigma[k].add_scalar(delta)).component_mul(&step.du[k]);
+            let wx = if k + 1 == h { &p.cost.q_f } else { &p.cost.q };
+            dwd += step.du[k].dot(&wu)
+                + 2.0 * step.dx[k].dot(&(wx * &step.dx[k]))
+                + 2.0 * step.dlam[k].dot(&pt.zeta[k].component_mul(&step.ds[k]));
+        }
+        if c1 > 1e-14 {
+            let need = (gtd + 0.5 * dwd.max(0.0)) / (0.9 * c1);
+            if rho < need {
+                rho = need + 1.0;
+            }
+        }
+        let dphi = gtd - rho * c1;
+        let phi0 = barrier_objective(p, &pt, mu) + rho * c1;
+        let mut alpha = a_pr;
+        let mut trial;
+        loop {
+            trial = take_step(&pt, &step, &dz_lo, &dz_hi, alpha, a_du);
+            let phi =
+                barrier_objective(p, &trial, mu) + rho * kkt::constraints(p, &trial, tau).norm1();
+            if phi <= phi0 + ARMIJO * alpha * dphi || dphi.abs() < 1e-16 * phi0.abs().max(1.0) {
+                break;
+            }
+            alpha *= 0.5;
+            if alpha < 1e-12 {
+                // The merit cannot be decreased; accept the shortest step (as a last resort,
+                // the outer loop's residual test decides convergence).
+                break;
+            }
+        }
+        // Keep the bound duals near the central path (IPOPT's κ_Σ safeguard).
+        for k in 0..h {
+            let (sl, sh) = slacks(p, &trial.u[k]);
+            for i in 0..nu {
+                if sl[i].is_finite() {
+                    let c = mu / sl[i];
+                    trial.z_lo[k][i] = trial.z_lo[k][i].clamp(c / KAPPA_SIGMA, c * KAPPA_SIGMA);
+                }
+                if sh[i].is_finite() {
+                    let c = mu / sh[i];
+                    trial.z_hi[k][i] = trial.z_hi[k][i].clamp(c / KAPPA_SIGMA, c * KAPPA_SIGMA);
+                }
+            }
+        }
+        pt = trial;
+    }
+    let res = kkt::kkt_residuals(p, &pt);
+    if let Some((_, b)) = best {
+        let r = kkt::kkt_residuals(p, &b);
+        return Ok(finish(p, b, o.max_iter, SolveStatus::Acceptable, r));
+    }
+    Err(not_conv(o.max_iter, "iteration limit reached".into(), &res))
+}
+
+fn take_step(
+    pt: &MpcSolution,
+    st: &kkt::Step,
+    dz_lo: &[DVector<f64>],
+    dz_hi: &[DVector<f64>],
+    a: f64,
+    a_du: f64,
+) -> MpcSolution {
+    let mut t = pt.clone();
+    for k in 0..pt.u.len() {
+        t.u[k] += a * &st.du[k];
+        t.lam[k] += a * &st.dlam[k];
+        t.s[k] += a * &st.ds[k];
+        t.x[k + 1] += a * &st.dx[k];
+        t.nu[k] += a * (&st.nu[k] - &pt.nu[k]);
+        t.eta[k] += a * (&st.eta[k] - &pt.eta[k]);
+        t.zeta[k] += a * (&st.zeta[k] - &pt.zeta[k]);
+        t.z_lo[k] += a_du * &dz_lo[k];
+        t.z_hi[k] += a_du * &dz_hi[k];
+    }
+    t
+}
+
+fn finish(
+    p: &MpcProblem,
+    mut pt: MpcSolution,
+    iterations: usize,
+    status: SolveStatus,
+    res: KktResiduals,
+) -> MpcSolution {
+    pt.objective = p.objective(&pt.x, &pt.u);
+    pt.iterations = iterations;
+    pt.status = status;
+    pt.residuals = res;
+    pt
+}

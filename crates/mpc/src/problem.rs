@@ -1,0 +1,356 @@
+//! The LCS-MPC problem (paper eq. 3), its quadratic cost (eq. 13) and its primal-dual solution.
+
+use lcs::Lcs;
+use nalgebra::{DMatrix, DVector};
+
+use crate::MpcError;
+
+/// Quadratic stage and final cost: (x − x_ref)ᵀQ(x − x_ref) + uᵀRu per stage,
+/// (x_H − x_ref)ᵀQ_f(x_H − x_ref) at the end.
+#[derive(Clone, Debug, PartialEq)]
+pub struct QuadCost {
+    pub q: DMatrix<f64>,
+    pub r: DMatrix<f64>,
+    pub q_f: DMatrix<f64>,
+    pub x_ref: DVector<f64>,
+}
+
+/// The seven weights of the TriFinger cost (paper eq. 13).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrifingerWeights {
+    /// Σ_i ‖p_tip_i − p_obj‖² in the stage cost (paper: 10).
+    pub tip_obj: f64,
+    /// ‖p_obj − p_goal‖² in the stage cost (paper: 200).
+    pub obj_pos: f64,
+    /// (α − α_goal)² in the stage cost (paper: 0.3).
+    pub obj_yaw: f64,
+    /// ‖u‖² (paper: 200; the baseline's code: 0.001).
+    pub u: f64,
+    /// Σ_i ‖p_tip_i − p_obj‖² in the final cost (paper: 6).
+    pub final_tip_obj: f64,
+    /// ‖p_obj − p_goal‖² in the final cost (paper: 200).
+    pub final_obj_pos: f64,
+    /// (α − α_goal)² in the final cost (paper: 1.5).
+    pub final_obj_yaw: f64,
+}
+
+impl TrifingerWeights {
+    /// The paper's weights (eq. 13).
+    pub fn paper() -> Self {
+        Self {
+            tip_obj: 10.0,
+            obj_pos: 200.0,
+            obj_yaw: 0.3,
+            u: 200.0,
+            final_tip_obj: 6.0,
+            final_obj_pos: 200.0,
+            final_obj_yaw: 1.5,
+        }
+    }
+}
+
+impl Default for TrifingerWeights {
+    fn default() -> Self {
+        Self::paper()
+    }
+}
+
+/// x_ref = [g, α_g, g, g, g] for x = [p_obj (2), α (1), p_tip1 (2), p_tip2 (2), p_tip3 (2)]:
+/// with it, eq. 13 is exactly (x − x_ref)ᵀQ(x − x_ref) (tip − obj = (tip − g) − (obj − g)).
+pub fn x_ref_for_goal(pos: [f64; 2], yaw: f64) -> DVector<f64> {
+    let [gx, gy] = pos;
+    DVector::from_vec(vec![gx, gy, yaw, gx, gy, gx, gy, gx, gy])
+}
+
+/// The state-weight matrix of w_to·Σ_i‖p_tip_i − p_obj‖² + w_op‖p_obj − g‖² + w_yaw(α − α_g)².
+fn trifinger_q(w_to: f64, w_op: f64, w_yaw: f64) -> DMatrix<f64> {
+    let mut q = DMatrix::zeros(9, 9);
+    for axis in 0..2 {
+        let obj = axis;
+        q[(obj, obj)] += w_op;
+        for tip in 0..3 {
+            let t = 3 + 2 * tip + axis;
+            // w_to (e_t − e_obj)(e_t − e_obj)ᵀ
+            q[(t, t)] += w_to;
+            q[(obj, obj)] += w_to;
+            q[(t, obj)] -= w_to;
+            q[(obj, t)] -= w_to;
+        }
+    }
+    q[(2, 2)] = w_yaw;
+    q
+}
+
+impl QuadCost {
+    /// The TriFinger cost of eq. 13 with the given weights and reference (see [`x_ref_for_goal`]).
+    pub fn trifinger(w: &TrifingerWeights, x_ref: DVector<f64>) -> Self {
+        Self {
+            q: trifinger_q(w.tip_obj, w.obj_pos, w.obj_yaw),
+            r: DMatrix::identity(6, 6) * w.u,
+            q_f: trifinger_q(w.final_tip_obj, w.final_obj_pos, w.final_obj_yaw),
+            x_ref,
+        }
+    }
+
+    /// (x − x_ref)ᵀ W (x − x_ref).
+    fn state_term(&self, w: &DMatrix<f64>, x: &DVector<f64>) -> f64 {
+        let e = x - &self.x_ref;
+        e.dot(&(w * &e))
+    }
+}
+
+/// One LCS-MPC problem instance: model, cost, horizon, current state, input bounds, ε.
+#[derive(Clone, Debug)]
+pub struct MpcProblem {
+    pub lcs: Lcs,
+    pub cost: QuadCost,
+    /// H: number of inputs u_0..u_{H−1}.
+    pub horizon: usize,
+    /// The current state x_0.
+    pub x0: DVector<f64>,
+    /// Input bounds, the same at every stage (±∞ allowed; lower < upper).
+    pub u_lo: DVector<f64>,
+    pub u_hi: DVector<f64>,
+    /// The complementarity relaxation λ∘s = ε (SPEC §3: 1e-5).
+    pub eps: f64,
+}
+
+/// Default relaxation of λ∘s = ε (SPEC §3).
+pub const DEFAULT_EPS: f64 = 1e-5;
+
+impl MpcProblem {
+    /// Builds and validates a problem.
+    pub fn new(
+        lcs: Lcs,
+        cost: QuadCost,
+        horizon: usize,
+        x0: DVector<f64>,
+        u_lo: DVector<f64>,
+        u_hi: DVector<f64>,
+        eps: f64,
+    ) -> Result<Self, MpcError> {
+        let p = Self {
+            lcs,
+            cost,
+            horizon,
+            x0,
+            u_lo,
+            u_hi,
+            eps,
+        };
+        p.validate()?;
+        Ok(p)
+    }
+
+    pub fn nx(&self) -> usize {
+        self.lcs.a.nrows()
+    }
+    pub fn nu(&self) -> usize {
+        self.lcs.b.ncols()
+    }
+    pub fn nl(&self) -> usize {
+        self.lcs.c.ncols()
+    }
+
+    /// Checks dimensions, finiteness, symmetric weights, bounds and ε.
+    pub fn validate(&self) -> Result<(), MpcError> {
+        self.lcs.validate()?;
+        let (nx, nu, nl) = (self.nx(), self.nu(), self.nl());
+        if nx == 0 || nu == 0 || nl == 0 {
+            return Err(MpcError::Problem(format!(
+                "dimensions must be positive: nx={nx}, nu={nu}, nλ={nl}"
+            )));
+        }
+        if self.horizon == 0 {
+            return Err(MpcError::Problem("horizon H must be at least 1".into()));
+        }
+        if !(self.eps.is_finite() && self.eps > 0.0) {
+            return Err(MpcError::Problem(format!(
+                "relaxation ε must be positive and finite, found {}",
+                self.eps
+            )));
+        }
+        let c = &self.cost;
+        for (name, m, n) in [("Q", &c.q, nx), ("R", &c.r, nu), ("Q_f", &c.q_f, nx)] {
+            if m.shape() != (n, n) {
+                return Err(MpcError::Problem(format!(
+                    "cost {name} is {}x{}, expected {n}x{n}",
+                    m.nrows(),
+                    m.ncols()
+                )));
+            }
+            if let Some(i) = m.iter().position(|v| !v.is_finite()) {
+                return Err(MpcError::Problem(format!(
+                    "cost {name}[{},{}] = {} is not finite",
+                    i % n,
+                    i / n,
+                    m[i]
+                )));
+            }
+            let scale = m.amax().max(1.0);
+            if (m - m.transpose()).amax() > 1e-12 * scale {
+                return Err(MpcError::Problem(format!("cost {name} is not symmetric")));
+            }
+        }
+        for (name, v, n) in [("x_ref", &c.x_ref, nx), ("x0", &self.x0, nx)] {
+            if v.len() != n {
+                return Err(MpcError::Problem(format!(
+                    "{name} has length {}, expected nx = {n}",
+                    v.len()
+                )));
+            }
+            if let Some(i) = v.iter().position(|v| !v.is_finite()) {
+                return Err(MpcError::Problem(format!(
+                    "{name}[{i}] = {} is not finite",
+                    v[i]
+                )));
+            }
+        }
+        for (name, v) in [("u_lo", &self.u_lo), ("u_hi", &self.u_hi)] {
+            if v.len() != nu {
+                return Err(MpcError::Problem(format!(
+                    "{name} has length {}, expected nu = {nu}",
+                    v.len()
+                )));
+            }
+            if let Some(i) = v.iter().position(|v| v.is_nan()) {
+                return Err(MpcError::Problem(format!("{name}[{i}] is NaN")));
+            }
+        }
+        for i in 0..nu {
+            if self.u_lo[i] >= self.u_hi[i] {
+                return Err(MpcError::Problem(format!(
+                    "input bound {i}: lower {} is not below upper {}",
+                    self.u_lo[i], self.u_hi[i]
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// The objective at a trajectory (x has H+1 entries, x[0] = x0; u has H entries).
+    pub fn objective(&self, x: &[DVector<f64>], u: &[DVector<f64>]) -> f64 {
+        let c = &self.cost;
+        let h = self.horizon;
+        let mut f = c.state_term(&c.q_f, &x[h]);
+        for k in 0..h {
+            f += c.state_term(&c.q, &x[k]) + u[k].dot(&(&c.r * &u[k]));
+        }
+        f
+    }
+}
+
+/// How a solve ended (only converged solves are returned; failures are [`MpcError`]s).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum SolveStatus {
+    /// The KKT residuals met the solver's tolerance.
+    Optimal,
+    /// Only a looser ("acceptable") tolerance was met.
+    Acceptable,
+}
+
+/// Infinity norms of the NLP's KKT conditions at a point (exact NLP: λ∘s = ε, no barrier).
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+pub struct KktResiduals {
+    /// Equality constraints and sign violations of λ, s, u-bounds.
+    pub primal: f64,
+    /// Stationarity of the Lagrangian (and sign violations of the bound duals).
+    pub dual: f64,
+    /// z_lo∘(u − u_lo), z_hi∘(u_hi − u).
+    pub complementarity: f64,
+}
+
+impl KktResiduals {
+    pub fn max(&self) -> f64 {
+        self.primal.max(self.dual).max(self.complementarity)
+    }
+}
+
+/// A primal-dual point of the NLP (multiplier signs as in the crate-level Lagrangian).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MpcSolution {
+    /// u_0..u_{H−1}; u[0] is the MPC action.
+    pub u: Vec<DVector<f64>>,
+    /// x_0..x_H (x[0] = the problem's x0).
+    pub x: Vec<DVector<f64>>,
+    pub lam: Vec<DVector<f64>>,
+    pub s: Vec<DVector<f64>>,
+    /// Dynamics multipliers ν_k.
+    pub nu: Vec<DVector<f64>>,
+    /// s-definition multipliers η_k.
+    pub eta: Vec<DVector<f64>>,
+    /// Complementarity multipliers ζ_k.
+    pub zeta: Vec<DVector<f64>>,
+    /// Input-bound multipliers (0 where the bound is infinite).
+    pub z_lo: Vec<DVector<f64>>,
+    pub z_hi: Vec<DVector<f64>>,
+    pub status: SolveStatus,
+    pub iterations: usize,
+    pub objective: f64,
+    pub residuals: KktResiduals,
+}
+
+impl MpcSolution {
+    pub fn horizon(&self) -> usize {
+        self.u.len()
+    }
+
+    /// The warm start for the next control step: everything moved one stage earlier, the last
+    /// stage repeated.
+    pub fn shifted(&self) -> MpcSolution {
+        fn shift(v: &[DVector<f64>]) -> Vec<DVector<f64>> {
+            let mut out: Vec<_> = v[1..].to_vec();
+            out.push(v[v.len() - 1].clone());
+            out
+        }
+        MpcSolution {
+            u: shift(&self.u),
+            x: shift(&self.x),
+            lam: shift(&self.lam),
+            s: shift(&self.s),
+            nu: shift(&self.nu),
+            eta: shift(&self.eta),
+            zeta: shift(&self.zeta),
+            z_lo: shift(&self.z_lo),
+            z_hi: shift(&self.z_hi),
+            ..self.clone()
+        }
+    }
+
+    /// Checks that the point has the problem's horizon and dimensions and finite entries.
+    pub fn check_fits(&self, p: &MpcProblem) -> Result<(), MpcError> {
+        let h = p.horizon;
+        let (nx, nu, nl) = (p.nx(), p.nu(), p.nl());
+        let groups: [(&str, &Vec<DVector<f64>>, usize, usize); 9] = [
+            ("u", &self.u, h, nu),
+            ("x", &self.x, h + 1, nx),
+            ("λ", &self.lam, h, nl),
+            ("s", &self.s, h, nl),
+            ("ν", &self.nu, h, nx),
+            ("η", &self.eta, h, nl),
+            ("ζ", &self.zeta, h, nl),
+            ("z_lo", &self.z_lo, h, nu),
+            ("z_hi", &self.z_hi, h, nu),
+        ];
+        for (name, v, len, dim) in groups {
+            if v.len() != len {
+                return Err(MpcError::WarmStart(format!(
+                    "{name} has {} stages, expected {len}",
+                    v.len()
+                )));
+            }
+            for (k, e) in v.iter().enumerate() {
+                if e.len() != dim {
+                    return Err(MpcError::WarmStart(format!(
+                        "{name}[{k}] has length {}, expected {dim}",
+                        e.len()
+                    )));
+                }
+                if e.iter().any(|v| !v.is_finite()) {
+                    return Err(MpcError::WarmStart(format!("{name}[{k}] is not finite")));
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,184 @@
+//! Sensitivities of the first action u₀* by the implicit-function theorem (SPEC §4).
+//!
+//! At a solution, the KKT system F(z, y; Θ) = [∇_z L; c] = 0 with active input bounds fixed
+//! gives dz/dΘ = −K⁻¹ ∂F/∂Θ, K = [[W, Jᵀ], [J, 0]] (symmetric). For a weight w on u₀:
+//! solve K v = [w on u₀; 0] once (the Riccati solve of [`crate::kkt`] with gradient −w), then
+//! wᵀ du₀*/dΘ = −vᵀ ∂F/∂Θ. Every constraint is bilinear in (z, Θ), so with the adjoint
+//! v = (v_u, v_λ, v_s, v_x; v_ν, v_η, v_ζ) the contraction is, summed over stages k,
+//!
+//! ```text
+//! ∂/∂A = ν_k v_{x_k}ᵀ + v_{ν_k} x_kᵀ   ∂/∂B = ν_k v_{u_k}ᵀ + v_{ν_k} u_kᵀ   ∂/∂C = ν_k v_{λ_k}ᵀ + v_{ν_k} λ_kᵀ
+//! ∂/∂D = η_k v_{x_k}ᵀ + v_{η_k} x_kᵀ   ∂/∂E = η_k v_{u_k}ᵀ + v_{η_k} u_kᵀ   ∂/∂F = η_k v_{λ_k}ᵀ + v_{η_k} λ_kᵀ
+//! ∂/∂d = v_{ν_k}                       ∂/∂c = v_{η_k}                         (v_{x_0} = 0)
+//! ```
+//!
+//! Active bounds (dual larger than slack) pin their components of u: zero sensitivity.
+
+use lcs::{LcsGrad, LcsParams};
+use nalgebra::{DMatrix, DVector};
+
+use crate::kkt::{FactorError, HessianExtras, KktFactor, Rhs};
+use crate::problem::{MpcProblem, MpcSolution};
+use crate::MpcError;
+
+/// The factorised KKT matrix at a solution, for any number of vector-Jacobian products.
+pub struct Sensitivity<'a> {
+    p: &'a MpcProblem,
+    sol: &'a MpcSolution,
+    factor: KktFactor,
+}
+
+/// Which input components sit on a bound (the bound's dual exceeds its slack).
+pub fn active_bounds(p: &MpcProblem, sol: &MpcSolution) -> Vec<Vec<bool>> {
+    (0..p.horizon)
+        .map(|k| {
+            (0..p.nu())
+                .map(|i| {
+                    let u = sol.u[k][i];
+                    let lo = p.u_lo[i].is_finite() && sol.z_lo[k][i] > u - p.u_lo[i];
+                    let hi = p.u_hi[i].is_finite() && sol.z_hi[k][i] > p.u_hi[i] - u;
+                    lo || hi
+                })
+                .collect()
+        })
+        .collect()
+}
+
+impl<'a> Sensitivity<'a> {
+    /// Factorises K at `sol` (from either solver).
+    pub fn new(p: &'a MpcProblem, sol: &'a MpcSolution) -> Result<Self, MpcError> {
+        p.validate()?;
+        sol.check_fits(p)
+            .map_err(|e| MpcError::Sensitivity(format!("solution does not fit: {e}")))?;
+        let pinned = active_bounds(p, sol);
+        let extras = HessianExtras {
+            sigma_u: None,
+            delta_u: 0.0,
+            pinned: Some(&pinned),
+        };
+        let factor = KktFactor::new(p, sol, &extras).map_err(|e| match e {
+            FactorError::Inertia(k) => MpcError::Sensitivity(format!(
+                "the reduced Hessian is not positive definite (stage {k}): no strict local minimum"
+            )),
+            FactorError::Singular(k) => {
+                MpcError::Sensitivity(format!("singular complementarity block at stage {k}"))
+            }
+        })?;
+        Ok(Self { p, sol, factor })
+    }
+
+    /// wᵀ du₀*/d(A, B, C, d, D, E, F, c).
+    pub fn vjp(&self, w: &DVector<f64>) -> Result<LcsGrad, MpcError> {
+        let (p, sol) = (self.p, self.sol);
+        let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
+        if w.len() != nu {
+            return Err(MpcError::Sensitivity(format!(
+                "w has length {}, expected nu = {nu}",
+                w.len()
+            )));
+        }
+        if w.iter().any(|v| !v.is_finite()) {
+            return Err(MpcError::Sensitivity("w is not finite".into()));
+        }
+        let mut g_u = vec![DVector::zeros(nu); h];
+        g_u[0] = -w;
+        let rhs = Rhs {
+            g_u,
+            g_x: vec![DVector::zeros(nx); h],
+            g_lam: None,
+            g_s: None,
+            r_dyn: None,
+            r_sdef: None,
+            r_comp: None,
+        };
+        let v = self.factor.solve(p, sol, &rhs);
+        let mut g = LcsGrad::zeros(p.lcs.dims());
+        for k in 0..h {
+            let (nu_k, eta_k) = (&sol.nu[k], &sol.eta[k]);
+            let (vnu, veta) = (&v.nu[k], &v.eta[k]);
+            let (x, u, lam) = (&sol.x[k], &sol.u[k], &sol.lam[k]);
+            let (vu, vl) = (&v.du[k], &v.dlam[k]);
+            g.a.ger(1.0, vnu, x, 1.0);
+            g.b.ger(1.0, nu_k, vu, 1.0);
+            g.b.ger(1.0, vnu, u, 1.0);
+            g.c.ger(1.0, nu_k, vl, 1.0);
+            g.c.ger(1.0, vnu, lam, 1.0);
+            g.d += vnu;
+            g.dd.ger(1.0, veta, x, 1.0);
+            g.e.ger(1.0, eta_k, vu, 1.0);
+            g.e.ger(1.0, veta, u, 1.0);
+            g.f.ger(1.0, eta_k, vl, 1.0);
+            g.f.ger(1.0, veta, lam, 1.0);
+            g.lcp_c += veta;
+            if k > 0 {
+                let vx = &v.dx[k - 1];
+                g.a.ger(1.0, nu_k, vx, 1.0);
+                g.dd.ger(1.0, eta_k, vx, 1.0);
+            }
+        }
+        let mut out = LcsGrad::zeros(p.lcs.dims());
+        out.axpy(-1.0, &g);
+        Ok(out)
+    }
+
+    /// du₀*/d(A, B, C, d, D, E, F, c): one [`LcsGrad`] per component of u₀.
+    pub fn jacobian(&self) -> Result<Vec<LcsGrad>, MpcError> {
+        let nu = self.p.nu();
+        (0..nu)
+            .map(|i| {
+                let mut w = DVector::zeros(nu);
+                w[i] = 1.0;
+                self.vjp(&w)
+            })
+            .collect()
+    }
+}
+
+/// wᵀ du₀*/d(A, B, C, d, D, E, F, c) at a solution.
+pub fn vjp(p: &MpcProblem, sol: &MpcSolution, w: &DVector<f64>) -> Result<LcsGrad, MpcError> {
+    Sensitivity::new(p, sol)?.vjp(w)
+}
+
+/// wᵀ du₀*/dΘ (Θ of `params`, whose assembled LCS must be `p.lcs`), through F(G, H).
+pub fn vjp_theta(
+    p: &MpcProblem,
+    sol: &MpcSolution,
+    params: &LcsParams,
+    w: &DVector<f64>,
+) -> Result<Vec<f64>, MpcError> {
+    check_params(p, params)?;
+    Ok(params.pullback(&vjp(p, sol, w)?))
+}
+
+/// du₀*/d(A, B, C, d, D, E, F, c): one [`LcsGrad`] per component of u₀.
+pub fn jacobian(p: &MpcProblem, sol: &MpcSolution) -> Result<Vec<LcsGrad>, MpcError> {
+    Sensitivity::new(p, sol)?.jacobian()
+}
+
+/// du₀*/dΘ as an nu × nθ matrix (row i: the gradient of u₀[i]).
+pub fn jacobian_theta(
+    p: &MpcProblem,
+    sol: &MpcSolution,
+    params: &LcsParams,
+) -> Result<DMatrix<f64>, MpcError> {
+    check_params(p, params)?;
+    let rows = jacobian(p, sol)?;
+    let n = params.n_params();
+    let mut j = DMatrix::zeros(rows.len(), n);
+    for (i, g) in rows.iter().enumerate() {
+        let th = params.pullback(g);
+        j.row_mut(i).copy_from_slice(&th);
+    }
+    Ok(j)
+}
+
+fn check_params(p: &MpcProblem, params: &LcsParams) -> Result<(), MpcError> {
+    if params.dims() != p.lcs.dims() {
+        return Err(MpcError::Sensitivity(format!(
+            "parameters have dimensions {:?}, the problem's LCS {:?}",
+            params.dims(),
+            p.lcs.dims()
+        )));
+    }
+    Ok(())
+}
