@@ -14,6 +14,16 @@ pub struct Transition {
     pub x_next: DVector<f64>,
 }
 
+impl Transition {
+    pub fn new(x: &[f64], u: &[f64], x_next: &[f64]) -> Self {
+        Self {
+            x: DVector::from_column_slice(x),
+            u: DVector::from_column_slice(u),
+            x_next: DVector::from_column_slice(x_next),
+        }
+    }
+}
+
 /// A validated set of transitions with common dimensions and only finite values.
 ///
 /// Rows are stored contiguously (`x` is N·nx, `u` is N·nu, `x_next` is N·nx).
@@ -48,8 +58,19 @@ impl Dataset {
         }
     }
 
+    /// A data set of `transitions`; the first one fixes the dimensions, every other must
+    /// match them.
+    pub fn new(transitions: Vec<Transition>) -> Result<Self, LcsError> {
+        let Some(first) = transitions.first() else {
+            return Err(LcsError::Dimension(
+                "no transitions to build a data set from".into(),
+            ));
+        };
+        Self::with_dims(first.x.len(), first.u.len(), &transitions)
+    }
+
     /// A data set of `transitions`, all with state size `nx` and input size `nu`.
-    pub fn new(nx: usize, nu: usize, transitions: &[Transition]) -> Result<Self, LcsError> {
+    pub fn with_dims(nx: usize, nu: usize, transitions: &[Transition]) -> Result<Self, LcsError> {
         let mut d = Self::empty(nx, nu);
         for t in transitions {
             d.push(t.x.as_slice(), t.u.as_slice(), t.x_next.as_slice())?;
@@ -179,6 +200,22 @@ mod tests {
             })
             .unwrap_err();
         assert!(e.to_string().contains("nx = 3"), "{e}");
+    }
+
+    #[test]
+    fn new_takes_dimensions_from_the_first_transition() {
+        let t = Transition::new(&[1.0, 2.0], &[0.0], &[3.0, 4.0]);
+        let d = Dataset::new(vec![t.clone(), t.clone()]).unwrap();
+        assert_eq!((d.len(), d.nx(), d.nu()), (2, 2, 1));
+        assert_eq!(d.transition(1), t);
+        let bad = Transition::new(&[1.0], &[0.0], &[3.0]);
+        let e = Dataset::new(vec![t, bad]).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("transition 1: x has length 1, expected 2"),
+            "{e}"
+        );
+        assert!(Dataset::new(vec![]).is_err());
     }
 
     #[test]

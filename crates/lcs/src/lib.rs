@@ -5,11 +5,13 @@ pub mod data;
 pub mod io;
 pub mod lcp;
 pub mod model;
+pub mod trainer;
 pub mod violation;
 
 pub use data::{Dataset, Transition};
 pub use lcp::{lcp_residual, lemke, solve_lcp, LcpSolution, LemkeOptions};
 pub use model::{Lcs, LcsDims, LcsGrad, LcsParams};
+pub use trainer::{train, Adam, TrainReport};
 pub use violation::{
     inner_qp, inner_solution, lcs_violation_loss_and_grad, violation_loss, violation_loss_and_grad,
     violation_loss_and_grad_subset, InnerSolution, VioConfig,
