@@ -20,6 +20,8 @@ enum Command {
     /// Benchmarks: print a table and write JSON.
     #[command(subcommand)]
     Bench(cmd::bench::Bench),
+    /// One episode of a scripted policy: DIR/trajectory.json and DIR/rollout.gif.
+    Rollout(cmd::rollout::RolloutArgs),
     // (subcommands: one variant per command, its code in src/cmd/<name>.rs)
 }
 
@@ -27,5 +29,6 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     match cli.command {
         Command::Bench(b) => cmd::bench::run(b),
+        Command::Rollout(a) => cmd::rollout::run(a),
     }
 }

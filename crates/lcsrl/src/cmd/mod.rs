@@ -1,3 +1,6 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod bench_env;
+pub mod bench_lcs;
+pub mod rollout;

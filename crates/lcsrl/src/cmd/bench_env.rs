@@ -1,0 +1,115 @@
+//! `lcsrl bench env`: wall time of one control step of the TriFinger environment (50 OSC
+//! substeps of MuJoCo), single thread, random actions.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+use serde::Serialize;
+use trifinger::Env;
+
+use super::bench::percentile;
+use super::rollout::{load_task, PolicyKind, Scripted};
+
+#[derive(Args, Debug)]
+pub struct EnvArgs {
+    /// Built-in task name.
+    #[arg(long, default_value = "cube")]
+    pub task: String,
+    /// A task TOML file instead of a built-in task.
+    #[arg(long)]
+    pub task_file: Option<PathBuf>,
+    /// Control steps to time (whole episodes; at least 200).
+    #[arg(long, default_value_t = 1000)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Actions: random (few contacts) or push (the scripted pushing policy, in contact).
+    #[arg(long, value_enum, default_value = "push")]
+    pub policy: PolicyKind,
+    /// Write the results as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct EnvBench {
+    task: String,
+    policy: String,
+    steps: usize,
+    substeps_per_step: usize,
+    median_ms: f64,
+    p90_ms: f64,
+    mean_ms: f64,
+    min_ms: f64,
+    max_ms: f64,
+    reset_median_ms: f64,
+    substeps_per_s: f64,
+}
+
+pub fn run(a: EnvArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        a.steps >= 200,
+        "--steps must be at least 200 (got {})",
+        a.steps
+    );
+    let task = load_task(&a.task, a.task_file.as_ref())?;
+    let mut env = Env::new(&task)?;
+    let mut policy = Scripted::new(a.policy, &task, a.seed);
+    let mut step_ms = Vec::with_capacity(a.steps);
+    let mut reset_ms = vec![];
+    let mut episode = 0u64;
+    // Warm-up episode (not timed).
+    env.reset(a.seed.wrapping_add(1_000_000), None);
+    policy.reset();
+    for _ in 0..task.episode_len {
+        env.step(&policy.act(&env.state(), &env.goal()))?;
+    }
+    while step_ms.len() < a.steps {
+        let t0 = Instant::now();
+        let mut x = env.reset(a.seed.wrapping_add(episode), None);
+        policy.reset();
+        reset_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+        episode += 1;
+        for _ in 0..task.episode_len {
+            let u = policy.act(&x, &env.goal());
+            let t0 = Instant::now();
+            let r = env.step(&u)?;
+            step_ms.push(t0.elapsed().as_secs_f64() * 1e3);
+            x = r.state;
+        }
+    }
+    let mean = step_ms.iter().sum::<f64>() / step_ms.len() as f64;
+    step_ms.sort_by(f64::total_cmp);
+    reset_ms.sort_by(f64::total_cmp);
+    let b = EnvBench {
+        task: task.name.clone(),
+        policy: format!("{:?}", a.policy).to_lowercase(),
+        steps: step_ms.len(),
+        substeps_per_step: task.physics.substeps,
+        median_ms: percentile(&step_ms, 50.0),
+        p90_ms: percentile(&step_ms, 90.0),
+        mean_ms: mean,
+        min_ms: step_ms[0],
+        max_ms: *step_ms.last().unwrap(),
+        reset_median_ms: percentile(&reset_ms, 50.0),
+        substeps_per_s: task.physics.substeps as f64 / (mean * 1e-3),
+    };
+    println!(
+        "bench env: task {}, policy {}, {} control steps of {} OSC substeps, one thread",
+        b.task, b.policy, b.steps, b.substeps_per_step
+    );
+    println!("{:<22} {:>10}", "quantity", "value");
+    println!("{:<22} {:>10.3}", "median ms / step", b.median_ms);
+    println!("{:<22} {:>10.3}", "p90 ms / step", b.p90_ms);
+    println!("{:<22} {:>10.3}", "mean ms / step", b.mean_ms);
+    println!("{:<22} {:>10.3}", "min ms / step", b.min_ms);
+    println!("{:<22} {:>10.3}", "max ms / step", b.max_ms);
+    println!("{:<22} {:>10.3}", "median ms / reset", b.reset_median_ms);
+    println!("{:<22} {:>10.0}", "substeps / s", b.substeps_per_s);
+    if let Some(path) = &a.json {
+        std::fs::write(path, serde_json::to_string_pretty(&b)?)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
