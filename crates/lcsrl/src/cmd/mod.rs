@@ -2,5 +2,4 @@
 
 pub mod bench;
 pub mod bench_env;
-pub mod bench_lcs;
 pub mod rollout;
