@@ -1,6 +1,7 @@
 //! Linear complementarity systems: the model (paper eq. 1), exact LCP solves for
 //! prediction, and learning from transitions by the violation-based loss (paper eq. 2).
 
+pub mod bench;
 pub mod data;
 pub mod io;
 pub mod lcp;

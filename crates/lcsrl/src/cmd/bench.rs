@@ -6,12 +6,15 @@ use clap::Subcommand;
 pub enum Bench {
     /// One control step of the TriFinger environment (median, p90 ms).
     Env(super::bench_env::EnvArgs),
+    /// Violation loss + gradient throughput (transitions per second, one core).
+    Lcs(super::bench_lcs::LcsArgs),
     // (bench targets: one variant each, e.g. `Env(EnvArgs)`, `Lcs(LcsArgs)`, `Mpc(MpcArgs)`)
 }
 
 pub fn run(b: Bench) -> anyhow::Result<()> {
     match b {
         Bench::Env(a) => super::bench_env::run(a),
+        Bench::Lcs(a) => super::bench_lcs::run(a),
     }
 }
 

@@ -2,4 +2,5 @@
 
 pub mod bench;
 pub mod bench_env;
+pub mod bench_lcs;
 pub mod rollout;
