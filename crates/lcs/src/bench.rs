@@ -67,6 +67,9 @@ pub struct ThroughputReport {
     pub reps: usize,
     pub transitions_per_s: f64,
     pub rows: Vec<ThroughputRow>,
+    /// Median wall time of one training epoch over the batch (minibatches of 100, Adam, the
+    /// first row's model), ms.
+    pub epoch_ms: f64,
 }
 
 /// Times `violation_loss_and_grad` on `cfg.batch` transitions of a random LCS (nλ = dims.nl)
@@ -93,10 +96,7 @@ pub fn violation_throughput(cfg: &ThroughputConfig) -> Result<ThroughputReport, 
         .map_err(|e| LcsError::Config(format!("rayon pool: {e}")))?;
     let vio = VioConfig::default();
     let models = [
-        (
-            "random LCS (±0.3)",
-            LcsParams::random(dims, 0.1, false, 0.3, cfg.seed + 2),
-        ),
+        ("random LCS (±0.3)", models_first(dims, cfg.seed)),
         (
             "initial (±0.001)",
             LcsParams::random(dims, 0.1, false, 0.001, cfg.seed + 3),
@@ -131,7 +131,22 @@ pub fn violation_throughput(cfg: &ThroughputConfig) -> Result<ThroughputReport, 
             loss,
         });
     }
+    let start = models_first(dims, cfg.seed);
+    let epoch_ms = pool.install(|| -> Result<f64, LcsError> {
+        let mut times = vec![];
+        for rep in 0..cfg.warmup + cfg.reps.min(10) {
+            let mut p = start.clone();
+            let t0 = Instant::now();
+            crate::train(&mut p, &data, 1, &vio, rep as u64)?;
+            if rep >= cfg.warmup {
+                times.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+        times.sort_by(f64::total_cmp);
+        Ok(times[times.len() / 2])
+    })?;
     Ok(ThroughputReport {
+        epoch_ms,
         nx: dims.nx,
         nu: dims.nu,
         nl: dims.nl,
@@ -141,6 +156,10 @@ pub fn violation_throughput(cfg: &ThroughputConfig) -> Result<ThroughputReport, 
         transitions_per_s: rows[0].transitions_per_s,
         rows,
     })
+}
+
+fn models_first(dims: LcsDims, seed: u64) -> LcsParams {
+    LcsParams::random(dims, 0.1, false, 0.3, seed + 2)
 }
 
 #[cfg(test)]

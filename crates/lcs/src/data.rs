@@ -58,24 +58,24 @@ impl Dataset {
         }
     }
 
-    /// A data set of `transitions`; the first one fixes the dimensions, every other must
-    /// match them.
-    pub fn new(transitions: Vec<Transition>) -> Result<Self, LcsError> {
-        let Some(first) = transitions.first() else {
-            return Err(LcsError::Dimension(
-                "no transitions to build a data set from".into(),
-            ));
-        };
-        Self::with_dims(first.x.len(), first.u.len(), &transitions)
-    }
-
     /// A data set of `transitions`, all with state size `nx` and input size `nu`.
-    pub fn with_dims(nx: usize, nu: usize, transitions: &[Transition]) -> Result<Self, LcsError> {
+    pub fn new(nx: usize, nu: usize, transitions: &[Transition]) -> Result<Self, LcsError> {
         let mut d = Self::empty(nx, nu);
         for t in transitions {
             d.push(t.x.as_slice(), t.u.as_slice(), t.x_next.as_slice())?;
         }
         Ok(d)
+    }
+
+    /// A data set of `transitions`; the first one fixes the dimensions, every other must
+    /// match them.
+    pub fn from_transitions(transitions: &[Transition]) -> Result<Self, LcsError> {
+        let Some(first) = transitions.first() else {
+            return Err(LcsError::Dimension(
+                "no transitions to build a data set from".into(),
+            ));
+        };
+        Self::new(first.x.len(), first.u.len(), transitions)
     }
 
     /// Appends one transition, checking its dimensions and values.
@@ -205,17 +205,18 @@ mod tests {
     #[test]
     fn new_takes_dimensions_from_the_first_transition() {
         let t = Transition::new(&[1.0, 2.0], &[0.0], &[3.0, 4.0]);
-        let d = Dataset::new(vec![t.clone(), t.clone()]).unwrap();
+        let d = Dataset::from_transitions(&[t.clone(), t.clone()]).unwrap();
         assert_eq!((d.len(), d.nx(), d.nu()), (2, 2, 1));
         assert_eq!(d.transition(1), t);
         let bad = Transition::new(&[1.0], &[0.0], &[3.0]);
-        let e = Dataset::new(vec![t, bad]).unwrap_err();
+        let e = Dataset::from_transitions(&[t, bad]).unwrap_err();
         assert!(
             e.to_string()
                 .contains("transition 1: x has length 1, expected 2"),
             "{e}"
         );
-        assert!(Dataset::new(vec![]).is_err());
+        assert!(Dataset::from_transitions(&[]).is_err());
+        assert!(Dataset::new(3, 1, &[Transition::new(&[1.0], &[0.0], &[3.0])]).is_err());
     }
 
     #[test]

@@ -55,6 +55,10 @@ pub fn run(a: LcsArgs) -> anyhow::Result<()> {
             w.model, w.transitions_per_s, w.us_per_transition, w.batch_ms_median, w.batch_ms_min
         );
     }
+    println!(
+        "one training epoch over the {} transitions (minibatches of 100, Adam): {:.2} ms",
+        r.batch, r.epoch_ms
+    );
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&r)?;
         lcs::io::write_atomic(path, text.as_bytes())
