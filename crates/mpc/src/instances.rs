@@ -12,32 +12,36 @@ fn uniform(rng: &mut ChaCha8Rng, r: usize, c: usize, scale: f64) -> DMatrix<f64>
     DMatrix::from_fn(r, c, |_, _| rng.random_range(-scale..=scale))
 }
 
-/// Parameters of a random LCS of moderate scale: A near identity, B, C, D, E of order one,
-/// G, H of order 0.3 (so F = GGᵀ + 0.1 I + H − Hᵀ), c of order 0.5 (some contacts active).
-pub fn random_params(dims: LcsDims, rng: &mut ChaCha8Rng) -> LcsParams {
+/// Parameters of a random LCS: A near identity, B of order 0.5, G, H of order 0.3 (so
+/// F = GGᵀ + 0.1 I + H − Hᵀ), c uniform in ±1, and C (scale `coupling`), D and E (scale
+/// 2·`coupling`). `coupling` sets how much the contact modes switch along a plan and how much
+/// contact forces move the state: with 0.5 the NLP has many local minima (one per mode
+/// sequence, as ε → 0), with about 0.1 a single one in practice ("well-posed").
+pub fn random_params(dims: LcsDims, coupling: f64, rng: &mut ChaCha8Rng) -> LcsParams {
     let LcsDims { nx, nu, nl } = dims;
     let mut p = LcsParams::zeros(dims, 0.1, true);
     p.a = DMatrix::identity(nx, nx) + uniform(rng, nx, nx, 0.15);
     p.b = uniform(rng, nx, nu, 0.5);
-    p.c = uniform(rng, nx, nl, 0.5);
+    p.c = uniform(rng, nx, nl, coupling);
     p.d = uniform(rng, nx, 1, 0.1).column(0).into_owned();
-    p.dd = uniform(rng, nl, nx, 1.0);
-    p.e = uniform(rng, nl, nu, 1.0);
+    p.dd = uniform(rng, nl, nx, 2.0 * coupling);
+    p.e = uniform(rng, nl, nu, 2.0 * coupling);
     p.g = uniform(rng, nl, nl, 0.5);
     p.h = uniform(rng, nl, nl, 0.3);
-    p.lcp_c = uniform(rng, nl, 1, 0.5).column(0).into_owned();
+    p.lcp_c = uniform(rng, nl, 1, 1.0).column(0).into_owned();
     p
 }
 
-/// A random instance: random LCS, random SPD cost, random x0 and reference, bounds ±`u_max`.
+/// A random instance: random LCS (see [`random_params`]), random SPD cost, random x0 and reference, bounds ±`u_max`.
 pub fn random_problem(
     dims: LcsDims,
     horizon: usize,
     u_max: f64,
+    coupling: f64,
     seed: u64,
 ) -> (LcsParams, MpcProblem) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let params = random_params(dims, &mut rng);
+    let params = random_params(dims, coupling, &mut rng);
     let LcsDims { nx, nu, .. } = dims;
     let spd = |rng: &mut ChaCha8Rng, n: usize, w: f64| {
         let m = uniform(rng, n, n, 1.0);

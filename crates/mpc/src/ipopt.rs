@@ -29,6 +29,8 @@ pub struct IpoptOptions {
     /// IPOPT's `tol` (scaled KKT error).
     pub tol: f64,
     pub max_iter: i32,
+    /// IPOPT's `mu_init` for cold starts (its default: 0.1).
+    pub mu_init: f64,
     /// With a warm start: IPOPT's `warm_start_init_point` with primal and dual values, and
     /// this initial barrier parameter.
     pub warm_mu_init: f64,
@@ -39,6 +41,7 @@ impl Default for IpoptOptions {
         Self {
             tol: 1e-10,
             max_iter: 3000,
+            mu_init: 0.1,
             warm_mu_init: 1e-6,
         }
     }
@@ -623,6 +626,11 @@ impl MpcSolver for IpoptSolver {
         handle.str_opt("sb", "yes")?;
         handle.num_opt("tol", self.opts.tol)?;
         handle.int_opt("max_iter", self.opts.max_iter)?;
+        // IPOPT relaxes bounds by 1e-8 by default; solve the NLP exactly as posed.
+        handle.num_opt("bound_relax_factor", 0.0)?;
+        if !ctx.warm {
+            handle.num_opt("mu_init", self.opts.mu_init)?;
+        }
         if ctx.warm {
             handle.str_opt("warm_start_init_point", "yes")?;
             handle.num_opt("mu_init", self.opts.warm_mu_init)?;

@@ -110,6 +110,18 @@ pub(crate) fn constraints(p: &MpcProblem, pt: &MpcSolution, tau: f64) -> Constra
 
 /// The exact NLP's KKT residuals (λ∘s = ε, no barrier) at a primal-dual point.
 pub fn kkt_residuals(p: &MpcProblem, pt: &MpcSolution) -> KktResiduals {
+    let finite = |v: &Vec<DVector<f64>>| v.iter().all(|e| e.iter().all(|x| x.is_finite()));
+    let groups = [
+        &pt.u, &pt.x, &pt.lam, &pt.s, &pt.nu, &pt.eta, &pt.zeta, &pt.z_lo, &pt.z_hi,
+    ];
+    if !groups.iter().all(|g| finite(g)) {
+        // f64::max ignores NaN: a non-finite point must never look converged.
+        return KktResiduals {
+            primal: f64::INFINITY,
+            dual: f64::INFINITY,
+            complementarity: f64::INFINITY,
+        };
+    }
     let st = stationarity(p, pt);
     let cons = constraints(p, pt, p.eps);
     let amax = |v: &Vec<DVector<f64>>| v.iter().map(|e| e.amax()).fold(0.0, f64::max);

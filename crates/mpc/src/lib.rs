@@ -21,6 +21,7 @@
 //! `ipopt` feature (default), [`ipopt::IpoptSolver`] (the reference). [`sens`] gives
 //! wᵀ du₀*/dΘ and du₀*/dΘ by the implicit-function theorem.
 
+pub mod bench;
 pub mod instances;
 #[cfg(feature = "ipopt")]
 pub mod ipopt;

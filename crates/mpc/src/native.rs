@@ -68,7 +68,48 @@ impl MpcSolver for NativeSolver {
         warm: Option<&MpcSolution>,
     ) -> Result<MpcSolution, MpcError> {
         p.validate()?;
-        solve_native(p, warm, &self.opts)
+        if let Some(w) = warm {
+            w.check_fits(p)?;
+        }
+        // A warm start first; if it fails, cold starts from a few initial barrier parameters
+        // (interior points on nonconvex problems can jam; another path usually does not).
+        let mut starts: Vec<(Option<&MpcSolution>, f64)> = Vec::new();
+        if warm.is_some() {
+            starts.push((warm, self.opts.mu_init_warm));
+        }
+        for mu in [self.opts.mu_init, 1e-3, 1e-2] {
+            starts.push((None, mu));
+        }
+        let mut spent = 0;
+        let mut last_err = None;
+        for (w, mu0) in starts {
+            match solve_native(p, w, mu0, &self.opts) {
+                Ok(mut sol) => {
+                    sol.iterations += spent;
+                    return Ok(sol);
+                }
+                Err((it, e)) => {
+                    spent += it;
+                    last_err = Some(e);
+                }
+            }
+        }
+        Err(match last_err.expect("at least one start") {
+            MpcError::NotConverged {
+                solver,
+                reason,
+                primal,
+                dual,
+                ..
+            } => MpcError::NotConverged {
+                solver,
+                iterations: spent,
+                reason: format!("{reason} (after a warm start and three cold starts)"),
+                primal,
+                dual,
+            },
+            e => e,
+        })
     }
 }
 
@@ -274,34 +315,36 @@ fn barrier_objective(p: &MpcProblem, pt: &MpcSolution, mu: f64) -> f64 {
     f
 }
 
+/// One interior-point run from one starting point; on failure, the iterations spent.
 fn solve_native(
     p: &MpcProblem,
     warm: Option<&MpcSolution>,
+    mu0: f64,
     o: &NativeOptions,
-) -> Result<MpcSolution, MpcError> {
+) -> Result<MpcSolution, (usize, MpcError)> {
     let (h, nu) = (p.horizon, p.nu());
     let eps = p.eps;
     let mu_min = o.tol / 10.0;
     let (mut mu, tau_cap, mut pt) = match warm {
-        Some(w) => {
-            let mu = o.mu_init_warm;
-            (mu, eps, warm_start(p, w, mu)?)
-        }
-        None => {
-            let mu = o.mu_init;
-            (mu, f64::INFINITY, cold_start(p, eps.max(mu), mu))
-        }
+        Some(w) => (mu0, eps, warm_start(p, w, mu0).map_err(|e| (0, e))?),
+        None => (mu0, f64::INFINITY, cold_start(p, eps.max(mu0), mu0)),
     };
+    let mut stalled = 0;
     let tau_of = |mu: f64| eps.max(mu.min(tau_cap));
     let mut rho: f64 = 0.0;
     let mut delta_last: f64 = 0.0;
     let mut best: Option<(f64, MpcSolution)> = None;
-    let not_conv = |it: usize, reason: String, r: &KktResiduals| MpcError::NotConverged {
-        solver: "native",
-        iterations: it,
-        reason,
-        primal: r.primal,
-        dual: r.dual,
+    let not_conv = |it: usize, reason: String, r: &KktResiduals| {
+        (
+            it,
+            MpcError::NotConverged {
+                solver: "native",
+                iterations: it,
+                reason,
+                primal: r.primal,
+                dual: r.dual,
+            },
+        )
     };
     for iter in 0..=o.max_iter {
         let res = kkt::kkt_residuals(p, &pt);
@@ -324,6 +367,12 @@ fn solve_native(
             mu = mu_min.max((KAPPA_MU * mu).min(mu.powf(THETA_MU)));
         }
         let tau = tau_of(mu);
+        if debug() {
+            eprintln!(
+                "it {iter:3} mu {mu:.1e} tau {tau:.1e} pr {:.2e} du {:.2e} co {:.2e} rho {rho:.1e} dlast {delta_last:.1e}",
+                res.primal, res.dual, res.complementarity
+            );
+        }
 
         // The Newton QP: gradient of the barrier objective, residuals of the constraints.
         let mut sigma = Vec::with_capacity(h);
@@ -494,6 +543,17 @@ fn solve_native(
                 }
             }
         }
+        stalled = if alpha < 1e-8 { stalled + 1 } else { 0 };
+        if stalled >= 3 {
+            return Err(not_conv(
+                iter,
+                "step sizes collapsed (jamming)".into(),
+                &res,
+            ));
+        }
+        if debug() {
+            eprintln!("      delta {delta:.1e} a_pr {a_pr:.2e} alpha {alpha:.2e} a_du {a_du:.2e}");
+        }
         pt = trial;
     }
     let res = kkt::kkt_residuals(p, &pt);
@@ -502,6 +562,11 @@ fn solve_native(
         return Ok(finish(p, b, o.max_iter, SolveStatus::Acceptable, r));
     }
     Err(not_conv(o.max_iter, "iteration limit reached".into(), &res))
+}
+
+fn debug() -> bool {
+    static D: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *D.get_or_init(|| std::env::var_os("MPC_DEBUG").is_some())
 }
 
 fn take_step(

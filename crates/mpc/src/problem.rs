@@ -261,7 +261,11 @@ pub struct KktResiduals {
 }
 
 impl KktResiduals {
+    /// The largest residual (+∞ if any is NaN).
     pub fn max(&self) -> f64 {
+        if self.primal.is_nan() || self.dual.is_nan() || self.complementarity.is_nan() {
+            return f64::INFINITY;
+        }
         self.primal.max(self.dual).max(self.complementarity)
     }
 }

@@ -1,0 +1,199 @@
+//! The core of `lcsrl bench mpc`: solve times along a closed-loop sequence of states.
+//!
+//! A TriFinger-like LCS ([`crate::instances::trifinger_like_params`]) is both the MPC's model
+//! and the plant (each step applies u₀* and the LCS, its LCP solved to λ∘s = 1e-12).
+//! `episodes` × `steps` states, random goals (SPEC §6 ranges); within an episode every solve
+//! is warm-started from the previous solution shifted, the first one is cold. The native
+//! solver drives the loop; IPOPT solves the same problems (warm-started from its own previous
+//! solution). Timing is single-threaded wall time.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::instances::{trifinger_initial_state, trifinger_like_params, trifinger_problem};
+use crate::native::central_lcp;
+use crate::sens::Sensitivity;
+use crate::{MpcError, MpcSolution, MpcSolver, NativeSolver};
+
+/// Benchmark settings.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct BenchConfig {
+    pub horizon: usize,
+    pub episodes: usize,
+    pub steps: usize,
+    pub seed: u64,
+    /// Relative noise on the TriFinger-like LCS ("learned-like").
+    pub noise: f64,
+    /// Also time IPOPT (needs the `ipopt` feature).
+    pub ipopt: bool,
+}
+
+impl Default for BenchConfig {
+    fn default() -> Self {
+        Self {
+            horizon: 5,
+            episodes: 10,
+            steps: 20,
+            seed: 0,
+            noise: 0.1,
+            ipopt: cfg!(feature = "ipopt"),
+        }
+    }
+}
+
+/// Timing of one solver.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SolverStats {
+    pub median_ms: f64,
+    pub p90_ms: f64,
+    pub iterations_median: f64,
+    pub solves: usize,
+    pub failures: usize,
+}
+
+/// The benchmark's result (serialised as the JSON report).
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Report {
+    pub solvers: BTreeMap<String, SolverStats>,
+    pub vjp_median_ms: f64,
+    pub vjp_p90_ms: f64,
+    /// Median time of the full Jacobian du₀*/d(A..c) (nu adjoint solves).
+    pub jacobian_median_ms: f64,
+    /// max over states of ‖u₀(native) − u₀(ipopt)‖∞ (NaN without IPOPT).
+    pub max_u0_diff: f64,
+    /// Share of the states where the two agree within 1e-6.
+    pub agree_fraction: f64,
+    pub config: BenchConfig,
+}
+
+/// Nearest-rank percentile of a sample (p in 0..=100).
+pub fn percentile(xs: &[f64], p: f64) -> f64 {
+    if xs.is_empty() {
+        return f64::NAN;
+    }
+    let mut v = xs.to_vec();
+    v.sort_by(|a, b| a.total_cmp(b));
+    let k = ((p / 100.0) * (v.len() - 1) as f64).round() as usize;
+    v[k.min(v.len() - 1)]
+}
+
+fn stats(times: &[f64], iters: &[f64], failures: usize) -> SolverStats {
+    SolverStats {
+        median_ms: percentile(times, 50.0),
+        p90_ms: percentile(times, 90.0),
+        iterations_median: percentile(iters, 50.0),
+        solves: times.len(),
+        failures,
+    }
+}
+
+fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
+    let t = Instant::now();
+    let out = f();
+    (out, t.elapsed().as_secs_f64() * 1e3)
+}
+
+/// Runs the benchmark.
+pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let params = trifinger_like_params(cfg.noise, cfg.seed);
+    let mut native = NativeSolver::default();
+    #[cfg(feature = "ipopt")]
+    let mut ipopt = crate::ipopt::IpoptSolver::default();
+    let (mut t_nat, mut i_nat, mut f_nat) = (vec![], vec![], 0);
+    let (mut t_ip, mut i_ip, mut f_ip) = (vec![], vec![], 0);
+    let (mut t_vjp, mut t_jac) = (vec![], vec![]);
+    let mut max_diff: f64 = if cfg.ipopt { 0.0 } else { f64::NAN };
+    let mut agree = 0usize;
+    for _ in 0..cfg.episodes {
+        let goal = [
+            rng.random_range(-0.06..=0.06),
+            rng.random_range(-0.06..=0.06),
+        ];
+        let yaw = rng.random_range(-0.5..=0.5);
+        let mut x = trifinger_initial_state(&mut rng);
+        let mut warm_nat: Option<MpcSolution> = None;
+        let mut warm_ip: Option<MpcSolution> = None;
+        for _ in 0..cfg.steps {
+            let p = trifinger_problem(&params, x.clone(), goal, yaw, cfg.horizon);
+            let (res, ms) =
+                timed(|| native.solve(&p, warm_nat.as_ref().map(|w| w.shifted()).as_ref()));
+            let sol = match res {
+                Ok(s) => {
+                    t_nat.push(ms);
+                    i_nat.push(s.iterations as f64);
+                    s
+                }
+                Err(_) => {
+                    f_nat += 1;
+                    // fall back to a cold start, then to the last plan, as a caller would
+                    match (native.solve(&p, None), warm_nat.take()) {
+                        (Ok(s), _) => s,
+                        (Err(_), Some(last)) => last.shifted(),
+                        (Err(e), None) => return Err(e),
+                    }
+                }
+            };
+            let w = nalgebra::DVector::from_element(p.nu(), 1.0);
+            let (g, ms) = timed(|| Sensitivity::new(&p, &sol).and_then(|s| s.vjp(&w)));
+            if g.is_ok() {
+                t_vjp.push(ms);
+            }
+            let (jac, ms) = timed(|| Sensitivity::new(&p, &sol).and_then(|s| s.jacobian()));
+            if jac.is_ok() {
+                t_jac.push(ms);
+            }
+            #[cfg(feature = "ipopt")]
+            if cfg.ipopt {
+                let (res, ms) =
+                    timed(|| ipopt.solve(&p, warm_ip.as_ref().map(|w| w.shifted()).as_ref()));
+                match res {
+                    Ok(s) => {
+                        t_ip.push(ms);
+                        i_ip.push(s.iterations as f64);
+                        let d = (&s.u[0] - &sol.u[0]).amax();
+                        max_diff = max_diff.max(d);
+                        if d <= 1e-6 {
+                            agree += 1;
+                        }
+                        warm_ip = Some(s);
+                    }
+                    Err(_) => {
+                        f_ip += 1;
+                        warm_ip = None;
+                    }
+                }
+            }
+            // The plant: the same LCS, its LCP solved by a path-following interior point to
+            // λ∘s = 1e-12.
+            let l = &p.lcs;
+            let q = l.lcp_offset(&x, &sol.u[0]);
+            let (lam, _) = central_lcp(&l.f, &q, 1e-12);
+            x = l.step_with(&x, &sol.u[0], &lam);
+            warm_nat = Some(sol);
+        }
+        let _ = &mut warm_ip;
+    }
+    let mut solvers = BTreeMap::new();
+    solvers.insert("native".to_string(), stats(&t_nat, &i_nat, f_nat));
+    if cfg.ipopt {
+        solvers.insert("ipopt".to_string(), stats(&t_ip, &i_ip, f_ip));
+    }
+    let n_states = cfg.episodes * cfg.steps;
+    Ok(Report {
+        solvers,
+        vjp_median_ms: percentile(&t_vjp, 50.0),
+        vjp_p90_ms: percentile(&t_vjp, 90.0),
+        jacobian_median_ms: percentile(&t_jac, 50.0),
+        max_u0_diff: max_diff,
+        agree_fraction: if cfg.ipopt {
+            agree as f64 / n_states as f64
+        } else {
+            f64::NAN
+        },
+        config: cfg.clone(),
+    })
+}

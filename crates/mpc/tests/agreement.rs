@@ -1,0 +1,127 @@
+//! The native solver against IPOPT on random well-posed instances (same NLP, same ε).
+
+#![cfg(feature = "ipopt")]
+
+use lcs::LcsDims;
+use mpc::instances::random_problem;
+use mpc::ipopt::{IpoptOptions, IpoptSolver};
+use mpc::{MpcProblem, MpcSolution, MpcSolver, NativeOptions, NativeSolver};
+
+const DIMS: LcsDims = LcsDims {
+    nx: 9,
+    nu: 6,
+    nl: 5,
+};
+
+fn cold(p: &MpcProblem, mu_init: f64) -> MpcSolution {
+    NativeSolver::new(NativeOptions {
+        mu_init,
+        ..Default::default()
+    })
+    .solve(p, None)
+    .expect("native solve")
+}
+
+fn ipopt_cold(p: &MpcProblem, mu_init: f64) -> MpcSolution {
+    IpoptSolver::new(IpoptOptions {
+        mu_init,
+        ..Default::default()
+    })
+    .solve(p, None)
+    .expect("ipopt solve")
+}
+
+/// Well-posed: the relaxed MPCC has one local minimum per contact-mode sequence, so an
+/// instance counts only if each solver, started along different barrier paths (native: three
+/// initial μ; IPOPT: two), reaches one u₀. The cross-solver comparison is then the test.
+fn well_posed(p: &MpcProblem) -> Option<(MpcSolution, MpcSolution)> {
+    let a = cold(p, 0.1);
+    for mu in [1e-2, 1e-3] {
+        if (&cold(p, mu).u[0] - &a.u[0]).amax() > 1e-7 {
+            return None;
+        }
+    }
+    let b = ipopt_cold(p, 0.1);
+    if (&ipopt_cold(p, 1e-3).u[0] - &b.u[0]).amax() > 1e-7 {
+        return None;
+    }
+    Some((a, b))
+}
+
+#[test]
+fn native_matches_ipopt_on_100_random_instances() {
+    let (mut worst_u, mut worst_f): (f64, f64) = (0.0, 0.0);
+    let (mut n, mut skipped) = (0, 0);
+    let mut seed = 0;
+    while n < 100 {
+        let (_, p) = random_problem(DIMS, 5, 0.5, 0.05, seed);
+        seed += 1;
+        let Some((a, b)) = well_posed(&p) else {
+            skipped += 1;
+            continue;
+        };
+        let du = (&a.u[0] - &b.u[0]).amax();
+        let df = (a.objective - b.objective).abs() / b.objective.abs().max(1e-12);
+        assert!(du <= 1e-6, "seed {}: |Δu₀| = {du:e}", seed - 1);
+        assert!(
+            df <= 1e-6,
+            "seed {}: relative objective gap {df:e}",
+            seed - 1
+        );
+        worst_u = worst_u.max(du);
+        worst_f = worst_f.max(df);
+        n += 1;
+    }
+    assert!(
+        skipped <= 20,
+        "{skipped} of {seed} instances had several local minima"
+    );
+    println!(
+        "{n} instances ({skipped} skipped): worst |Δu₀| {worst_u:.2e}, worst relative objective gap {worst_f:.2e}"
+    );
+}
+
+/// On every instance, well-posed or not, the native solution is a solution of IPOPT's NLP:
+/// IPOPT warm-started there stays there.
+#[test]
+fn ipopt_confirms_native_solutions() {
+    let mut ipopt = IpoptSolver::default();
+    let mut native = NativeSolver::default();
+    for seed in 0..30 {
+        let (_, p) = random_problem(DIMS, 5, 0.5, 0.1, 1000 + seed);
+        let a = native.solve(&p, None).expect("native solve");
+        let b = ipopt.solve(&p, Some(&a)).expect("ipopt solve");
+        let du = (&a.u[0] - &b.u[0]).amax();
+        let df = (a.objective - b.objective).abs() / b.objective.abs().max(1e-12);
+        assert!(
+            du <= 1e-6 && df <= 1e-6,
+            "seed {seed}: |Δu₀| {du:e}, objective gap {df:e}"
+        );
+    }
+}
+
+/// The sensitivities work from either solver's solution and agree.
+#[test]
+fn vjp_from_ipopt_solution_matches_native() {
+    let w = nalgebra::DVector::from_fn(6, |i, _| 1.0 - 0.3 * i as f64);
+    let mut checked = 0;
+    for seed in 0..10 {
+        let (params, p) = random_problem(DIMS, 5, 0.5, 0.05, seed);
+        let Some((a, b)) = well_posed(&p) else {
+            continue;
+        };
+        let ga = mpc::vjp_theta(&p, &a, &params, &w).unwrap();
+        let gb = mpc::vjp_theta(&p, &b, &params, &w).unwrap();
+        let scale = ga.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for k in 0..ga.len() {
+            assert!(
+                (ga[k] - gb[k]).abs() <= 1e-4 * scale.max(1e-8),
+                "seed {seed} Θ[{k}]: {} vs {}",
+                ga[k],
+                gb[k]
+            );
+        }
+        checked += 1;
+    }
+    assert!(checked >= 5);
+}

@@ -1,0 +1,117 @@
+//! Bad input gives clear errors.
+
+use lcs::LcsDims;
+use mpc::instances::random_problem;
+use mpc::{MpcProblem, MpcSolver, NativeSolver};
+use nalgebra::{DMatrix, DVector};
+
+const DIMS: LcsDims = LcsDims {
+    nx: 4,
+    nu: 2,
+    nl: 3,
+};
+
+fn base() -> MpcProblem {
+    random_problem(DIMS, 3, 1.0, 0.1, 0).1
+}
+
+fn err_of(p: MpcProblem) -> String {
+    let e1 = p.validate().unwrap_err().to_string();
+    let e2 = NativeSolver::default()
+        .solve(&p, None)
+        .unwrap_err()
+        .to_string();
+    assert_eq!(e1, e2);
+    #[cfg(feature = "ipopt")]
+    {
+        let e3 = mpc::ipopt::IpoptSolver::default()
+            .solve(&p, None)
+            .unwrap_err()
+            .to_string();
+        assert_eq!(e1, e3);
+    }
+    e1
+}
+
+#[test]
+fn nan_in_lcs_is_rejected() {
+    let mut p = base();
+    p.lcs.c[(1, 2)] = f64::NAN;
+    let e = err_of(p);
+    assert!(
+        e.contains("invalid LCS") && e.contains("C[1,2] = NaN"),
+        "{e}"
+    );
+}
+
+#[test]
+fn inconsistent_dimensions_are_rejected() {
+    let mut p = base();
+    p.lcs.e = DMatrix::zeros(3, 3);
+    let e = err_of(p);
+    assert!(e.contains("E is 3x3, expected 3x2"), "{e}");
+    let mut p = base();
+    p.x0 = DVector::zeros(5);
+    let e = err_of(p);
+    assert!(e.contains("x0 has length 5, expected nx = 4"), "{e}");
+    let mut p = base();
+    p.cost.r = DMatrix::identity(3, 3);
+    let e = err_of(p);
+    assert!(e.contains("cost R is 3x3, expected 2x2"), "{e}");
+}
+
+#[test]
+fn crossed_bounds_are_rejected() {
+    let mut p = base();
+    p.u_lo[1] = 0.5;
+    p.u_hi[1] = -0.5;
+    let e = err_of(p);
+    assert!(
+        e.contains("input bound 1: lower 0.5 is not below upper -0.5"),
+        "{e}"
+    );
+}
+
+#[test]
+fn other_bad_parameters_are_rejected() {
+    let mut p = base();
+    p.eps = 0.0;
+    assert!(err_of(p).contains("relaxation ε must be positive"));
+    let mut p = base();
+    p.horizon = 0;
+    assert!(err_of(p).contains("horizon H must be at least 1"));
+    let mut p = base();
+    p.u_hi[0] = f64::NAN;
+    assert!(err_of(p).contains("u_hi[0] is NaN"));
+}
+
+#[test]
+fn mismatched_warm_start_is_rejected() {
+    let p = base();
+    let sol = NativeSolver::default().solve(&p, None).unwrap();
+    let mut q = p.clone();
+    q.horizon = 4;
+    let e = NativeSolver::default()
+        .solve(&q, Some(&sol))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("u has 3 stages, expected 4"), "{e}");
+}
+
+#[test]
+fn shifted_solution_is_a_good_warm_start() {
+    let p = base();
+    let mut s = NativeSolver::default();
+    let sol = s.solve(&p, None).unwrap();
+    let again = s.solve(&p, Some(&sol)).unwrap();
+    assert!((&again.u[0] - &sol.u[0]).amax() < 1e-7);
+    assert!(
+        again.iterations < sol.iterations,
+        "{} vs {}",
+        again.iterations,
+        sol.iterations
+    );
+    let sh = sol.shifted();
+    assert_eq!(sh.u[0], sol.u[1]);
+    assert_eq!(sh.u[2], sol.u[2]);
+}

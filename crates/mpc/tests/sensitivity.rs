@@ -1,0 +1,151 @@
+//! VJP and Jacobian of u₀* against central finite differences of re-solved problems.
+
+use lcs::{LcsDims, LcsParams};
+use mpc::instances::{
+    random_problem, trifinger_initial_state, trifinger_like_params, trifinger_problem,
+};
+use mpc::sens::{active_bounds, Sensitivity};
+use mpc::{
+    jacobian_theta, vjp_theta, MpcProblem, MpcSolution, MpcSolver, NativeOptions, NativeSolver,
+};
+use nalgebra::DVector;
+use rand::SeedableRng;
+
+const DIMS: LcsDims = LcsDims {
+    nx: 9,
+    nu: 6,
+    nl: 5,
+};
+
+fn solver() -> NativeSolver {
+    NativeSolver::new(NativeOptions {
+        tol: 1e-11,
+        ..Default::default()
+    })
+}
+
+/// Strict complementarity of the input bounds: every component either clearly on a bound
+/// (dual > 1e-4) or clearly off it (slack > 1e-4).
+fn strictly_complementary(p: &MpcProblem, sol: &MpcSolution) -> bool {
+    (0..p.horizon).all(|k| {
+        (0..p.nu()).all(|i| {
+            let (u, lo, hi) = (sol.u[k][i], p.u_lo[i], p.u_hi[i]);
+            let (zl, zh) = (sol.z_lo[k][i], sol.z_hi[k][i]);
+            (u - lo > 1e-4 || zl > 1e-4) && (hi - u > 1e-4 || zh > 1e-4)
+        })
+    })
+}
+
+/// u₀* of the problem with Θ replaced, re-solved from the unperturbed solution.
+fn u0_at(p: &MpcProblem, params: &LcsParams, theta: &[f64], warm: &MpcSolution) -> DVector<f64> {
+    let mut q = params.clone();
+    q.set_theta(theta).unwrap();
+    let mut pp = p.clone();
+    pp.lcs = q.to_lcs();
+    solver().solve(&pp, Some(warm)).expect("re-solve").u[0].clone()
+}
+
+fn check_instance(params: &LcsParams, p: &MpcProblem, name: &str) -> bool {
+    let sol = solver().solve(p, None).expect("solve");
+    if !strictly_complementary(p, &sol) {
+        return false;
+    }
+    let jac = jacobian_theta(p, &sol, params).unwrap();
+    let w = DVector::from_fn(p.nu(), |i, _| (i as f64 * 0.7).sin() + 0.3);
+    let g = vjp_theta(p, &sol, params, &w).unwrap();
+    // the VJP is wᵀ times the Jacobian
+    let wj = jac.tr_mul(&w);
+    for k in 0..g.len() {
+        assert!(
+            (wj[k] - g[k]).abs() <= 1e-10 * (1.0 + g[k].abs()),
+            "{name}: wᵀJ ≠ vjp at {k}"
+        );
+    }
+    let th = params.theta();
+    let scale = jac.amax();
+    if scale == 0.0 {
+        return false; // every u₀ component on a bound: nothing to check
+    }
+    let h = 1e-6;
+    for k in 0..th.len() {
+        let mut tp = th.clone();
+        tp[k] += h;
+        let mut tm = th.clone();
+        tm[k] -= h;
+        let fd = (u0_at(p, params, &tp, &sol) - u0_at(p, params, &tm, &sol)) / (2.0 * h);
+        for i in 0..p.nu() {
+            let an = jac[(i, k)];
+            let err = (fd[i] - an).abs() / fd[i].abs().max(1e-2 * scale);
+            assert!(
+                err <= 1e-4,
+                "{name}: ∂u₀[{i}]/∂Θ[{k}]: fd {} vs {an}",
+                fd[i]
+            );
+        }
+    }
+    true
+}
+
+#[test]
+fn jacobian_and_vjp_match_finite_differences() {
+    let mut checked = 0;
+    for seed in 0..10 {
+        let (params, p) = random_problem(DIMS, 5, 0.5, 0.3, seed);
+        if check_instance(&params, &p, &format!("random {seed}")) {
+            checked += 1;
+        }
+        if checked == 3 {
+            break;
+        }
+    }
+    assert!(
+        checked >= 3,
+        "only {checked} strictly complementary instances"
+    );
+}
+
+#[test]
+fn trifinger_jacobian_matches_finite_differences() {
+    let params = trifinger_like_params(0.05, 1);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut checked = 0;
+    for _ in 0..5 {
+        let x0 = trifinger_initial_state(&mut rng);
+        let p = trifinger_problem(&params, x0, [0.05, -0.03], 0.3, 5);
+        if check_instance(&params, &p, "trifinger") {
+            checked += 1;
+            break;
+        }
+    }
+    assert_eq!(checked, 1, "no strictly complementary TriFinger instance");
+}
+
+#[test]
+fn active_bounds_pin_their_components() {
+    // Tight bounds: most inputs sit on a bound, whose components have zero sensitivity.
+    let (params, p) = random_problem(DIMS, 5, 0.05, 0.3, 7);
+    let sol = solver().solve(&p, None).unwrap();
+    let active = active_bounds(&p, &sol);
+    assert!(
+        active[0].iter().any(|&a| a),
+        "expected an active bound at stage 0"
+    );
+    let jac = jacobian_theta(&p, &sol, &params).unwrap();
+    for (i, &a) in active[0].iter().enumerate() {
+        if a {
+            assert!(
+                jac.row(i).amax() == 0.0,
+                "pinned u₀[{i}] has a nonzero gradient"
+            );
+        }
+    }
+}
+
+#[test]
+fn vjp_rejects_wrong_weight_length() {
+    let (_, p) = random_problem(DIMS, 3, 0.5, 0.1, 1);
+    let sol = solver().solve(&p, None).unwrap();
+    let s = Sensitivity::new(&p, &sol).unwrap();
+    let err = s.vjp(&DVector::zeros(5)).unwrap_err().to_string();
+    assert!(err.contains("w has length 5, expected nu = 6"), "{err}");
+}
