@@ -1,7 +1,8 @@
-//! System identification that really identifies: a known hybrid system (a random LCS with
-//! nλ = 3 whose data visit several contact modes), learned from its trajectories by the
-//! violation loss with the baseline's optimiser settings, judged on held-out trajectories by
-//! exact LCP prediction.
+//! System identification that really identifies: known hybrid systems (random LCSs with
+//! nλ = 3 whose data visit several contact modes, and a block on a line that hits a wall and
+//! sticks or slides with friction), learned from their trajectories by the violation loss
+//! with the baseline's initialisation and optimiser settings, judged on 20% held-out
+//! trajectories by exact LCP prediction: one-step error and open-loop rollouts.
 
 use std::collections::BTreeSet;
 
@@ -97,7 +98,7 @@ fn one_step_error(lcs: &Lcs, d: &Dataset) -> f64 {
 
 /// The best affine model x' ≈ W (x, u, 1) by least squares: what one gets ignoring contact.
 fn affine_fit_error(train: &Dataset, test: &Dataset) -> f64 {
-    let m = DIMS.nx + DIMS.nu + 1;
+    let m = train.nx() + train.nu() + 1;
     let feat = |d: &Dataset, k: usize| {
         let mut v: Vec<f64> = d.x(k).to_vec();
         v.extend_from_slice(d.u(k));
@@ -105,7 +106,7 @@ fn affine_fit_error(train: &Dataset, test: &Dataset) -> f64 {
         DVector::from_vec(v)
     };
     let mut ztz = DMatrix::zeros(m, m);
-    let mut zty = DMatrix::zeros(m, DIMS.nx);
+    let mut zty = DMatrix::zeros(m, train.nx());
     for k in 0..train.len() {
         let z = feat(train, k);
         ztz += &z * z.transpose();
@@ -147,7 +148,7 @@ struct Outcome {
 
 /// Learns `truth` from 100 trajectories (80 for training, 20 held out) with a model of
 /// `nl_learn` complementarity variables.
-fn identify(truth: &Lcs, trajs: &[Trajectory], nl_learn: usize) -> Outcome {
+fn identify(trajs: &[Trajectory], nl_learn: usize) -> Outcome {
     let (train_trajs, test_trajs) = trajs.split_at(80);
     let (train_data, test_data) = (dataset(train_trajs), dataset(test_trajs));
     let affine = affine_fit_error(&train_data, &test_data);
@@ -172,7 +173,6 @@ fn identify(truth: &Lcs, trajs: &[Trajectory], nl_learn: usize) -> Outcome {
         roll10: rollout_error(&learned, test_trajs, 10),
         roll20: rollout_error(&learned, test_trajs, 20),
     };
-    let _ = truth;
     eprintln!(
         "  nλ learned {nl_learn}: final loss {last:.3e}; held-out one-step error {:.4} \
          (best affine model {affine:.4}); open-loop rollout error 10 steps {:.4}, \
@@ -220,7 +220,7 @@ fn learns_hybrid_systems_that_predict_held_out_data() {
         // A model with more complementarity variables than the truth (nλ = 6 for 3): with
         // exactly 3 the violation loss can stall in a local minimum (about 10% error on some
         // of these systems).
-        let o = identify(&truth, &trajs, 6);
+        let o = identify(&trajs, 6);
         // Contact matters: the best affine model is off by more than 10%.
         assert!(
             o.affine > 0.1,
@@ -233,4 +233,153 @@ fn learns_hybrid_systems_that_predict_held_out_data() {
         assert!(o.roll10 < 0.05, "10-step rollout error {}", o.roll10);
         assert!(o.roll20 < 0.1, "20-step rollout error {}", o.roll20);
     }
+}
+
+/// A block of mass m on a line, pushed by a force u, with Coulomb friction μ against the
+/// table and a wall at p_w, as a time-stepping LCS (impulses over a step h; Stewart–Trinkle):
+/// x = (p, v), λ = (λ_n wall, λ_f+, λ_f−, γ slack of the friction cone).
+///
+/// ```text
+/// v' = v + (h u + λ_f+ − λ_f− − λ_n)/m,    p' = p + h v'
+/// 0 <= λ_n  ⟂ p_w − p'            >= 0
+/// 0 <= λ_f+ ⟂ γ + v'              >= 0
+/// 0 <= λ_f− ⟂ γ − v'              >= 0
+/// 0 <= γ    ⟂ μ m g h − λ_f+ − λ_f− >= 0
+/// ```
+///
+/// Its F is not a P-matrix (the friction block is only copositive), so the learned P-matrix
+/// LCS must find another representation of the same piecewise-affine map.
+fn block_wall() -> Lcs {
+    let (m, h, mu, g, p_w) = (1.0, 0.1, 0.3, 9.81, 0.5);
+    let k = 1.0 / m;
+    let a = DMatrix::from_row_slice(2, 2, &[1.0, h, 0.0, 1.0]);
+    let b = DMatrix::from_row_slice(2, 1, &[h * h * k, h * k]);
+    let c = DMatrix::from_row_slice(2, 4, &[-h * k, h * k, -h * k, 0.0, -k, k, -k, 0.0]);
+    let dd = DMatrix::from_row_slice(4, 2, &[-1.0, -h, 0.0, 1.0, 0.0, -1.0, 0.0, 0.0]);
+    let e = DMatrix::from_row_slice(4, 1, &[-h * h * k, h * k, -h * k, 0.0]);
+    #[rustfmt::skip]
+    let f = DMatrix::from_row_slice(4, 4, &[
+        h * k, -h * k, h * k, 0.0,
+        -k, k, -k, 1.0,
+        k, -k, k, 1.0,
+        0.0, -1.0, -1.0, 0.0,
+    ]);
+    Lcs {
+        a,
+        b,
+        c,
+        d: DVector::zeros(2),
+        dd,
+        e,
+        f,
+        lcp_c: DVector::from_vec(vec![p_w, 0.0, 0.0, mu * m * g * h]),
+    }
+}
+
+#[test]
+fn learns_a_block_that_hits_a_wall_and_sticks_or_slides() {
+    let truth = block_wall();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut trajs = vec![];
+    for _ in 0..100 {
+        let mut x = DVector::from_vec(vec![
+            rng.random_range(-0.5..0.5),
+            rng.random_range(-1.0..1.0),
+        ]);
+        let mut t = Trajectory {
+            xs: vec![x.clone()],
+            us: vec![],
+            modes: vec![],
+        };
+        for _ in 0..STEPS {
+            let u = DVector::from_vec(vec![rng.random_range(-5.0..10.0)]);
+            let (xn, lam) = truth.predict(&x, &u).unwrap();
+            // 0: against the wall, 1: sticking (v' = 0 inside the friction cone), 2: sliding.
+            let mode = if lam[0] > 1e-9 {
+                0
+            } else if xn[1].abs() < 1e-9 {
+                1
+            } else {
+                2
+            };
+            t.modes.push(mode);
+            t.us.push(u);
+            t.xs.push(xn.clone());
+            x = xn;
+        }
+        trajs.push(t);
+    }
+    let mut modes = [0usize; 3];
+    for &m in trajs.iter().flat_map(|t| t.modes.iter()) {
+        modes[m as usize] += 1;
+    }
+    eprintln!("block: steps against the wall / sticking / sliding: {modes:?}");
+    assert!(modes.iter().all(|&c| c >= 300), "{modes:?}");
+
+    let (train_trajs, test_trajs) = trajs.split_at(80);
+    let (train_data, test_data) = (dataset_of(train_trajs, 2, 1), dataset_of(test_trajs, 2, 1));
+    let affine = affine_fit_error(&train_data, &test_data);
+    // nλ = 4 as the truth, c learned (the wall position and the friction bound live in c).
+    let cfg = VioConfig::default();
+    let dims = LcsDims {
+        nx: 2,
+        nu: 1,
+        nl: 4,
+    };
+    let mut p = LcsParams::random(dims, 0.1, true, 0.001, 5);
+    let mut last = f64::NAN;
+    for call in 0..20 {
+        last = train(&mut p, &train_data, 20, &cfg, 100 + call)
+            .unwrap()
+            .final_loss();
+    }
+    let learned = p.to_lcs();
+    let one_step = one_step_error(&learned, &test_data);
+    // The one-step error within each contact mode of the held-out data.
+    let per_mode: Vec<f64> = (0..3u8)
+        .map(|mode| {
+            let mut d = Dataset::empty(2, 1);
+            for t in test_trajs {
+                for k in 0..STEPS {
+                    if t.modes[k] == mode {
+                        d.push(
+                            t.xs[k].as_slice(),
+                            t.us[k].as_slice(),
+                            t.xs[k + 1].as_slice(),
+                        )
+                        .unwrap();
+                    }
+                }
+            }
+            one_step_error(&learned, &d)
+        })
+        .collect();
+    let roll10 = rollout_error(&learned, test_trajs, 10);
+    let roll20 = rollout_error(&learned, test_trajs, 20);
+    eprintln!(
+        "block: final loss {last:.3e}; held-out one-step error {one_step:.4} (best affine \
+         model {affine:.4}), per mode (wall, stick, slide) {per_mode:.4?}; open-loop rollout \
+         error 10 steps {roll10:.4}, 20 steps {roll20:.4}"
+    );
+    assert!(affine > 0.1, "the system must be far from affine: {affine}");
+    assert!(one_step < 0.05, "one-step error {one_step}");
+    assert!(one_step < affine / 10.0);
+    assert!(per_mode.iter().all(|&e| e < 0.05), "{per_mode:?}");
+    assert!(roll10 < 0.05, "10-step rollout error {roll10}");
+    assert!(roll20 < 0.1, "20-step rollout error {roll20}");
+}
+
+fn dataset_of(trajs: &[Trajectory], nx: usize, nu: usize) -> Dataset {
+    let mut d = Dataset::empty(nx, nu);
+    for t in trajs {
+        for k in 0..STEPS {
+            d.push(
+                t.xs[k].as_slice(),
+                t.us[k].as_slice(),
+                t.xs[k + 1].as_slice(),
+            )
+            .unwrap();
+        }
+    }
+    d
 }
