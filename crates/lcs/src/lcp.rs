@@ -444,6 +444,35 @@ mod tests {
     }
 
     #[test]
+    fn lemke_solves_larger_p_matrix_lcps_accurately() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for n in [12, 16, 20, 30] {
+            for _ in 0..10 {
+                let g = DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
+                let h = DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
+                let m = &g * g.transpose() + DMatrix::identity(n, n) * 0.1 + &h - h.transpose();
+                let q = DVector::from_fn(n, |_, _| rng.random_range(-2.0..2.0));
+                let sol = solve_lcp(&m, &q).unwrap();
+                assert!(sol.residual <= 1e-9, "n={n}: residual {}", sol.residual);
+            }
+        }
+    }
+
+    #[test]
+    fn lemke_solves_a_copositive_friction_lcp() {
+        // 1-D Coulomb friction (λ+, λ−, slack γ), not a P-matrix: the sliding velocity
+        // v' = v + λ+ − λ− with |λ+ − λ−| <= μ.
+        let m = DMatrix::from_row_slice(3, 3, &[1.0, -1.0, 1.0, -1.0, 1.0, 1.0, -1.0, -1.0, 0.0]);
+        for (v, mu, v_next) in [(2.0, 0.5, 1.5), (-2.0, 0.5, -1.5), (0.3, 0.5, 0.0)] {
+            let q = DVector::from_vec(vec![v, -v, mu]);
+            let sol = solve_lcp(&m, &q).unwrap();
+            assert!(sol.residual <= 1e-12);
+            let vn = v + sol.z[0] - sol.z[1];
+            assert!((vn - v_next).abs() < 1e-12, "v={v}: v' = {vn}");
+        }
+    }
+
+    #[test]
     fn lemke_handles_fully_degenerate_q() {
         // q = 0 except one negative entry and M with ties everywhere.
         let m = DMatrix::from_row_slice(3, 3, &[1.0, 1.0, 1.0, 1.0, 2.0, 1.0, 1.0, 1.0, 3.0]);

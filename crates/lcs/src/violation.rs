@@ -271,7 +271,7 @@ fn solve_bound_qp(q: &[f64], n: usize, w: &mut Work) -> Result<usize, LcsError> 
                     s -= w.l[a * n + t] * w.l[b * n + t];
                 }
                 if a == b {
-                    if !(s > 0.0) {
+                    if s.is_nan() || s <= 0.0 {
                         return Err(LcsError::NotConvex(format!(
                             "the inner QP's Hessian is not positive definite (pivot {s:e} \
                              on a {k}x{k} principal block)"
@@ -425,7 +425,7 @@ fn acc_to_grad(p: &Prepared, acc: &[f64], k: f64) -> LcsGrad {
     let (nx, nu, nl, m) = (p.nx, p.nu, p.nl, p.m());
     let at = |i: usize, j: usize| k * acc[i * m + j];
     LcsGrad {
-        a: DMatrix::from_fn(nx, nx, |i, j| at(i, j)),
+        a: DMatrix::from_fn(nx, nx, at),
         b: DMatrix::from_fn(nx, nu, |i, j| at(i, nx + j)),
         c: DMatrix::from_fn(nx, nl, |i, j| at(i, nx + nu + j)),
         d: DVector::from_fn(nx, |i, _| at(i, m - 1)),
