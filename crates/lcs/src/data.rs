@@ -100,6 +100,20 @@ impl Dataset {
         Ok(())
     }
 
+    /// Appends every transition of `other` (same dimensions).
+    pub fn append(&mut self, other: &Dataset) -> Result<(), LcsError> {
+        if (other.nx, other.nu) != (self.nx, self.nu) {
+            return Err(LcsError::Dimension(format!(
+                "appending data with nx = {}, nu = {} to data with nx = {}, nu = {}",
+                other.nx, other.nu, self.nx, self.nu
+            )));
+        }
+        self.x.extend_from_slice(&other.x);
+        self.u.extend_from_slice(&other.u);
+        self.x_next.extend_from_slice(&other.x_next);
+        Ok(())
+    }
+
     pub fn len(&self) -> usize {
         self.x.len() / self.nx.max(1)
     }
@@ -236,5 +250,9 @@ mod tests {
         all.sort_by(f64::total_cmp);
         assert_eq!(all, (0..10).map(|k| k as f64).collect::<Vec<_>>());
         assert!(d.split(1.0, 0).is_err());
+        let mut e = a.clone();
+        e.append(&b).unwrap();
+        assert_eq!(e.len(), 10);
+        assert!(e.append(&Dataset::empty(2, 1)).is_err());
     }
 }
