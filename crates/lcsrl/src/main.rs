@@ -22,6 +22,9 @@ enum Command {
     Bench(cmd::bench::Bench),
     /// One episode of a scripted policy: DIR/trajectory.json and DIR/rollout.gif.
     Rollout(cmd::rollout::RolloutArgs),
+    /// Built-in task files: list, show (TOML to copy and change), check a file.
+    #[command(subcommand)]
+    Task(cmd::task::TaskCmd),
     // (subcommands: one variant per command, its code in src/cmd/<name>.rs)
 }
 
@@ -30,5 +33,6 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Bench(b) => cmd::bench::run(b),
         Command::Rollout(a) => cmd::rollout::run(a),
+        Command::Task(c) => cmd::task::run(c),
     }
 }

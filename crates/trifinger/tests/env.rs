@@ -47,6 +47,10 @@ fn osc_reaches_targets_within_2mm_in_1s_and_holds_the_height_within_3mm() {
             worst_height < 0.003,
             "{name}: height deviated by {worst_height} m"
         );
+        let worst_err = (0..3)
+            .map(|i| (last[i][0] - targets[i][0]).hypot(last[i][1] - targets[i][1]))
+            .fold(0.0, f64::max);
+        eprintln!("{name}: after 1 s the worst fingertip error is {worst_err:.2e} m, worst height deviation {worst_height:.2e} m");
         // And the state after a reset starts at the held height.
         env.reset(5, None);
         for t in env.tip_positions() {
@@ -406,4 +410,97 @@ fn env_is_send_and_clones_continue_identically() {
         .join()
         .unwrap();
     assert_eq!(a.state.map(f64::to_bits), b.state.map(f64::to_bits));
+}
+
+#[test]
+fn yaw_is_continuous_through_plus_minus_pi() {
+    // Start the cube near yaw −π (the reset noise widened to ±π), then turn it further
+    // negative with an off-centre push: the state's yaw must pass below −π without a jump.
+    let mut task = cube();
+    task.reset.obj_yaw = 3.1;
+    let mut env = Env::new(&task).unwrap();
+    let seed = (0..200)
+        .find(|&s| env.reset(s, None)[2] < -2.9)
+        .expect("a seed with the start yaw below −2.9");
+    let x0 = env.reset(seed, None);
+    // Finger 0 (on the +x side) moves to y = −1.5 cm below the cube centre, then pushes along −x.
+    let mut yaws = vec![x0[2]];
+    let mut x = x0;
+    for k in 0..task.episode_len {
+        let u = if k < 2 {
+            [
+                0.0,
+                (x0[1] - 0.015 - x[4]).clamp(-0.015, 0.015),
+                0.0,
+                0.0,
+                0.0,
+                0.0,
+            ]
+        } else {
+            [-0.015, 0.0, 0.0, 0.0, 0.0, 0.0]
+        };
+        x = env.step(&u).unwrap().state;
+        yaws.push(x[2]);
+    }
+    for w in yaws.windows(2) {
+        assert!((w[1] - w[0]).abs() < 0.5, "yaw jumped: {yaws:?}");
+    }
+    let min = yaws.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(
+        min < -std::f64::consts::PI - 0.1,
+        "the cube did not turn past −π: {yaws:?}"
+    );
+}
+
+#[test]
+fn rollout_animation_has_one_frame_per_state() {
+    use trifinger::render::{write_gif, Frame};
+    let task = cube();
+    let mut env = Env::new(&task).unwrap();
+    env.reset(7, None);
+    let mut policy = PushPolicy::new(&task);
+    let mut frames = vec![Frame::from_env(&env)];
+    for _ in 0..4 {
+        let u = policy.act(&env.state(), &env.goal());
+        env.step(&u).unwrap();
+        frames.push(Frame::from_env(&env));
+    }
+    let path = std::env::temp_dir().join(format!("trifinger-gif-{}.gif", std::process::id()));
+    write_gif(&path, &task, &env.goal(), &frames, 100).unwrap();
+    let mut opts = gif::DecodeOptions::new();
+    opts.set_color_output(gif::ColorOutput::RGBA);
+    let mut dec = opts.read_info(std::fs::File::open(&path).unwrap()).unwrap();
+    let (w, h) = (dec.width() as usize, dec.height() as usize);
+    let mut n = 0;
+    let mut first: Option<Vec<u8>> = None;
+    let mut differs = false;
+    while let Some(f) = dec.read_next_frame().unwrap() {
+        assert_eq!((f.width as usize, f.height as usize), (w, h));
+        // Object (blue fill), fingertips (red) and goal (green) are all drawn.
+        let px: Vec<[u8; 4]> = f
+            .buffer
+            .chunks(4)
+            .map(|c| [c[0], c[1], c[2], c[3]])
+            .collect();
+        assert!(
+            px.iter().any(|p| p[0] > 200 && p[1] < 60 && p[2] < 60),
+            "red fingertips"
+        );
+        assert!(
+            px.iter().any(|p| p[1] > 200 && p[0] < 60 && p[2] < 60),
+            "green goal"
+        );
+        assert!(
+            px.iter().any(|p| p[2] > 200 && p[0] < 160 && p[1] < 180),
+            "blue object"
+        );
+        match &first {
+            None => first = Some(f.buffer.to_vec()),
+            Some(b) => differs |= b != &f.buffer.to_vec(),
+        }
+        n += 1;
+    }
+    assert_eq!(n, frames.len());
+    assert!(differs, "the fingertips move between frames");
+    std::fs::remove_file(&path).ok();
 }

@@ -4,3 +4,4 @@ pub mod bench;
 pub mod bench_env;
 pub mod bench_lcs;
 pub mod rollout;
+pub mod task;
