@@ -112,6 +112,9 @@ fn inner_qp_agrees_with_clarabel() {
             if std::env::var("CLARABEL_DEBUG").is_ok() {
                 eprintln!("ours z {z}");
             }
+            // The KKT conditions of the QP are LCP(Q, g): Lemke's method finds the same z.
+            let lemke = lcs::solve_lcp(&q, &g).unwrap();
+            assert!((&lemke.z - &z).amax() <= 1e-8 * (1.0 + z.amax()));
             let reference = clarabel_objective(&q, &g, k);
             let rel = (reference - sol.loss).abs() / reference.abs().max(1e-300);
             assert!(
@@ -133,12 +136,7 @@ fn inner_qp_agrees_with_clarabel() {
     eprintln!("worst relative objective difference to Clarabel: {worst:e}");
 }
 
-fn check_gradient(learn_c: bool, pscale: f64, seed: u64) {
-    let dims = LcsDims {
-        nx: 4,
-        nu: 2,
-        nl: 3,
-    };
+fn check_gradient(dims: LcsDims, learn_c: bool, pscale: f64, seed: u64) {
     let cfg = VioConfig::default();
     let p = LcsParams::random(dims, 0.1, learn_c, pscale, seed);
     let data = random_data(dims, 25, 1.0, seed + 1);
@@ -157,6 +155,8 @@ fn check_gradient(learn_c: bool, pscale: f64, seed: u64) {
             violation_loss(&q.to_lcs(), &data, &cfg).unwrap()
         };
         let fd = (eval(theta[k] + h) - eval(theta[k] - h)) / (2.0 * h);
+        // Relative to the entry itself, floored at 1e-3 of the largest entry (an entry that is
+        // zero up to rounding has no meaningful relative error).
         let rel = (fd - grad[k]).abs() / fd.abs().max(grad[k].abs()).max(1e-3 * gmax);
         worst = worst.max(rel);
         assert!(
@@ -170,9 +170,21 @@ fn check_gradient(learn_c: bool, pscale: f64, seed: u64) {
 
 #[test]
 fn gradient_matches_central_differences() {
-    check_gradient(false, 0.5, 3);
-    check_gradient(true, 1.0, 4);
-    check_gradient(true, 0.001, 5);
+    let small = LcsDims {
+        nx: 4,
+        nu: 2,
+        nl: 3,
+    };
+    let baseline = LcsDims {
+        nx: 9,
+        nu: 6,
+        nl: 5,
+    };
+    check_gradient(small, false, 0.5, 3);
+    check_gradient(small, true, 1.0, 4);
+    check_gradient(small, true, 0.001, 5);
+    check_gradient(baseline, false, 0.3, 6);
+    check_gradient(baseline, true, 0.001, 7);
 }
 
 #[test]
