@@ -89,7 +89,7 @@ pub fn compile_model(task: &Task) -> Result<MjModel, TaskError> {
         .name_to_id(MjtObjBase::mjOBJ_BODY, "object")
         .ok_or_else(|| TaskError::Model("no body 'object' in the generated model".into()))?;
     let m1 = probe.body_mass()[body];
-    if !(m1 > 0.0) {
+    if m1.is_nan() || m1 <= 0.0 {
         return Err(TaskError::Model(format!(
             "object volume is not positive (mass {m1} at 1000 kg/m³)"
         )));

@@ -4,6 +4,14 @@
 //! `action_bound` (eq. 10). [`Env`] is the Gymnasium-style interface (reset with a seed or
 //! an explicit goal, step returning next state, reward, done, info); [`Task`] is the TOML
 //! description of one task (built-in: `cube`, `cube-real`).
+//!
+//! ```
+//! let task = trifinger::Task::builtin("cube").unwrap();
+//! let mut env = trifinger::Env::new(&task).unwrap();
+//! let x0 = env.reset(7, None);
+//! let r = env.step(&[0.0; 6]).unwrap();
+//! assert_eq!(r.state.len(), trifinger::NX);
+//! ```
 
 pub mod cost;
 pub mod env;

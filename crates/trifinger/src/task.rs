@@ -445,7 +445,8 @@ impl Task {
         nonneg("robot.tip_friction", r.tip_friction)?;
         nonneg("robot.table_friction", r.table_friction)?;
         for (i, rg) in r.joint_ranges.iter().enumerate() {
-            if !(rg[0] < rg[1]) || !(rg[0] <= r.q0[i] && r.q0[i] <= rg[1]) {
+            let ordered = rg[0] < rg[1] && rg[0] <= r.q0[i] && r.q0[i] <= rg[1];
+            if !ordered {
                 return Err(format!(
                     "robot.joint_ranges[{i}] = {rg:?} must be increasing and contain robot.q0[{i}] = {}",
                     r.q0[i]
