@@ -12,6 +12,10 @@ MJ_DIR="$ROOT/third_party/mujoco-$MJ_VERSION"
 
 # --- 1. Debian packages -------------------------------------------------------------------
 PKGS=(coinor-libipopt-dev cmake libclang-dev pkg-config fonts-dejavu-core)
+# pip fetches the MuJoCo wheel; Debian's python3-pip when no pip is available.
+if [ ! -f "$MJ_DIR/lib/libmujoco.so.$MJ_VERSION" ] && ! python3 -m pip --version >/dev/null 2>&1; then
+    PKGS+=(python3 python3-pip)
+fi
 missing=()
 for p in "${PKGS[@]}"; do
     if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then
