@@ -41,3 +41,30 @@ fn rollout_writes_trajectory_json_and_gif() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("unknown task 'pyramid'"));
     std::fs::remove_dir_all(&out).ok();
 }
+
+#[test]
+fn bench_env_writes_median_and_p90() {
+    let json = std::env::temp_dir().join(format!("lcsrl-bench-env-{}.json", std::process::id()));
+    let o = Command::new(env!("CARGO_BIN_EXE_lcsrl"))
+        .args(["bench", "env", "--steps", "200", "--json"])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("median ms / step"));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["steps"], 200);
+    let (median, p90) = (
+        v["median_ms"].as_f64().unwrap(),
+        v["p90_ms"].as_f64().unwrap(),
+    );
+    assert!(median > 0.0 && p90 >= median, "{v}");
+    std::fs::remove_file(&json).ok();
+    // Fewer than 200 steps is refused with a message naming the option.
+    let o = Command::new(env!("CARGO_BIN_EXE_lcsrl"))
+        .args(["bench", "env", "--steps", "10"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--steps"));
+}
