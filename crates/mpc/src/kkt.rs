@@ -42,6 +42,14 @@ pub(crate) struct Constraints {
 }
 
 impl Constraints {
+    /// The same constraints with the complementarity target lowered by `d` (λ∘s − (τ − d)).
+    pub fn shift_comp(&self, d: f64) -> Constraints {
+        Constraints {
+            dyn_: self.dyn_.clone(),
+            sdef: self.sdef.clone(),
+            comp: self.comp.iter().map(|c| c.add_scalar(d)).collect(),
+        }
+    }
     pub fn norm1(&self) -> f64 {
         let n = |v: &Vec<DVector<f64>>| v.iter().map(|e| e.lp_norm(1)).sum::<f64>();
         n(&self.dyn_) + n(&self.sdef) + n(&self.comp)
@@ -124,6 +132,16 @@ pub fn kkt_residuals(p: &MpcProblem, pt: &MpcSolution) -> KktResiduals {
     }
     let st = stationarity(p, pt);
     let cons = constraints(p, pt, p.eps);
+    residuals_from(p, pt, &st, &cons)
+}
+
+/// [`kkt_residuals`] from already computed stationarity and constraints (target ε).
+pub(crate) fn residuals_from(
+    p: &MpcProblem,
+    pt: &MpcSolution,
+    st: &Stationarity,
+    cons: &Constraints,
+) -> KktResiduals {
     let amax = |v: &Vec<DVector<f64>>| v.iter().map(|e| e.amax()).fold(0.0, f64::max);
     let neg = |v: &Vec<DVector<f64>>| {
         v.iter()
@@ -234,6 +252,16 @@ impl KktFactor {
         let mut stages: Vec<Option<StageFactor>> = (0..h).map(|_| None).collect();
         let mut p_mats = vec![DMatrix::zeros(0, 0); h];
         let mut pk = 2.0 * &c.q_f;
+        // Stage-independent blocks: [D E], [A B], blockdiag(2Q, 2R).
+        let mut de = DMatrix::zeros(l.dd.nrows(), nw);
+        de.columns_mut(0, nx).copy_from(&l.dd);
+        de.columns_mut(nx, nu).copy_from(&l.e);
+        let mut ab = DMatrix::zeros(nx, nw);
+        ab.columns_mut(0, nx).copy_from(&l.a);
+        ab.columns_mut(nx, nu).copy_from(&l.b);
+        let mut hw0 = DMatrix::zeros(nw, nw);
+        hw0.view_mut((0, 0), (nx, nx)).copy_from(&(2.0 * &c.q));
+        hw0.view_mut((nx, nx), (nu, nu)).copy_from(&(2.0 * &c.r));
         for k in (0..h).rev() {
             p_mats[k] = pk.clone();
             let (lam, s, zeta) = (&pt.lam[k], &pt.s[k], &pt.zeta[k]);
@@ -244,36 +272,27 @@ impl KktFactor {
             }
             let minv = m.lu().try_inverse().ok_or(FactorError::Singular(k))?;
             // K = −M⁻¹ diag(λ) [D E]
-            let mut de = DMatrix::zeros(l.dd.nrows(), nw);
-            de.columns_mut(0, nx).copy_from(&l.dd);
-            de.columns_mut(nx, nu).copy_from(&l.e);
-            for i in 0..de.nrows() {
-                de.row_mut(i).scale_mut(lam[i]);
-            }
-            let kmat = -(&minv * &de);
-            for i in 0..de.nrows() {
-                de.row_mut(i).scale_mut(1.0 / lam[i]);
-            }
+            let lam_de = DMatrix::from_fn(de.nrows(), nw, |i, j| lam[i] * de[(i, j)]);
+            let mut kmat = DMatrix::zeros(de.nrows(), nw);
+            kmat.gemm(-1.0, &minv, &lam_de, 0.0);
             // S = [D E] + F K
-            let smat = &de + &l.f * &kmat;
+            let mut smat = de.clone();
+            smat.gemm(1.0, &l.f, &kmat, 1.0);
             // G = [A B] + C K
-            let mut g = &l.c * &kmat;
-            g.columns_mut(0, nx).add_assign(&l.a);
-            g.columns_mut(nx, nu).add_assign(&l.b);
-            // H_w = blockdiag(2Q, 2R + Σ + δ) + KᵀZS + SᵀZK
-            let mut zs = smat.clone();
-            for i in 0..zs.nrows() {
-                zs.row_mut(i).scale_mut(zeta[i]);
-            }
-            let kzs = kmat.tr_mul(&zs);
-            let mut qw = &kzs + kzs.transpose();
-            qw.view_mut((0, 0), (nx, nx)).add_assign(&(2.0 * &c.q));
-            qw.view_mut((nx, nx), (nu, nu)).add_assign(&(2.0 * &c.r));
+            let mut g = ab.clone();
+            g.gemm(1.0, &l.c, &kmat, 1.0);
+            // H_w = blockdiag(2Q, 2R + Σ + δ) + KᵀZS + SᵀZK + GᵀPG
+            let zs = DMatrix::from_fn(smat.nrows(), nw, |i, j| zeta[i] * smat[(i, j)]);
+            let mut qw = hw0.clone();
             for i in 0..nu {
                 let sig = extras.sigma_u.map_or(0.0, |sg| sg[k][i]);
                 qw[(nx + i, nx + i)] += sig + extras.delta_u;
             }
-            qw += g.tr_mul(&(&pk * &g));
+            qw.gemm_tr(1.0, &kmat, &zs, 1.0);
+            qw.gemm_tr(1.0, &zs, &kmat, 1.0);
+            let mut pg = DMatrix::zeros(nx, nw);
+            pg.gemm(1.0, &pk, &g, 0.0);
+            qw.gemm_tr(1.0, &g, &pg, 1.0);
             let pinned = extras
                 .pinned
                 .map_or_else(|| vec![false; nu], |pn| pn[k].clone());

@@ -38,9 +38,9 @@ impl Default for NativeOptions {
         Self {
             tol: 1e-9,
             acceptable_tol: 1e-6,
-            max_iter: 200,
+            max_iter: 100,
             mu_init: 0.1,
-            mu_init_warm: 1e-6,
+            mu_init_warm: 1e-5,
         }
     }
 }
@@ -252,11 +252,17 @@ fn warm_start(p: &MpcProblem, w: &MpcSolution, mu: f64) -> Result<MpcSolution, M
     w.check_fits(p)?;
     let mut sol = w.clone();
     sol.x[0] = p.x0.clone();
+    let l = &p.lcs;
     for k in 0..p.horizon {
         push_inside(p, &mut sol.u[k], 1e-8);
-        for v in sol.lam[k].iter_mut().chain(sol.s[k].iter_mut()) {
-            *v = v.max(1e-3 * p.eps.sqrt());
-        }
+        // Roll the warm inputs out from the new x0 on the central path λ∘s = ε (a primal
+        // feasible start); ζ = η/λ keeps the s-stationarity of the shifted multipliers.
+        let q = l.lcp_offset(&sol.x[k], &sol.u[k]);
+        let (lam, s) = central_lcp(&l.f, &q, p.eps.max(mu));
+        sol.x[k + 1] = l.step_with(&sol.x[k], &sol.u[k], &lam);
+        sol.zeta[k] = sol.eta[k].component_div(&lam);
+        sol.lam[k] = lam;
+        sol.s[k] = s;
         let (sl, sh) = slacks(p, &sol.u[k]);
         for i in 0..p.nu() {
             sol.z_lo[k][i] = if sl[i].is_finite() {
@@ -275,9 +281,13 @@ fn warm_start(p: &MpcProblem, w: &MpcSolution, mu: f64) -> Result<MpcSolution, M
 }
 
 /// Barrier-problem error: max of stationarity, constraints (target τ) and μ-complementarity.
-fn barrier_error(p: &MpcProblem, pt: &MpcSolution, mu: f64, tau: f64) -> (f64, f64, f64) {
-    let st = kkt::stationarity(p, pt);
-    let cons = kkt::constraints(p, pt, tau);
+fn barrier_error(
+    p: &MpcProblem,
+    pt: &MpcSolution,
+    st: &kkt::Stationarity,
+    cons: &kkt::Constraints,
+    mu: f64,
+) -> (f64, f64, f64) {
     let amax = |v: &Vec<DVector<f64>>| v.iter().map(|e| e.amax()).fold(0.0, f64::max);
     let dual = amax(&st.u)
         .max(amax(&st.lam))
@@ -326,7 +336,11 @@ fn solve_native(
     let eps = p.eps;
     let mu_min = o.tol / 10.0;
     let (mut mu, tau_cap, mut pt) = match warm {
-        Some(w) => (mu0, eps, warm_start(p, w, mu0).map_err(|e| (0, e))?),
+        Some(w) => (
+            mu0,
+            f64::INFINITY,
+            warm_start(p, w, mu0).map_err(|e| (0, e))?,
+        ),
         None => (mu0, f64::INFINITY, cold_start(p, eps.max(mu0), mu0)),
     };
     let mut stalled = 0;
@@ -347,7 +361,18 @@ fn solve_native(
         )
     };
     for iter in 0..=o.max_iter {
-        let res = kkt::kkt_residuals(p, &pt);
+        let finite = [
+            &pt.u, &pt.x, &pt.lam, &pt.s, &pt.nu, &pt.eta, &pt.zeta, &pt.z_lo, &pt.z_hi,
+        ]
+        .iter()
+        .all(|g| g.iter().all(|e| e.iter().all(|v| v.is_finite())));
+        if !finite {
+            let res = kkt::kkt_residuals(p, &pt);
+            return Err(not_conv(iter, "non-finite iterate".into(), &res));
+        }
+        let st = kkt::stationarity(p, &pt);
+        let cons_eps = kkt::constraints(p, &pt, eps);
+        let res = kkt::residuals_from(p, &pt, &st, &cons_eps);
         let err = res.max();
         if err <= o.tol {
             return Ok(finish(p, pt, iter, SolveStatus::Optimal, res));
@@ -360,13 +385,19 @@ fn solve_native(
         }
         // Barrier update (IPOPT's monotone rule).
         loop {
-            let (pr, du, co) = barrier_error(p, &pt, mu, tau_of(mu));
+            let cons = cons_eps.shift_comp(eps - tau_of(mu));
+            let (pr, du, co) = barrier_error(p, &pt, &st, &cons, mu);
             if pr.max(du).max(co) > KAPPA_EPS * mu || mu <= mu_min {
                 break;
             }
             mu = mu_min.max((KAPPA_MU * mu).min(mu.powf(THETA_MU)));
         }
         let tau = tau_of(mu);
+        let e_mu = {
+            let cons = cons_eps.shift_comp(eps - tau);
+            let (pr, du, co) = barrier_error(p, &pt, &st, &cons, mu);
+            pr.max(du).max(co)
+        };
         if debug() {
             eprintln!(
                 "it {iter:3} mu {mu:.1e} tau {tau:.1e} pr {:.2e} du {:.2e} co {:.2e} rho {rho:.1e} dlast {delta_last:.1e}",
@@ -400,7 +431,7 @@ fn solve_native(
                 2.0 * w * (&pt.x[k] - &p.cost.x_ref)
             })
             .collect();
-        let cons = kkt::constraints(p, &pt, tau);
+        let cons = cons_eps.shift_comp(eps - tau);
 
         // Factorise with inertia correction.
         let mut delta = 0.0;
@@ -519,8 +550,21 @@ fn solve_native(
             trial = take_step(&pt, &step, &dz_lo, &dz_hi, alpha, a_du);
             let phi =
                 barrier_objective(p, &trial, mu) + rho * kkt::constraints(p, &trial, tau).norm1();
-            if phi <= phi0 + ARMIJO * alpha * dphi || dphi.abs() < 1e-16 * phi0.abs().max(1.0) {
+            // Armijo, with room for the merit's own rounding error near the solution.
+            let roundoff = 10.0 * f64::EPSILON * phi0.abs().max(1.0);
+            if phi <= phi0 + ARMIJO * alpha * dphi + roundoff {
                 break;
+            }
+            // Near feasibility the merit's changes drown in rounding (ρ‖c‖₁ of round-off
+            // residuals); then a full step that reduces the barrier problem's KKT error is
+            // accepted instead.
+            if alpha == a_pr && cons.amax() <= 1e-9 {
+                let st_t = kkt::stationarity(p, &trial);
+                let cons_t = kkt::constraints(p, &trial, tau);
+                let (pr_t, du_t, co_t) = barrier_error(p, &trial, &st_t, &cons_t, mu);
+                if pr_t.max(du_t).max(co_t) <= 0.9 * e_mu {
+                    break;
+                }
             }
             alpha *= 0.5;
             if alpha < 1e-12 {

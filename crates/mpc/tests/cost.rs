@@ -8,7 +8,8 @@ fn trifinger_quadratic_form_equals_eq_13() {
     let w = TrifingerWeights::paper();
     let (goal, yaw) = ([0.03, -0.02], 0.4);
     let c = QuadCost::trifinger(&w, x_ref_for_goal(goal, yaw));
-    let x: DVector<f64> = DVector::from_vec(vec![0.01, 0.02, -0.1, 0.05, 0.0, -0.03, 0.04, -0.02, -0.05]);
+    let x: DVector<f64> =
+        DVector::from_vec(vec![0.01, 0.02, -0.1, 0.05, 0.0, -0.03, 0.04, -0.02, -0.05]);
     let u = DVector::from_vec(vec![0.01, -0.01, 0.005, 0.0, 0.002, -0.015]);
     let eq13 = |wt: f64, wp: f64, wy: f64| {
         let mut tips: f64 = 0.0;

@@ -5,6 +5,7 @@ use mpc::instances::{
     random_problem, trifinger_initial_state, trifinger_like_params, trifinger_problem,
 };
 use mpc::sens::{active_bounds, Sensitivity};
+use mpc::SolveStatus;
 use mpc::{
     jacobian_theta, vjp_theta, MpcProblem, MpcSolution, MpcSolver, NativeOptions, NativeSolver,
 };
@@ -42,7 +43,9 @@ fn u0_at(p: &MpcProblem, params: &LcsParams, theta: &[f64], warm: &MpcSolution) 
     q.set_theta(theta).unwrap();
     let mut pp = p.clone();
     pp.lcs = q.to_lcs();
-    solver().solve(&pp, Some(warm)).expect("re-solve").u[0].clone()
+    let s = solver().solve(&pp, Some(warm)).expect("re-solve");
+    assert_eq!(s.status, SolveStatus::Optimal, "re-solve only acceptable");
+    s.u[0].clone()
 }
 
 fn check_instance(params: &LcsParams, p: &MpcProblem, name: &str) -> bool {
@@ -66,7 +69,7 @@ fn check_instance(params: &LcsParams, p: &MpcProblem, name: &str) -> bool {
     if scale == 0.0 {
         return false; // every u₀ component on a bound: nothing to check
     }
-    let h = 1e-6;
+    let h = 1e-5;
     for k in 0..th.len() {
         let mut tp = th.clone();
         tp[k] += h;

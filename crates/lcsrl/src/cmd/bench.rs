@@ -8,6 +8,8 @@ pub enum Bench {
     Env(super::bench_env::EnvArgs),
     /// Violation loss + gradient throughput (transitions per second, one core).
     Lcs(super::bench_lcs::LcsArgs),
+    /// LCS-MPC solve time per solver (native, IPOPT) and VJP time, closed loop, H = 5.
+    Mpc(super::bench_mpc::MpcArgs),
     // (bench targets: one variant each, e.g. `Env(EnvArgs)`, `Lcs(LcsArgs)`, `Mpc(MpcArgs)`)
 }
 
@@ -15,6 +17,7 @@ pub fn run(b: Bench) -> anyhow::Result<()> {
     match b {
         Bench::Env(a) => super::bench_env::run(a),
         Bench::Lcs(a) => super::bench_lcs::run(a),
+        Bench::Mpc(a) => super::bench_mpc::run(a),
     }
 }
 
