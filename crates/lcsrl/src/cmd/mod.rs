@@ -6,4 +6,3 @@ pub mod bench_lcs;
 pub mod bench_mpc;
 pub mod rollout;
 pub mod task;
-pub mod train;
