@@ -38,7 +38,7 @@ impl Default for BenchConfig {
             episodes: 10,
             steps: 20,
             seed: 0,
-            noise: 0.1,
+            noise: 0.02,
             ipopt: cfg!(feature = "ipopt"),
         }
     }

@@ -81,8 +81,8 @@ const CONTACT_RADIUS: f64 = 0.04;
 /// A plausible TriFinger LCS (SPEC §6), as a learned model might look: fingertips move by u;
 /// contact j = 0..2 between fingertip j (at 0°, 120°, 240°) and the object has gap
 /// m_jᵀ(p_tip_j + u_j − p_obj) − 0.04 and pushes the object along −m_j; contacts 3, 4 are
-/// random "rotational" contacts acting on the yaw; then every entry gets noise of `noise`
-/// relative scale (learned-like imperfection).
+/// off-centre pushes of fingertips 0 and 1 that turn the object; then every entry gets
+/// noise of `noise` relative scale (at least 0.01 absolute scale; learned-like imperfection).
 pub fn trifinger_like_params(noise: f64, seed: u64) -> LcsParams {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut p = LcsParams::zeros(TRIFINGER_DIMS, 0.1, true);
@@ -106,17 +106,20 @@ pub fn trifinger_like_params(noise: f64, seed: u64) -> LcsParams {
         }
         p.lcp_c[j] = -CONTACT_RADIUS;
     }
+    // Contacts 3, 4: fingertips 0 and 1 pressing off-centre (gap measured along the same
+    // normal, 2 mm farther in), which turns the object about its yaw axis.
     for j in 3..5 {
-        for i in 0..9 {
-            p.dd[(j, i)] = rng.random_range(-1.0..=1.0);
+        let tip = j - 3;
+        let th = 2.0 * std::f64::consts::PI * tip as f64 / 3.0;
+        let m = [th.cos(), th.sin()];
+        for a in 0..2 {
+            p.dd[(j, 3 + 2 * tip + a)] = m[a];
+            p.dd[(j, a)] = -m[a];
+            p.e[(j, 2 * tip + a)] = m[a];
+            p.c[(a, j)] = -0.3 * gain * m[a];
         }
-        for i in 0..6 {
-            p.e[(j, i)] = rng.random_range(-1.0..=1.0);
-        }
-        p.lcp_c[j] = rng.random_range(-0.01..=0.01);
-        p.c[(2, j)] = rng.random_range(-0.5..=0.5);
-        p.c[(0, j)] = rng.random_range(-0.05..=0.05);
-        p.c[(1, j)] = rng.random_range(-0.05..=0.05);
+        p.c[(2, j)] = if tip == 0 { 2.0 * gain } else { -2.0 * gain };
+        p.lcp_c[j] = -(CONTACT_RADIUS - 0.002) + rng.random_range(-0.001..=0.001);
     }
     p.g = uniform(&mut rng, 5, 5, 0.1);
     p.h = uniform(&mut rng, 5, 5, 0.05);

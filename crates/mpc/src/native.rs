@@ -164,7 +164,7 @@ fn push_inside(p: &MpcProblem, u: &mut DVector<f64>, frac: f64) {
 
 /// The point on the central path of the LCP 0 <= λ ⟂ Fλ + q >= 0: λ∘(Fλ + q) = τ, λ, s > 0,
 /// by a small path-following interior point (F is a P-matrix, so the point is unique).
-pub(crate) fn central_lcp(
+pub fn central_lcp(
     f: &nalgebra::DMatrix<f64>,
     q: &DVector<f64>,
     tau: f64,

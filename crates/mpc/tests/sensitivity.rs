@@ -69,7 +69,7 @@ fn check_instance(params: &LcsParams, p: &MpcProblem, name: &str) -> bool {
     if scale == 0.0 {
         return false; // every u₀ component on a bound: nothing to check
     }
-    let h = 1e-5;
+    let h = 1e-6;
     for k in 0..th.len() {
         let mut tp = th.clone();
         tp[k] += h;

@@ -19,7 +19,7 @@ pub struct MpcArgs {
     #[arg(long, default_value_t = 20)]
     pub steps: usize,
     /// Relative noise on the TriFinger-like LCS ("learned-like" imperfection).
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.02)]
     pub noise: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
