@@ -332,15 +332,10 @@ impl Task {
 
     /// A built-in task by name.
     pub fn builtin(name: &str) -> Result<Task, TaskError> {
-        let (_, text) =
-            BUILTIN
-                .iter()
-                .find(|(n, _)| *n == name)
-                .ok_or_else(|| TaskError::UnknownTask {
-                    name: name.to_string(),
-                    known: Task::builtin_names().join(", "),
-                })?;
-        Task::parse(text, &format!("built-in task '{name}'"))
+        Task::parse(
+            Task::builtin_toml(name)?,
+            &format!("built-in task '{name}'"),
+        )
     }
 
     /// The TOML text of a built-in task (to copy and change).
@@ -503,4 +498,18 @@ fn validate_shape(shape: &Shape) -> Result<(), String> {
 
 fn quat_ok(q: &[f64; 4]) -> bool {
     q.iter().all(|v| v.is_finite()) && q.iter().map(|v| v * v).sum::<f64>() > 1e-12
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtin_names_list_every_builtin_file() {
+        let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
+        assert_eq!(names, Task::builtin_names());
+        for n in names {
+            assert_eq!(Task::builtin(n).unwrap().name, n, "the file's name field");
+        }
+    }
 }
