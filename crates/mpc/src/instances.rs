@@ -96,13 +96,13 @@ pub fn trifinger_like_params(noise: f64, seed: u64) -> LcsParams {
     for j in 0..3 {
         let th = 2.0 * std::f64::consts::PI * j as f64 / 3.0;
         let m = [th.cos(), th.sin()];
-        for a in 0..2 {
-            p.dd[(j, 3 + 2 * j + a)] = m[a];
-            p.dd[(j, a)] = -m[a];
-            p.e[(j, 2 * j + a)] = m[a];
-            p.c[(a, j)] = -gain * m[a];
+        for (a, &ma) in m.iter().enumerate() {
+            p.dd[(j, 3 + 2 * j + a)] = ma;
+            p.dd[(j, a)] = -ma;
+            p.e[(j, 2 * j + a)] = ma;
+            p.c[(a, j)] = -gain * ma;
             // the fingertip is pushed back a little
-            p.c[(3 + 2 * j + a, j)] = 0.3 * gain * m[a];
+            p.c[(3 + 2 * j + a, j)] = 0.3 * gain * ma;
         }
         p.lcp_c[j] = -CONTACT_RADIUS;
     }
@@ -112,11 +112,11 @@ pub fn trifinger_like_params(noise: f64, seed: u64) -> LcsParams {
         let tip = j - 3;
         let th = 2.0 * std::f64::consts::PI * tip as f64 / 3.0;
         let m = [th.cos(), th.sin()];
-        for a in 0..2 {
-            p.dd[(j, 3 + 2 * tip + a)] = m[a];
-            p.dd[(j, a)] = -m[a];
-            p.e[(j, 2 * tip + a)] = m[a];
-            p.c[(a, j)] = -0.3 * gain * m[a];
+        for (a, &ma) in m.iter().enumerate() {
+            p.dd[(j, 3 + 2 * tip + a)] = ma;
+            p.dd[(j, a)] = -ma;
+            p.e[(j, 2 * tip + a)] = ma;
+            p.c[(a, j)] = -0.3 * gain * ma;
         }
         p.c[(2, j)] = if tip == 0 { 2.0 * gain } else { -2.0 * gain };
         p.lcp_c[j] = -(CONTACT_RADIUS - 0.002) + rng.random_range(-0.001..=0.001);

@@ -102,23 +102,15 @@ impl Layout {
         (k - 1) * self.ns() + self.nu + 2 * self.nl
     }
 
-    fn unpack(
-        &self,
-        p: &MpcProblem,
-        z: &[f64],
-    ) -> (
-        Vec<DVector<f64>>,
-        Vec<DVector<f64>>,
-        Vec<DVector<f64>>,
-        Vec<DVector<f64>>,
-    ) {
+    /// (u, λ, s, x) from IPOPT's variable vector (x includes x_0).
+    fn unpack(&self, p: &MpcProblem, z: &[f64]) -> [Vec<DVector<f64>>; 4] {
         let seg = |o: usize, n: usize| DVector::from_column_slice(&z[o..o + n]);
         let u = (0..self.h).map(|k| seg(self.u(k), self.nu)).collect();
         let lam = (0..self.h).map(|k| seg(self.lam(k), self.nl)).collect();
         let s = (0..self.h).map(|k| seg(self.s(k), self.nl)).collect();
         let mut x = vec![p.x0.clone()];
         x.extend((1..=self.h).map(|k| seg(self.x(k), self.nx)));
-        (u, lam, s, x)
+        [u, lam, s, x]
     }
 
     fn pack(&self, sol: &MpcSolution, z: &mut [f64]) {
@@ -314,7 +306,7 @@ unsafe extern "C" fn cb_f(
 ) -> sys::CNLP_Bool {
     unsafe {
         let c = ctx(user);
-        let (u, _, _, xs) = c.lay.unpack(c.p, std::slice::from_raw_parts(x, n as usize));
+        let [u, _, _, xs] = c.lay.unpack(c.p, std::slice::from_raw_parts(x, n as usize));
         *obj = c.p.objective(&xs, &u);
     }
     1
@@ -330,7 +322,7 @@ unsafe extern "C" fn cb_grad_f(
     unsafe {
         let c = ctx(user);
         let (lay, p) = (&c.lay, c.p);
-        let (u, _, _, xs) = lay.unpack(p, std::slice::from_raw_parts(x, n as usize));
+        let [u, _, _, xs] = lay.unpack(p, std::slice::from_raw_parts(x, n as usize));
         let g = std::slice::from_raw_parts_mut(grad, n as usize);
         g.fill(0.0);
         for k in 0..lay.h {
@@ -359,7 +351,7 @@ unsafe extern "C" fn cb_g(
     unsafe {
         let c = ctx(user);
         let (lay, p) = (&c.lay, c.p);
-        let (u, lam, s, xs) = lay.unpack(p, std::slice::from_raw_parts(x, n as usize));
+        let [u, lam, s, xs] = lay.unpack(p, std::slice::from_raw_parts(x, n as usize));
         let g = std::slice::from_raw_parts_mut(g, m as usize);
         let l = &p.lcs;
         for k in 0..lay.h {
@@ -398,7 +390,7 @@ unsafe extern "C" fn cb_jac_g(
             }
             return 1;
         }
-        let (_, lam, s, _) = lay.unpack(p, std::slice::from_raw_parts(x, n as usize));
+        let [_, lam, s, _] = lay.unpack(p, std::slice::from_raw_parts(x, n as usize));
         let v = std::slice::from_raw_parts_mut(values, nele as usize);
         let l = &p.lcs;
         let mut e = 0;
@@ -650,7 +642,7 @@ impl MpcSolver for IpoptSolver {
         let zu = unsafe { std::slice::from_raw_parts(data.mult_x_U, n) }.to_vec();
         drop(handle);
         drop(_guard);
-        let (u, lam, s, x) = lay.unpack(p, &z);
+        let [u, lam, s, x] = lay.unpack(p, &z);
         let seg = |v: &[f64], o: usize, len: usize| DVector::from_column_slice(&v[o..o + len]);
         let bound_dual = |v: &[f64], bound: &DVector<f64>, k: usize| {
             DVector::from_fn(lay.nu, |i, _| {

@@ -530,7 +530,7 @@ fn solve_native(
         for k in 0..h {
             gtd += g_u[k].dot(&step.du[k]) + g_x[k].dot(&step.dx[k]);
             let wu = (2.0 * &p.cost.r) * &step.du[k]
-                + (&sigma[k].add_scalar(delta)).component_mul(&step.du[k]);
+                + sigma[k].add_scalar(delta).component_mul(&step.du[k]);
             let wx = if k + 1 == h { &p.cost.q_f } else { &p.cost.q };
             dwd += step.du[k].dot(&wu)
                 + 2.0 * step.dx[k].dot(&(wx * &step.dx[k]))
