@@ -97,6 +97,7 @@ fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
 }
 
 /// Runs the benchmark.
+#[cfg_attr(not(feature = "ipopt"), allow(unused_mut))]
 pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let params = trifinger_like_params(cfg.noise, cfg.seed);

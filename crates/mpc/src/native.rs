@@ -170,8 +170,24 @@ pub fn central_lcp(
     tau: f64,
 ) -> (DVector<f64>, DVector<f64>) {
     let n = q.len();
-    let mut lam = DVector::from_element(n, 1.0);
-    let mut s = DVector::from_element(n, 1.0);
+    central_lcp_from(
+        f,
+        q,
+        tau,
+        DVector::from_element(n, 1.0),
+        DVector::from_element(n, 1.0),
+    )
+}
+
+/// [`central_lcp`] from a starting point with λ, s > 0 (e.g. the previous plan's).
+pub fn central_lcp_from(
+    f: &nalgebra::DMatrix<f64>,
+    q: &DVector<f64>,
+    tau: f64,
+    mut lam: DVector<f64>,
+    mut s: DVector<f64>,
+) -> (DVector<f64>, DVector<f64>) {
+    let n = q.len();
     for _ in 0..100 {
         let r_s = f * &lam + q - &s;
         let mean = lam.dot(&s) / n as f64;
@@ -258,7 +274,14 @@ fn warm_start(p: &MpcProblem, w: &MpcSolution, mu: f64) -> Result<MpcSolution, M
         // Roll the warm inputs out from the new x0 on the central path λ∘s = ε (a primal
         // feasible start); ζ = η/λ keeps the s-stationarity of the shifted multipliers.
         let q = l.lcp_offset(&sol.x[k], &sol.u[k]);
-        let (lam, s) = central_lcp(&l.f, &q, p.eps.max(mu));
+        let guess = |v: &DVector<f64>| v.map(|x| x.max(1e-3 * p.eps.sqrt()));
+        let (lam, s) = central_lcp_from(
+            &l.f,
+            &q,
+            p.eps.max(mu),
+            guess(&sol.lam[k]),
+            guess(&sol.s[k]),
+        );
         sol.x[k + 1] = l.step_with(&sol.x[k], &sol.u[k], &lam);
         sol.zeta[k] = sol.eta[k].component_div(&lam);
         sol.lam[k] = lam;
