@@ -27,10 +27,12 @@ pub mod instances;
 pub mod ipopt;
 pub mod kkt;
 pub mod native;
+pub mod planner;
 pub mod problem;
 pub mod sens;
 
 pub use native::{NativeOptions, NativeSolver};
+pub use planner::{Plan, PlanSource, Planner};
 pub use problem::{
     x_ref_for_goal, KktResiduals, MpcProblem, MpcSolution, QuadCost, SolveStatus, TrifingerWeights,
 };

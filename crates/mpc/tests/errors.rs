@@ -115,3 +115,71 @@ fn shifted_solution_is_a_good_warm_start() {
     assert_eq!(sh.u[0], sol.u[1]);
     assert_eq!(sh.u[2], sol.u[2]);
 }
+
+/// A solver that always fails, to exercise the planner's fallback.
+struct Failing;
+
+impl MpcSolver for Failing {
+    fn name(&self) -> &'static str {
+        "failing"
+    }
+    fn solve(
+        &mut self,
+        _p: &MpcProblem,
+        _warm: Option<&mpc::MpcSolution>,
+    ) -> Result<mpc::MpcSolution, mpc::MpcError> {
+        Err(mpc::MpcError::NotConverged {
+            solver: "failing",
+            iterations: 0,
+            reason: "always".into(),
+            primal: f64::NAN,
+            dual: f64::NAN,
+        })
+    }
+}
+
+#[test]
+fn planner_warm_starts_and_falls_back_to_the_previous_plan() {
+    let p = base();
+    let mut planner = mpc::Planner::new(NativeSolver::default());
+    let first = planner.plan(&p).unwrap();
+    assert!(matches!(first.source, mpc::PlanSource::Solved));
+    let second = planner.plan(&p).unwrap();
+    assert!((&second.u0 - &first.u0).amax() < 1e-7);
+    assert_eq!(planner.failures, 0);
+
+    // A failing solver: no previous plan → an error; with one → the shifted plan, counted.
+    let mut failing = mpc::Planner::new(Failing);
+    assert!(failing.plan(&p).is_err());
+    assert_eq!(failing.failures, 1);
+    let sol = first.solution.unwrap();
+    let mut mixed = mpc::Planner::new(Switch { ok: true });
+    mixed.plan(&p).unwrap();
+    mixed.solver.ok = false;
+    let fb = mixed.plan(&p).unwrap();
+    assert!(matches!(fb.source, mpc::PlanSource::Fallback(_)));
+    assert_eq!(fb.u0, sol.u[1]);
+    assert_eq!(mixed.failures, 1);
+}
+
+/// Native when `ok`, failing otherwise.
+struct Switch {
+    ok: bool,
+}
+
+impl MpcSolver for Switch {
+    fn name(&self) -> &'static str {
+        "switch"
+    }
+    fn solve(
+        &mut self,
+        p: &MpcProblem,
+        warm: Option<&mpc::MpcSolution>,
+    ) -> Result<mpc::MpcSolution, mpc::MpcError> {
+        if self.ok {
+            NativeSolver::default().solve(p, warm)
+        } else {
+            Failing.solve(p, warm)
+        }
+    }
+}

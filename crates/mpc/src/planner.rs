@@ -1,0 +1,89 @@
+//! Receding-horizon use of a solver: warm starts from the previous plan, and a counted
+//! fallback to the previous plan (shifted) when a solve fails, so a failure never becomes a
+//! silent garbage action.
+
+use nalgebra::DVector;
+
+use crate::problem::{MpcProblem, MpcSolution};
+use crate::{MpcError, MpcSolver};
+
+/// Where a planned action came from.
+#[derive(Clone, Debug)]
+pub enum PlanSource {
+    /// A converged solve of this step's problem.
+    Solved,
+    /// The solve failed; the action is the previous plan's next input (the error says why).
+    Fallback(String),
+}
+
+/// The action for one control step.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    /// u₀ to apply.
+    pub u0: DVector<f64>,
+    pub source: PlanSource,
+    /// The converged solution when `source` is [`PlanSource::Solved`] (for sensitivities).
+    pub solution: Option<MpcSolution>,
+}
+
+/// A solver used step after step along one episode.
+pub struct Planner<S: MpcSolver> {
+    pub solver: S,
+    last: Option<MpcSolution>,
+    /// Solves that failed (the fallback was used or no plan existed).
+    pub failures: usize,
+    pub solves: usize,
+}
+
+impl<S: MpcSolver> Planner<S> {
+    pub fn new(solver: S) -> Self {
+        Self {
+            solver,
+            last: None,
+            failures: 0,
+            solves: 0,
+        }
+    }
+
+    /// Forgets the previous plan (call at the start of an episode).
+    pub fn reset(&mut self) {
+        self.last = None;
+    }
+
+    /// Solves `p` warm-started from the previous plan; on failure falls back to the previous
+    /// plan shifted by one step. Errors only if the solve fails and there is no previous plan
+    /// (or the problem itself is invalid).
+    pub fn plan(&mut self, p: &MpcProblem) -> Result<Plan, MpcError> {
+        p.validate()?;
+        self.solves += 1;
+        let warm = self
+            .last
+            .as_ref()
+            .filter(|l| l.check_fits(p).is_ok())
+            .map(|l| l.shifted());
+        match self.solver.solve(p, warm.as_ref()) {
+            Ok(sol) => {
+                self.last = Some(sol.clone());
+                Ok(Plan {
+                    u0: sol.u[0].clone(),
+                    source: PlanSource::Solved,
+                    solution: Some(sol),
+                })
+            }
+            Err(e) => {
+                self.failures += 1;
+                let Some(prev) = warm else {
+                    self.last = None;
+                    return Err(e);
+                };
+                let u0 = prev.u[0].clone();
+                self.last = Some(prev);
+                Ok(Plan {
+                    u0,
+                    source: PlanSource::Fallback(e.to_string()),
+                    solution: None,
+                })
+            }
+        }
+    }
+}
