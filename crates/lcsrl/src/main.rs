@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod cmd;
+mod plot;
 
 #[derive(Parser)]
 #[command(
@@ -25,6 +26,12 @@ enum Command {
     /// Built-in task files: list, show (TOML to copy and change), check a file.
     #[command(subcommand)]
     Task(cmd::task::TaskCmd),
+    /// Train an LCS for a task (methods: vio); resumable run folder.
+    Train(cmd::train::TrainArgs),
+    /// Success rate of a learned model's LCS-MPC policy on N seeded goals.
+    Eval(cmd::eval::EvalArgs),
+    /// Learning curves of several runs by method (mean, 95% band) and a table.
+    Compare(cmd::compare::CompareArgs),
     // (subcommands: one variant per command, its code in src/cmd/<name>.rs)
 }
 
@@ -34,5 +41,8 @@ fn main() -> anyhow::Result<()> {
         Command::Bench(b) => cmd::bench::run(b),
         Command::Rollout(a) => cmd::rollout::run(a),
         Command::Task(c) => cmd::task::run(c),
+        Command::Train(a) => cmd::train::run(a),
+        Command::Eval(a) => cmd::eval::run(a),
+        Command::Compare(a) => cmd::compare::run(a),
     }
 }

@@ -1,1 +1,27 @@
-//! learn crate.
+//! The algorithms: the LCS-MPC policy, rollout collection, evaluation, and the training
+//! methods — the violation-loss loop (paper Algorithm 1, also Jin & Posa's whole method).
+
+pub mod buffer;
+pub mod collect;
+pub mod config;
+pub mod eval;
+pub mod policy;
+pub mod seeds;
+pub mod vio;
+
+pub use config::TrainConfig;
+
+/// Errors of the learning code; each names the problem.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnError {
+    #[error("configuration: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Lcs(#[from] lcs::LcsError),
+    #[error(transparent)]
+    Task(#[from] trifinger::TaskError),
+    #[error(transparent)]
+    Mpc(#[from] mpc::MpcError),
+    #[error("checkpoint: {0}")]
+    Checkpoint(String),
+}

@@ -4,5 +4,8 @@ pub mod bench;
 pub mod bench_env;
 pub mod bench_lcs;
 pub mod bench_mpc;
+pub mod compare;
+pub mod eval;
 pub mod rollout;
 pub mod task;
+pub mod train;

@@ -1,0 +1,198 @@
+//! `lcsrl compare DIR...`: learning curves of several runs, grouped by method (mean and 95%
+//! t-interval over seeds), in one PNG, and a table of peak and final success per method.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+
+use crate::plot::{success_curves, Curve};
+
+#[derive(Args, Debug)]
+pub struct CompareArgs {
+    /// Run folders (each with config.toml and metrics.jsonl).
+    #[arg(required = true)]
+    pub runs: Vec<PathBuf>,
+    /// The picture to write.
+    #[arg(long, default_value = "compare.png")]
+    pub out: PathBuf,
+    /// Also write the table as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+/// Two-sided 97.5% quantile of Student's t with `df` degrees of freedom.
+pub fn t975(df: usize) -> f64 {
+    const T: [f64; 30] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
+        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
+        2.052, 2.048, 2.045, 2.042,
+    ];
+    match df {
+        0 => f64::NAN,
+        1..=30 => T[df - 1],
+        _ => 1.96,
+    }
+}
+
+/// Mean and half-width of the 95% t-interval (0 for a single sample).
+pub fn mean_ci(xs: &[f64]) -> (f64, f64) {
+    let n = xs.len();
+    let mean = xs.iter().sum::<f64>() / n as f64;
+    if n < 2 {
+        return (mean, 0.0);
+    }
+    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    (mean, t975(n - 1) * (var / n as f64).sqrt())
+}
+
+/// One run's evaluated points: (minutes of data, success rate).
+struct Run {
+    method: String,
+    task: String,
+    points: Vec<(f64, f64)>,
+}
+
+fn read_run(dir: &PathBuf) -> Result<Run> {
+    let cfg_text = std::fs::read_to_string(dir.join("config.toml"))
+        .with_context(|| format!("{}: no config.toml (is it a run folder?)", dir.display()))?;
+    let cfg: toml::Value = toml::from_str(&cfg_text)
+        .with_context(|| format!("{}: malformed config.toml", dir.display()))?;
+    let method = cfg
+        .get("method")
+        .and_then(|v| v.as_str())
+        .unwrap_or("?")
+        .to_string();
+    let task = cfg
+        .get("task")
+        .and_then(|v| v.as_str())
+        .unwrap_or("?")
+        .to_string();
+    let text = std::fs::read_to_string(dir.join("metrics.jsonl"))
+        .with_context(|| format!("{}: no metrics.jsonl", dir.display()))?;
+    let mut points = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let v: serde_json::Value = serde_json::from_str(line).with_context(|| {
+            format!(
+                "{}: metrics.jsonl line {} is malformed",
+                dir.display(),
+                i + 1
+            )
+        })?;
+        if let (Some(m), Some(s)) = (v["minutes_of_data"].as_f64(), v["success_rate"].as_f64()) {
+            points.push((m, s));
+        }
+    }
+    if points.is_empty() {
+        bail!(
+            "{}: no evaluated iterations in metrics.jsonl",
+            dir.display()
+        );
+    }
+    Ok(Run {
+        method,
+        task,
+        points,
+    })
+}
+
+/// Per method: the curve over seeds, aligned by evaluation index, and peak/final statistics.
+#[derive(serde::Serialize)]
+pub struct MethodSummary {
+    pub method: String,
+    pub task: String,
+    pub seeds: usize,
+    pub peak_mean: f64,
+    pub peak_ci95: f64,
+    pub final_mean: f64,
+    pub final_ci95: f64,
+    pub final_minutes: f64,
+}
+
+pub fn run(args: CompareArgs) -> Result<()> {
+    let mut groups: BTreeMap<(String, String), Vec<Run>> = BTreeMap::new();
+    for d in &args.runs {
+        let r = read_run(d)?;
+        groups
+            .entry((r.method.clone(), r.task.clone()))
+            .or_default()
+            .push(r);
+    }
+    let mut curves = Vec::new();
+    let mut table = Vec::new();
+    for ((method, task), runs) in &groups {
+        let n_pts = runs.iter().map(|r| r.points.len()).min().unwrap_or(0);
+        let mut points = Vec::new();
+        let mut band = Vec::new();
+        for k in 0..n_pts {
+            let xs: Vec<f64> = runs.iter().map(|r| r.points[k].1).collect();
+            let minutes = runs.iter().map(|r| r.points[k].0).sum::<f64>() / runs.len() as f64;
+            let (m, h) = mean_ci(&xs);
+            points.push((minutes, m));
+            band.push((minutes, (m - h).max(0.0), (m + h).min(1.0)));
+        }
+        // Peak: each seed's best evaluation; final: each seed's last.
+        let peaks: Vec<f64> = runs
+            .iter()
+            .map(|r| r.points.iter().map(|p| p.1).fold(0.0, f64::max))
+            .collect();
+        let finals: Vec<f64> = runs.iter().map(|r| r.points.last().unwrap().1).collect();
+        let (pm, ph) = mean_ci(&peaks);
+        let (fm, fh) = mean_ci(&finals);
+        table.push(MethodSummary {
+            method: method.clone(),
+            task: task.clone(),
+            seeds: runs.len(),
+            peak_mean: pm,
+            peak_ci95: ph,
+            final_mean: fm,
+            final_ci95: fh,
+            final_minutes: points.last().map(|p| p.0).unwrap_or(f64::NAN),
+        });
+        curves.push(Curve {
+            label: format!("{method} ({task}, {} seeds)", runs.len()),
+            points,
+            band: Some(band),
+        });
+    }
+    success_curves(
+        &args.out,
+        "success rate: mean and 95% t-interval over seeds",
+        &curves,
+    )?;
+    println!("| method | task | seeds | peak success (%) | final success (%) | final minutes |");
+    println!("|---|---|---|---|---|---|");
+    for s in &table {
+        println!(
+            "| {} | {} | {} | {:.1} ± {:.1} | {:.1} ± {:.1} | {:.1} |",
+            s.method,
+            s.task,
+            s.seeds,
+            100.0 * s.peak_mean,
+            100.0 * s.peak_ci95,
+            100.0 * s.final_mean,
+            100.0 * s.final_ci95,
+            s.final_minutes
+        );
+    }
+    println!("picture: {}", args.out.display());
+    if let Some(j) = &args.json {
+        lcs::io::write_atomic(j, serde_json::to_string_pretty(&table)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn t_interval_of_known_sample() {
+        // 0.5, 0.7, 0.9: mean 0.7, sd 0.2, half-width 4.303·0.2/√3 = 0.4969.
+        let (m, h) = mean_ci(&[0.5, 0.7, 0.9]);
+        assert!((m - 0.7).abs() < 1e-12);
+        assert!((h - 0.49687).abs() < 1e-4, "{h}");
+        assert_eq!(mean_ci(&[0.3]).1, 0.0);
+    }
+}

@@ -1,0 +1,106 @@
+//! `lcsrl eval`: the LCS-MPC policy of a learned model on N seeded goals.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+
+use lcs::io::write_atomic;
+use learn::config::MpcSettings;
+use learn::eval::evaluate;
+use learn::policy::Bounds;
+
+use super::train::load_task;
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// A learned LCS (model.json of a run).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Task: a built-in name or a task TOML file.
+    #[arg(long, default_value = "cube")]
+    pub task: String,
+    /// Number of goals.
+    #[arg(long, default_value_t = 1000)]
+    pub goals: usize,
+    /// Seed of the goal set.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// MPC input bounds (JSON {lo, hi}); default: policy.json beside the model if present,
+    /// else the robot's bounds.
+    #[arg(long)]
+    pub bounds: Option<PathBuf>,
+    /// MPC solver.
+    #[arg(long, default_value = "native")]
+    pub solver: String,
+    /// Write the result here as JSON.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+pub fn run(args: EvalArgs) -> Result<()> {
+    let task = load_task(&args.task)?;
+    let params = lcs::LcsParams::load(&args.model)?;
+    let bounds_path = args.bounds.clone().or_else(|| {
+        let p = args.model.with_file_name("policy.json");
+        p.is_file().then_some(p)
+    });
+    let bounds = match &bounds_path {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            let b: Bounds = serde_json::from_str(&text)
+                .with_context(|| format!("malformed bounds file {}", p.display()))?;
+            if b.lo.len() != trifinger::NU || b.hi.len() != trifinger::NU {
+                anyhow::bail!(
+                    "bounds file {}: lo and hi need {} entries each",
+                    p.display(),
+                    trifinger::NU
+                );
+            }
+            b
+        }
+        None => Bounds::symmetric(trifinger::NU, task.action_bound),
+    };
+    let settings = MpcSettings {
+        solver: args.solver.clone(),
+        ..MpcSettings::default()
+    };
+    let started = std::time::Instant::now();
+    let r = evaluate(
+        &task,
+        &params.to_lcs(),
+        &settings,
+        &bounds,
+        args.seed,
+        args.goals,
+    )?;
+    let wall = started.elapsed().as_secs_f64();
+    println!(
+        "== lcsrl eval: {} on {} ({} goals, seed {})",
+        args.model.display(),
+        task.name,
+        r.n_goals,
+        args.seed
+    );
+    println!(
+        "success       {:.1}%  95% CI [{:.1}, {:.1}] (Wilson)",
+        100.0 * r.success_rate,
+        100.0 * r.ci95[0],
+        100.0 * r.ci95[1]
+    );
+    println!("mean pos err  {:.4} m", r.mean_pos_err);
+    println!("mean yaw err  {:.4} rad", r.mean_yaw_err);
+    println!("MPC failures  {}", r.mpc_failures);
+    println!(
+        "bounds        {}",
+        bounds_path
+            .map(|p| p.display().to_string())
+            .unwrap_or("robot ±action_bound".into())
+    );
+    println!("wall          {wall:.1} s");
+    if let Some(j) = &args.json {
+        write_atomic(j, serde_json::to_string_pretty(&r)?.as_bytes())?;
+    }
+    Ok(())
+}

@@ -1,0 +1,278 @@
+//! `lcsrl train`: a training run in a run folder, resumable.
+//!
+//! The folder holds `config.toml` (the resolved configuration), `metrics.jsonl` (one line
+//! per iteration), `model.json` (the latest LCS), `models/iter_NNN.json`, `policy.json`
+//! (the MPC's input bounds), `curve.png` and `checkpoint.json` (the whole run state). Every
+//! file is written atomically; `--resume` continues from the checkpoint.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use indicatif::{ProgressBar, ProgressStyle};
+
+use lcs::io::write_atomic;
+use learn::config::{Method, TrainConfig};
+use learn::vio::{IterMetrics, VioRun};
+
+use crate::plot::{success_curves, Curve};
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Task: a built-in name (cube, cube-real) or a task TOML file [config: task].
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Training method [config: method].
+    #[arg(long)]
+    pub method: Option<String>,
+    /// Run seed [config: seed].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Run folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// A TOML configuration (keys of config.toml; omitted keys take their defaults).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Continue the run in --out from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Start from this learned LCS (model.json) instead of the random initialisation.
+    #[arg(long)]
+    pub init_model: Option<PathBuf>,
+    /// Hide the progress bar.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+fn checkpoint_path(out: &Path) -> PathBuf {
+    out.join("checkpoint.json")
+}
+
+/// The resolved configuration: file (or defaults), then command-line overrides.
+fn resolve_config(args: &TrainArgs) -> Result<TrainConfig> {
+    let mut cfg = match &args.config {
+        Some(p) => TrainConfig::from_file(p)?,
+        None => TrainConfig::default(),
+    };
+    if let Some(t) = &args.task {
+        cfg.task = t.clone();
+    }
+    if let Some(m) = &args.method {
+        cfg.method = m.parse::<Method>()?;
+    }
+    if let Some(s) = args.seed {
+        cfg.seed = s;
+    }
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// A built-in task name or a task TOML file.
+pub fn load_task(name: &str) -> Result<trifinger::Task> {
+    let p = Path::new(name);
+    if name.ends_with(".toml") || p.is_file() {
+        Ok(trifinger::Task::from_file(p)?)
+    } else {
+        Ok(trifinger::Task::builtin(name)?)
+    }
+}
+
+pub fn run(args: TrainArgs) -> Result<()> {
+    let out = &args.out;
+    let ckpt = checkpoint_path(out);
+    let mut state = if args.resume {
+        if !ckpt.is_file() {
+            bail!(
+                "--resume: {} holds no checkpoint.json to resume from",
+                out.display()
+            );
+        }
+        let text = std::fs::read_to_string(&ckpt)
+            .with_context(|| format!("reading {}", ckpt.display()))?;
+        let run = VioRun::from_checkpoint(&text)?;
+        if args.config.is_some()
+            || args.task.is_some()
+            || args.method.is_some()
+            || args.seed.is_some()
+        {
+            let asked = resolve_config(&args)?;
+            if asked != run.cfg {
+                bail!(
+                    "--resume: the configuration given differs from the run's own ({}); resume without --config/--task/--method/--seed or start a new --out",
+                    out.join("config.toml").display()
+                );
+            }
+        }
+        run
+    } else {
+        if ckpt.exists() {
+            bail!(
+                "{} already holds a run; pass --resume to continue it or choose another --out",
+                out.display()
+            );
+        }
+        let cfg = resolve_config(&args)?;
+        load_task(&cfg.task)?; // an unknown task fails before anything is written
+        let mut run = VioRun::new(cfg)?;
+        if let Some(m) = &args.init_model {
+            let params = lcs::LcsParams::load(m)?;
+            run = run.with_initial_model(params)?;
+        }
+        std::fs::create_dir_all(out.join("models"))
+            .with_context(|| format!("creating {}", out.display()))?;
+        write_atomic(
+            &out.join("config.toml"),
+            state_config_toml(&run.cfg).as_bytes(),
+        )?;
+        run
+    };
+    let task = load_task(&state.cfg.task)?;
+
+    let total = state.total_iterations() as u64;
+    let bar = if args.quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(total)
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} it  {elapsed_precise}  {msg}",
+        )
+        .expect("valid template")
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("train {} on {}", state.cfg.method, state.cfg.task));
+    bar.set_position(state.iter as u64);
+    while !state.is_done() {
+        let m = state.step(&task)?;
+        save_iteration(out, &mut state, &task, &m)?;
+        bar.set_position(state.iter as u64);
+        bar.set_message(format!(
+            "{:.1} min data, success {}",
+            m.minutes_of_data,
+            m.success_rate
+                .map(|s| format!("{:.0}%", 100.0 * s))
+                .unwrap_or("-".into())
+        ));
+    }
+    bar.finish_and_clear();
+    print_summary(out, &state);
+    Ok(())
+}
+
+fn state_config_toml(cfg: &TrainConfig) -> String {
+    format!(
+        "# lcsrl train: the fully resolved configuration of this run.\n{}",
+        cfg.to_toml()
+    )
+}
+
+/// Writes everything an iteration produced; the checkpoint last, so that a kill between
+/// files leaves a checkpoint that redoes at most this iteration.
+fn save_iteration(
+    out: &Path,
+    state: &mut VioRun,
+    task: &trifinger::Task,
+    m: &IterMetrics,
+) -> Result<()> {
+    let params = state.params().clone();
+    params.save(&out.join("models").join(format!("iter_{:03}.json", m.iter)))?;
+    params.save(&out.join("model.json"))?;
+    let bounds = state.bounds(task);
+    write_atomic(
+        &out.join("policy.json"),
+        serde_json::to_string_pretty(&bounds)?.as_bytes(),
+    )?;
+    let mut lines = String::new();
+    for mm in &state.metrics {
+        lines.push_str(&serde_json::to_string(mm)?);
+        lines.push('\n');
+    }
+    write_atomic(&out.join("metrics.jsonl"), lines.as_bytes())?;
+    if let Err(e) = draw_curve(out, state) {
+        eprintln!("warning: curve.png not drawn: {e:#}");
+    }
+    write_atomic(&checkpoint_path(out), state.to_checkpoint().as_bytes())?;
+    Ok(())
+}
+
+fn draw_curve(out: &Path, state: &VioRun) -> Result<()> {
+    let evald: Vec<&IterMetrics> = state
+        .metrics
+        .iter()
+        .filter(|m| m.success_rate.is_some())
+        .collect();
+    let curve = Curve {
+        label: format!("{} seed {}", state.cfg.method, state.cfg.seed),
+        points: evald
+            .iter()
+            .map(|m| (m.minutes_of_data, m.success_rate.unwrap()))
+            .collect(),
+        band: Some(
+            evald
+                .iter()
+                .map(|m| {
+                    let [lo, hi] = m.ci95.unwrap_or([f64::NAN; 2]);
+                    (m.minutes_of_data, lo, hi)
+                })
+                .collect(),
+        ),
+    };
+    success_curves(
+        &out.join("curve.png"),
+        &format!(
+            "{} on {}: success on {} goals (Wilson 95%)",
+            state.cfg.method, state.cfg.task, state.cfg.eval.n_goals
+        ),
+        &[curve],
+    )
+}
+
+fn print_summary(out: &Path, state: &VioRun) {
+    let evald: Vec<&IterMetrics> = state
+        .metrics
+        .iter()
+        .filter(|m| m.success_rate.is_some())
+        .collect();
+    let last = state.metrics.last();
+    println!(
+        "== lcsrl train: {} on {} (seed {})",
+        state.cfg.method, state.cfg.task, state.cfg.seed
+    );
+    println!("iterations      {}", state.iter);
+    if let Some(l) = last {
+        println!(
+            "data            {} steps = {:.1} min",
+            l.env_steps, l.minutes_of_data
+        );
+        println!("wall            {:.1} s", l.wall_s);
+        println!("train loss      {:.4e}", l.train_loss);
+    }
+    if let Some(f) = evald.last() {
+        let [lo, hi] = f.ci95.unwrap();
+        println!(
+            "final success   {:.1}% [{:.1}, {:.1}] on {} goals, pos err {:.4} m, yaw err {:.3} rad",
+            100.0 * f.success_rate.unwrap(),
+            100.0 * lo,
+            100.0 * hi,
+            state.cfg.eval.n_goals,
+            f.mean_pos_err.unwrap(),
+            f.mean_yaw_err.unwrap()
+        );
+    }
+    if let Some(p) = evald
+        .iter()
+        .max_by(|a, b| a.success_rate.partial_cmp(&b.success_rate).unwrap())
+    {
+        println!(
+            "peak success    {:.1}% at {:.1} min",
+            100.0 * p.success_rate.unwrap(),
+            p.minutes_of_data
+        );
+    }
+    let fails: usize = state.metrics.iter().map(|m| m.mpc_failures).sum();
+    println!("MPC failures    {fails}");
+    println!("curve           {}", out.join("curve.png").display());
+    println!("model           {}", out.join("model.json").display());
+}

@@ -1,0 +1,109 @@
+//! Learning-curve pictures (PNG, plotters' bitmap backend with a TTF font found at run time).
+
+use std::path::Path;
+
+use anyhow::{anyhow, Context, Result};
+use plotters::prelude::*;
+
+/// One curve: points (minutes of data, success rate) with an optional [lo, hi] band.
+pub struct Curve {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub band: Option<Vec<(f64, f64, f64)>>,
+}
+
+const FONT_PATHS: [&str; 3] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/TTF/DejaVuSans.ttf",
+];
+
+/// Registers a sans-serif font for plotters' `ab_glyph` text (once per process).
+pub fn register_font() -> Result<()> {
+    use std::sync::OnceLock;
+    static DONE: OnceLock<std::result::Result<(), String>> = OnceLock::new();
+    DONE.get_or_init(|| {
+        for p in FONT_PATHS {
+            if let Ok(bytes) = std::fs::read(p) {
+                let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                return plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+                    .map_err(|_| format!("{p} is not a usable font"));
+            }
+        }
+        Err(format!(
+            "no font found (looked for {}); run scripts/setup.sh (installs fonts-dejavu-core)",
+            FONT_PATHS.join(", ")
+        ))
+    })
+    .clone()
+    .map_err(|e| anyhow!(e))
+}
+
+const COLOURS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+/// Success rate (%) against minutes of data, one line (and band) per curve.
+pub fn success_curves(path: &Path, title: &str, curves: &[Curve]) -> Result<()> {
+    register_font()?;
+    let x_max = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.0))
+        .fold(1.0_f64, f64::max)
+        * 1.02;
+    let tmp = path.with_extension("tmp.png");
+    {
+        let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(14)
+            .x_label_area_size(44)
+            .y_label_area_size(56)
+            .build_cartesian_2d(0.0..x_max, 0.0..100.0)?;
+        chart
+            .configure_mesh()
+            .x_desc("minutes of data")
+            .y_desc("success rate (%)")
+            .label_style(("sans-serif", 15))
+            .draw()?;
+        for (i, c) in curves.iter().enumerate() {
+            let col = COLOURS[i % COLOURS.len()];
+            if let Some(band) = &c.band {
+                let mut poly: Vec<(f64, f64)> =
+                    band.iter().map(|&(x, lo, _)| (x, 100.0 * lo)).collect();
+                poly.extend(band.iter().rev().map(|&(x, _, hi)| (x, 100.0 * hi)));
+                chart.draw_series(std::iter::once(Polygon::new(poly, col.mix(0.18).filled())))?;
+            }
+            chart
+                .draw_series(LineSeries::new(
+                    c.points.iter().map(|&(x, y)| (x, 100.0 * y)),
+                    col.stroke_width(2),
+                ))?
+                .label(c.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
+                });
+            chart.draw_series(
+                c.points
+                    .iter()
+                    .map(|&(x, y)| Circle::new((x, 100.0 * y), 3, col.filled())),
+            )?;
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .position(SeriesLabelPosition::LowerRight)
+            .draw()?;
+        root.present()?;
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

@@ -1,0 +1,199 @@
+//! End-to-end tests of `lcsrl train` and `lcsrl eval` on the real task (MuJoCo, the native
+//! MPC, the violation-loss trainer): determinism by seed, resume after a kill, config errors.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+const BIN: &str = env!("CARGO_BIN_EXE_lcsrl");
+
+/// A short schedule: 2 random rollouts, then `iters` iterations of 2 MPC rollouts.
+fn short_config(dir: &Path, iters: usize) -> PathBuf {
+    let p = dir.join("short.toml");
+    std::fs::create_dir_all(dir).unwrap();
+    std::fs::write(
+        &p,
+        format!(
+            "task = \"cube\"\n[warmup]\nrandom_rollouts = 2\nrandom_epochs = 40\niterations = {iters}\nrollouts_per_iter = 2\nepochs_per_iter = 5\n[eval]\nn_goals = 6\n"
+        ),
+    )
+    .unwrap();
+    p
+}
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("lcsrl-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+fn train(cfg: &Path, out: &Path, seed: u64, extra: &[&str]) -> std::process::Output {
+    Command::new(BIN)
+        .args(["train", "--seed", &seed.to_string(), "--quiet", "--config"])
+        .arg(cfg)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .output()
+        .expect("lcsrl runs")
+}
+
+/// metrics.jsonl without the wall-clock field.
+fn metrics(out: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(out.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v.as_object_mut().unwrap().remove("wall_s");
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn same_seed_same_metrics_and_outputs_exist() {
+    let d = tmpdir("det");
+    let cfg = short_config(&d, 2);
+    let (a, b) = (d.join("a"), d.join("b"));
+    for out in [&a, &b] {
+        let o = train(&cfg, out, 11, &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let (ma, mb) = (metrics(&a), metrics(&b));
+    assert_eq!(ma.len(), 3);
+    assert_eq!(ma, mb);
+    for f in [
+        "config.toml",
+        "metrics.jsonl",
+        "model.json",
+        "models/iter_002.json",
+        "curve.png",
+        "policy.json",
+    ] {
+        assert!(a.join(f).is_file(), "{f} missing");
+    }
+    for key in [
+        "iter",
+        "env_steps",
+        "minutes_of_data",
+        "success_rate",
+        "mean_pos_err",
+        "mean_yaw_err",
+        "train_loss",
+        "mpc_failures",
+    ] {
+        assert!(ma[2].get(key).is_some(), "metrics lack {key}");
+    }
+    assert_eq!(ma[2]["env_steps"], 2 * 20 + 2 * 2 * 20);
+    // A different seed gives a different run.
+    let c = d.join("c");
+    assert!(train(&cfg, &c, 12, &[]).status.success());
+    assert_ne!(metrics(&c), ma);
+    // The model evaluates from the command line.
+    let j = d.join("eval.json");
+    let o = Command::new(BIN)
+        .args([
+            "eval", "--task", "cube", "--goals", "6", "--seed", "3", "--model",
+        ])
+        .arg(a.join("model.json"))
+        .arg("--json")
+        .arg(&j)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    for key in [
+        "success_rate",
+        "ci95",
+        "mean_pos_err",
+        "mean_yaw_err",
+        "n_goals",
+    ] {
+        assert!(r.get(key).is_some(), "eval json lacks {key}");
+    }
+    assert_eq!(r["n_goals"], 6);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn resume_after_kill_gives_the_uninterrupted_result() {
+    let d = tmpdir("resume");
+    let cfg = short_config(&d, 5);
+    let full = d.join("full");
+    assert!(train(&cfg, &full, 5, &[]).status.success());
+
+    let cut = d.join("cut");
+    let mut child = Command::new(BIN)
+        .args(["train", "--seed", "5", "--quiet", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&cut)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill once two iterations are checkpointed (or the run finished first).
+    let start = Instant::now();
+    loop {
+        let n = std::fs::read_to_string(cut.join("metrics.jsonl"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if n >= 2 || start.elapsed() > Duration::from_secs(300) {
+            break;
+        }
+        if let Ok(Some(_)) = child.try_wait() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    let done = std::fs::read_to_string(cut.join("metrics.jsonl"))
+        .map(|t| t.lines().count())
+        .unwrap_or(0);
+    assert!(
+        done < 6,
+        "the run finished ({done} iterations) before it could be killed"
+    );
+    // A fresh start into the same folder is refused; --resume continues.
+    let o = train(&cfg, &cut, 5, &[]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
+    let o = Command::new(BIN)
+        .args(["train", "--quiet", "--resume", "--out"])
+        .arg(&cut)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(metrics(&cut), metrics(&full));
+    assert_eq!(
+        std::fs::read_to_string(cut.join("model.json")).unwrap(),
+        std::fs::read_to_string(full.join("model.json")).unwrap()
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn malformed_config_names_the_key() {
+    let d = tmpdir("badcfg");
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join("bad.toml");
+    std::fs::write(&p, "[warmup]\nrolouts_per_iter = 3\n").unwrap();
+    let o = train(&p, &d.join("out"), 1, &[]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(e.contains("rolouts_per_iter"), "{e}");
+    std::fs::write(&p, "[mpc]\nhorizon = -1\n").unwrap();
+    let o = train(&p, &d.join("out"), 1, &[]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("horizon"));
+    let o = Command::new(BIN)
+        .args(["train", "--task", "pyramid", "--quiet", "--out"])
+        .arg(d.join("o2"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("pyramid"));
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -1,0 +1,128 @@
+//! Evaluation of the LCS-MPC policy on a fixed, seeded set of goals (paper §V: success at
+//! the last step, eq. 12), with a Wilson 95% interval on the success rate.
+
+use serde::{Deserialize, Serialize};
+
+use trifinger::{Goal, Task};
+
+use crate::collect::{collect, Behaviour, EpisodeSpec};
+use crate::config::MpcSettings;
+use crate::policy::Bounds;
+use crate::seeds::{self, Purpose};
+use crate::LearnError;
+
+/// What `lcsrl eval` writes and training logs.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalResult {
+    pub success_rate: f64,
+    /// Wilson score interval at 95%.
+    pub ci95: [f64; 2],
+    pub mean_pos_err: f64,
+    pub mean_yaw_err: f64,
+    pub n_goals: usize,
+    pub mpc_failures: usize,
+}
+
+/// The Wilson score interval for k successes in n trials at z = 1.96.
+pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let z = 1.959_963_984_540_054_f64;
+    let n_f = n as f64;
+    let p = k as f64 / n_f;
+    let denom = 1.0 + z * z / n_f;
+    let centre = (p + z * z / (2.0 * n_f)) / denom;
+    let half = z * (p * (1.0 - p) / n_f + z * z / (4.0 * n_f * n_f)).sqrt() / denom;
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// The evaluation set: `n` goals and episode seeds, a function of `seed` alone.
+pub fn eval_specs(seed: u64, n: usize) -> Vec<EpisodeSpec> {
+    let mut rng = seeds::rng(seed, Purpose::EvalGoals, 0, 0);
+    (0..n)
+        .map(|i| EpisodeSpec {
+            seed: seeds::derive(seed, Purpose::EvalEpisode, 0, i as u64),
+            goal: Some(Goal::sample(&mut rng)),
+        })
+        .collect()
+}
+
+/// Runs the LCS-MPC policy (no exploration noise) on every goal of the set.
+pub fn evaluate(
+    task: &Task,
+    lcs: &lcs::Lcs,
+    settings: &MpcSettings,
+    bounds: &Bounds,
+    seed: u64,
+    n_goals: usize,
+) -> Result<EvalResult, LearnError> {
+    let specs = eval_specs(seed, n_goals);
+    let eps = collect(
+        task,
+        Behaviour::Mpc {
+            lcs,
+            settings,
+            bounds,
+            explore_std: 0.0,
+        },
+        &specs,
+    )?;
+    Ok(summarise(&eps))
+}
+
+pub fn summarise(eps: &[crate::buffer::Episode]) -> EvalResult {
+    let n = eps.len();
+    let k = eps.iter().filter(|e| e.success).count();
+    let mean = |f: &dyn Fn(&crate::buffer::Episode) -> f64| {
+        if n == 0 {
+            f64::NAN
+        } else {
+            eps.iter().map(f).sum::<f64>() / n as f64
+        }
+    };
+    EvalResult {
+        success_rate: if n == 0 {
+            f64::NAN
+        } else {
+            k as f64 / n as f64
+        },
+        ci95: wilson95(k, n),
+        mean_pos_err: mean(&|e| e.final_pos_err),
+        mean_yaw_err: mean(&|e| e.final_yaw_err),
+        n_goals: n,
+        mpc_failures: eps.iter().map(|e| e.mpc_failures).sum(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn wilson_matches_known_values() {
+        // 95 of 100: Wilson interval (0.888, 0.978) to 3 decimals.
+        let [lo, hi] = wilson95(95, 100);
+        assert!(
+            (lo - 0.8882).abs() < 5e-4 && (hi - 0.9785).abs() < 5e-4,
+            "{lo} {hi}"
+        );
+        let [lo, hi] = wilson95(0, 10);
+        assert_eq!(lo, 0.0);
+        assert!((hi - 0.2775).abs() < 5e-4, "{hi}");
+    }
+
+    #[test]
+    fn eval_set_is_a_function_of_the_seed() {
+        let a = eval_specs(7, 20);
+        let b = eval_specs(7, 20);
+        let c = eval_specs(8, 20);
+        let key = |v: &[EpisodeSpec]| {
+            v.iter()
+                .map(|s| (s.seed, s.goal.unwrap().pos[0].to_bits()))
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(key(&a), key(&b));
+        assert_ne!(key(&a), key(&c));
+    }
+}

@@ -1,0 +1,138 @@
+//! The LCS-MPC policy: the first action of the LCS-MPC solution (paper eq. 3) for the
+//! current state and goal, warm-started from the shifted previous solution.
+
+use nalgebra::DVector;
+
+use mpc::{MpcError, MpcProblem, MpcSolution, MpcSolver, QuadCost, TrifingerWeights};
+
+use crate::config::MpcSettings;
+use crate::LearnError;
+
+/// The task's cost weights (eq. 13) as the MPC's.
+pub fn mpc_weights(w: &trifinger::CostWeights) -> TrifingerWeights {
+    TrifingerWeights {
+        tip_obj: w.tip_obj,
+        obj_pos: w.obj_pos,
+        obj_yaw: w.obj_yaw,
+        u: w.u,
+        final_tip_obj: w.final_tip_obj,
+        final_obj_pos: w.final_obj_pos,
+        final_obj_yaw: w.final_obj_yaw,
+    }
+}
+
+/// A solver by name (`native`, `ipopt`).
+pub fn make_solver(name: &str) -> Result<Box<dyn MpcSolver>, LearnError> {
+    match name {
+        "native" => Ok(Box::new(mpc::NativeSolver::new(
+            mpc::NativeOptions::default(),
+        ))),
+        "ipopt" => Ok(Box::new(mpc::ipopt::IpoptSolver::new(
+            mpc::ipopt::IpoptOptions::default(),
+        ))),
+        other => Err(LearnError::Config(format!(
+            "mpc.solver: unknown solver {other:?} (known: native, ipopt)"
+        ))),
+    }
+}
+
+/// Input bounds of the MPC, the same at every stage.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Bounds {
+    pub lo: Vec<f64>,
+    pub hi: Vec<f64>,
+}
+
+impl Bounds {
+    pub fn symmetric(nu: usize, b: f64) -> Self {
+        Self {
+            lo: vec![-b; nu],
+            hi: vec![b; nu],
+        }
+    }
+}
+
+/// μ_Θ(x): the LCS-MPC mean action, with its solver and warm start.
+pub struct MpcPolicy {
+    problem: MpcProblem,
+    weights: TrifingerWeights,
+    solver: Box<dyn MpcSolver>,
+    warm: Option<MpcSolution>,
+    /// Solves that failed since construction (each replaced by the fallback action).
+    pub failures: usize,
+}
+
+impl MpcPolicy {
+    pub fn new(
+        lcs: lcs::Lcs,
+        weights: &trifinger::CostWeights,
+        settings: &MpcSettings,
+        bounds: &Bounds,
+    ) -> Result<Self, LearnError> {
+        let weights = mpc_weights(weights);
+        let nx = lcs.a.nrows();
+        let cost = QuadCost::trifinger(&weights, mpc::x_ref_for_goal([0.0, 0.0], 0.0));
+        let problem = MpcProblem::new(
+            lcs,
+            cost,
+            settings.horizon,
+            DVector::zeros(nx),
+            DVector::from_column_slice(&bounds.lo),
+            DVector::from_column_slice(&bounds.hi),
+            settings.epsilon,
+        )?;
+        Ok(Self {
+            problem,
+            weights,
+            solver: make_solver(&settings.solver)?,
+            warm: None,
+            failures: 0,
+        })
+    }
+
+    /// Forgets the warm start (call at the start of an episode).
+    pub fn reset(&mut self) {
+        self.warm = None;
+    }
+
+    /// The problem at state x for goal g.
+    fn set(&mut self, x: &[f64], goal: &trifinger::Goal) {
+        self.problem.x0 = DVector::from_column_slice(x);
+        self.problem.cost =
+            QuadCost::trifinger(&self.weights, mpc::x_ref_for_goal(goal.pos, goal.yaw));
+    }
+
+    /// Solves the MPC at (x, goal); the error is returned to the caller.
+    pub fn solve(&mut self, x: &[f64], goal: &trifinger::Goal) -> Result<MpcSolution, MpcError> {
+        self.set(x, goal);
+        let warm = self.warm.as_ref().map(|w| w.shifted());
+        let sol = self.solver.solve(&self.problem, warm.as_ref())?;
+        self.warm = Some(sol.clone());
+        Ok(sol)
+    }
+
+    /// The action μ_Θ(x). A failed solve is counted and replaced by the previous plan's next
+    /// action (or zero when there is none), never by an unconverged iterate.
+    pub fn act(&mut self, x: &[f64], goal: &trifinger::Goal) -> Vec<f64> {
+        match self.solve(x, goal) {
+            Ok(sol) => sol.u[0].as_slice().to_vec(),
+            Err(_) => {
+                self.failures += 1;
+                let fallback = match self.warm.take() {
+                    Some(prev) if prev.u.len() > 1 => {
+                        let s = prev.shifted();
+                        let u = s.u[0].as_slice().to_vec();
+                        self.warm = Some(s);
+                        u
+                    }
+                    _ => vec![0.0; self.problem.nu()],
+                };
+                fallback
+            }
+        }
+    }
+
+    pub fn problem(&self) -> &MpcProblem {
+        &self.problem
+    }
+}

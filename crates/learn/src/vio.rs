@@ -1,0 +1,280 @@
+//! Learning an LCS for the task by the violation-based loss: the paper's Algorithm 1
+//! (LCS-RL's warm-up phase) and the whole method of its main baseline (Jin & Posa).
+//!
+//! ```text
+//! iteration 0:  collect `random_rollouts` random rollouts; fit L_vio for `random_epochs`
+//! iteration i:  collect N MPC rollouts (trust-region bounds, exploration noise);
+//!               keep the latest `buffer_rollouts`; fit L_vio for N_p epochs;
+//!               evaluate on the fixed goal set
+//! ```
+//!
+//! Every random draw of iteration i comes from generators seeded by (seed, i), and the
+//! state between iterations is exactly [`VioRun`]'s fields, so a run resumed from a
+//! checkpoint continues with the same numbers as one that was never interrupted.
+
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use lcs::{LcsDims, LcsParams};
+use trifinger::Task;
+
+use crate::buffer::Buffer;
+use crate::collect::{collect, Behaviour, EpisodeSpec};
+use crate::config::TrainConfig;
+use crate::eval::{evaluate, EvalResult};
+use crate::policy::Bounds;
+use crate::seeds::{self, Purpose};
+use crate::LearnError;
+
+/// One line of `metrics.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterMetrics {
+    pub iter: usize,
+    pub env_steps: usize,
+    pub minutes_of_data: f64,
+    /// On the fixed goal set; `null` where this iteration was not evaluated.
+    pub success_rate: Option<f64>,
+    pub ci95: Option<[f64; 2]>,
+    pub mean_pos_err: Option<f64>,
+    pub mean_yaw_err: Option<f64>,
+    /// Mean violation loss over the last training epoch.
+    pub train_loss: f64,
+    /// Failed MPC solves during this iteration's collection and evaluation.
+    pub mpc_failures: usize,
+    /// Success of this iteration's training rollouts (with exploration noise).
+    pub rollout_success: f64,
+    /// Wall time since the run started (summed over resumed sessions), seconds.
+    pub wall_s: f64,
+}
+
+/// The whole state of a violation-loss run between iterations.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct VioRun {
+    pub cfg: TrainConfig,
+    /// Completed iterations (0 before the random phase).
+    pub iter: usize,
+    pub theta: Vec<f64>,
+    pub buffer: Buffer,
+    pub env_steps: usize,
+    pub metrics: Vec<IterMetrics>,
+    pub wall_s: f64,
+    #[serde(skip)]
+    params: Option<LcsParams>,
+}
+
+/// Minutes of data = environment steps × 0.1 s / 60 (SPEC §6).
+pub fn minutes_of_data(env_steps: usize) -> f64 {
+    env_steps as f64 * 0.1 / 60.0
+}
+
+impl VioRun {
+    pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
+        cfg.validate()?;
+        let dims = LcsDims {
+            nx: trifinger::NX,
+            nu: trifinger::NU,
+            nl: cfg.lcs.n_lambda,
+        };
+        let params = LcsParams::random(
+            dims,
+            cfg.lcs.s,
+            cfg.lcs.learn_c,
+            cfg.lcs.init_scale,
+            seeds::derive(cfg.seed, Purpose::Init, 0, 0),
+        );
+        Ok(Self {
+            iter: 0,
+            theta: params.theta(),
+            buffer: Buffer::new(cfg.warmup.buffer_rollouts),
+            env_steps: 0,
+            metrics: Vec::new(),
+            wall_s: 0.0,
+            params: Some(params),
+            cfg,
+        })
+    }
+
+    /// Starts from a given model (transfer: `--init-model`) instead of the random one.
+    pub fn with_initial_model(mut self, params: LcsParams) -> Result<Self, LearnError> {
+        if params.dims().nl != self.cfg.lcs.n_lambda
+            || params.dims().nx != trifinger::NX
+            || params.dims().nu != trifinger::NU
+        {
+            return Err(LearnError::Config(format!(
+                "initial model has dims {:?}, the task needs nx={}, nu={}, nλ={} (lcs.n_lambda)",
+                params.dims(),
+                trifinger::NX,
+                trifinger::NU,
+                self.cfg.lcs.n_lambda
+            )));
+        }
+        self.theta = params.theta();
+        self.params = Some(params);
+        Ok(self)
+    }
+
+    /// Total iterations: the random phase plus `warmup.iterations`.
+    pub fn total_iterations(&self) -> usize {
+        1 + self.cfg.warmup.iterations
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.iter >= self.total_iterations()
+    }
+
+    /// The current model.
+    pub fn params(&mut self) -> &LcsParams {
+        if self.params.is_none() {
+            let dims = LcsDims {
+                nx: trifinger::NX,
+                nu: trifinger::NU,
+                nl: self.cfg.lcs.n_lambda,
+            };
+            let mut p = LcsParams::zeros(dims, self.cfg.lcs.s, self.cfg.lcs.learn_c);
+            p.set_theta(&self.theta)
+                .expect("checkpoint Θ has the configured length");
+            self.params = Some(p);
+        }
+        self.params.as_ref().unwrap()
+    }
+
+    /// The MPC's input bounds at iteration `iter`: the trust region around the buffer's
+    /// actions, mean ± k·growth^iter·std, intersected with the robot's bounds (SPEC §3).
+    pub fn bounds(&self, task: &Task) -> Bounds {
+        let nu = trifinger::NU;
+        let b = task.action_bound;
+        let w = &self.cfg.warmup;
+        if !w.trust_region || self.buffer.episodes.is_empty() {
+            return Bounds::symmetric(nu, b);
+        }
+        let (mean, std) = self.buffer.action_stats(nu);
+        let k = w.trust_k_std * w.trust_growth.powi(self.iter as i32);
+        let mut out = Bounds::symmetric(nu, b);
+        for i in 0..nu {
+            let lo = (mean[i] - k * std[i]).max(-b);
+            let hi = (mean[i] + k * std[i]).min(b);
+            if lo < hi {
+                out.lo[i] = lo;
+                out.hi[i] = hi;
+            }
+        }
+        out
+    }
+
+    /// Runs the next iteration and returns its metrics.
+    pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
+        let started = Instant::now();
+        let i = self.iter;
+        let w = self.cfg.warmup.clone();
+        let lcs_now = self.params().to_lcs();
+        let bounds = self.bounds(task);
+
+        // Collect: random rollouts first, MPC rollouts after.
+        let (n_roll, epochs) = if i == 0 {
+            (w.random_rollouts, w.random_epochs)
+        } else {
+            (w.rollouts_per_iter, w.epochs_per_iter)
+        };
+        let specs: Vec<EpisodeSpec> = (0..n_roll)
+            .map(|k| EpisodeSpec {
+                seed: seeds::derive(self.cfg.seed, Purpose::Rollout, i as u64, k as u64),
+                goal: None,
+            })
+            .collect();
+        let behaviour = if i == 0 {
+            Behaviour::Random
+        } else {
+            Behaviour::Mpc {
+                lcs: &lcs_now,
+                settings: &self.cfg.mpc,
+                bounds: &bounds,
+                explore_std: w.explore_std,
+            }
+        };
+        let episodes = collect(task, behaviour, &specs)?;
+        let mut mpc_failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
+        let rollout_success = if episodes.is_empty() {
+            f64::NAN
+        } else {
+            episodes.iter().filter(|e| e.success).count() as f64 / episodes.len() as f64
+        };
+        self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
+        self.buffer.extend(episodes);
+
+        // Fit: the violation loss on the whole buffer (Adam reset at every call, SPEC §2).
+        let data = lcs::Dataset::new(trifinger::NX, trifinger::NU, &self.buffer.transitions())?;
+        let mut params = self.params().clone();
+        let report = lcs::train(
+            &mut params,
+            &data,
+            epochs,
+            &self.cfg.vio,
+            seeds::derive(self.cfg.seed, Purpose::Train, i as u64, 0),
+        )?;
+        let train_loss = report.final_loss();
+        self.theta = params.theta();
+        self.params = Some(params);
+        self.iter += 1;
+
+        // Evaluate on the fixed goals with the updated model.
+        let last = self.iter == self.total_iterations();
+        let eval: Option<EvalResult> = if last || (self.iter - 1) % self.cfg.eval.every == 0 {
+            let lcs_new = self.params().to_lcs();
+            let bounds_new = self.bounds(task);
+            Some(evaluate(
+                task,
+                &lcs_new,
+                &self.cfg.mpc,
+                &bounds_new,
+                self.cfg.eval.seed,
+                self.cfg.eval.n_goals,
+            )?)
+        } else {
+            None
+        };
+        if let Some(e) = &eval {
+            mpc_failures += e.mpc_failures;
+        }
+        self.wall_s += started.elapsed().as_secs_f64();
+        let m = IterMetrics {
+            iter: i,
+            env_steps: self.env_steps,
+            minutes_of_data: minutes_of_data(self.env_steps),
+            success_rate: eval.as_ref().map(|e| e.success_rate),
+            ci95: eval.as_ref().map(|e| e.ci95),
+            mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
+            mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
+            train_loss,
+            mpc_failures,
+            rollout_success,
+            wall_s: self.wall_s,
+        };
+        self.metrics.push(m.clone());
+        Ok(m)
+    }
+
+    /// Serialises the whole run state (JSON) for a checkpoint.
+    pub fn to_checkpoint(&self) -> String {
+        serde_json::to_string(self).expect("run state serialises")
+    }
+
+    /// Restores a run from [`VioRun::to_checkpoint`]'s output.
+    pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
+        let run: VioRun = serde_json::from_str(text)
+            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
+        let dims = LcsDims {
+            nx: trifinger::NX,
+            nu: trifinger::NU,
+            nl: run.cfg.lcs.n_lambda,
+        };
+        let expect = LcsParams::zeros(dims, run.cfg.lcs.s, run.cfg.lcs.learn_c).n_params();
+        if run.theta.len() != expect {
+            return Err(LearnError::Checkpoint(format!(
+                "checkpoint Θ has {} entries, the configuration needs {expect}",
+                run.theta.len()
+            )));
+        }
+        Ok(run)
+    }
+}
