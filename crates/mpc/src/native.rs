@@ -40,7 +40,7 @@ impl Default for NativeOptions {
             acceptable_tol: 1e-6,
             max_iter: 100,
             mu_init: 0.1,
-            mu_init_warm: 1e-5,
+            mu_init_warm: 1e-7,
         }
     }
 }
