@@ -5,7 +5,8 @@
 //! `episodes` × `steps` states, random goals (SPEC §6 ranges); within an episode every solve
 //! is warm-started from the previous solution shifted, the first one is cold. The native
 //! solver drives the loop; IPOPT solves the same problems (warm-started from its own previous
-//! solution). Timing is single-threaded wall time.
+//! solution). With `cold`, every problem is also solved from scratch by each solver
+//! ("native_cold", "ipopt_cold"). Timing is single-threaded wall time.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -29,6 +30,8 @@ pub struct BenchConfig {
     pub noise: f64,
     /// Also time IPOPT (needs the `ipopt` feature).
     pub ipopt: bool,
+    /// Also time cold starts of every problem ("native_cold", "ipopt_cold").
+    pub cold: bool,
 }
 
 impl Default for BenchConfig {
@@ -40,6 +43,7 @@ impl Default for BenchConfig {
             seed: 0,
             noise: 0.02,
             ipopt: cfg!(feature = "ipopt"),
+            cold: true,
         }
     }
 }
@@ -106,6 +110,8 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
     let mut ipopt = crate::ipopt::IpoptSolver::default();
     let (mut t_nat, mut i_nat, mut f_nat) = (vec![], vec![], 0);
     let (mut t_ip, mut i_ip, mut f_ip) = (vec![], vec![], 0);
+    let (mut t_nc, mut i_nc, mut f_nc) = (vec![], vec![], 0);
+    let (mut t_ic, mut i_ic, mut f_ic) = (vec![], vec![], 0);
     let (mut t_vjp, mut t_jac) = (vec![], vec![]);
     let mut max_diff: f64 = if cfg.ipopt { 0.0 } else { f64::NAN };
     let mut agree = 0usize;
@@ -138,6 +144,27 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
                     }
                 }
             };
+            if cfg.cold {
+                let (res, ms) = timed(|| native.solve(&p, None));
+                match res {
+                    Ok(s) => {
+                        t_nc.push(ms);
+                        i_nc.push(s.iterations as f64);
+                    }
+                    Err(_) => f_nc += 1,
+                }
+            }
+            #[cfg(feature = "ipopt")]
+            if cfg.cold && cfg.ipopt {
+                let (res, ms) = timed(|| ipopt.solve(&p, None));
+                match res {
+                    Ok(s) => {
+                        t_ic.push(ms);
+                        i_ic.push(s.iterations as f64);
+                    }
+                    Err(_) => f_ic += 1,
+                }
+            }
             let w = nalgebra::DVector::from_element(p.nu(), 1.0);
             let (g, ms) = timed(|| Sensitivity::new(&p, &sol).and_then(|s| s.vjp(&w)));
             if g.is_ok() {
@@ -182,6 +209,12 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
     solvers.insert("native".to_string(), stats(&t_nat, &i_nat, f_nat));
     if cfg.ipopt {
         solvers.insert("ipopt".to_string(), stats(&t_ip, &i_ip, f_ip));
+    }
+    if cfg.cold {
+        solvers.insert("native_cold".to_string(), stats(&t_nc, &i_nc, f_nc));
+        if cfg.ipopt {
+            solvers.insert("ipopt_cold".to_string(), stats(&t_ic, &i_ic, f_ic));
+        }
     }
     let n_states = cfg.episodes * cfg.steps;
     Ok(Report {

@@ -26,6 +26,9 @@ pub struct MpcArgs {
     /// Skip the IPOPT reference.
     #[arg(long)]
     pub no_ipopt: bool,
+    /// Skip the cold-start timings (every problem solved from scratch).
+    #[arg(long)]
+    pub no_cold: bool,
     /// Write the results as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -44,6 +47,7 @@ pub fn run(a: MpcArgs) -> anyhow::Result<()> {
         seed: a.seed,
         noise: a.noise,
         ipopt: !a.no_ipopt && mpc::bench::BenchConfig::default().ipopt,
+        cold: !a.no_cold,
     };
     let r = mpc::bench::run(&cfg).context("MPC benchmark")?;
     println!(
@@ -54,12 +58,12 @@ pub fn run(a: MpcArgs) -> anyhow::Result<()> {
         cfg.steps
     );
     println!(
-        "{:<8} {:>10} {:>10} {:>12} {:>8} {:>9}",
+        "{:<12} {:>10} {:>10} {:>12} {:>8} {:>9}",
         "solver", "median ms", "p90 ms", "iterations", "solves", "failures"
     );
     for (name, s) in &r.solvers {
         println!(
-            "{:<8} {:>10.3} {:>10.3} {:>12.1} {:>8} {:>9}",
+            "{:<12} {:>10.3} {:>10.3} {:>12.1} {:>8} {:>9}",
             name, s.median_ms, s.p90_ms, s.iterations_median, s.solves, s.failures
         );
     }
