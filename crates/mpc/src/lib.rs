@@ -32,7 +32,7 @@ pub mod problem;
 pub mod sens;
 
 pub use native::{NativeOptions, NativeSolver};
-pub use planner::{Plan, PlanSource, Planner};
+pub use planner::{Fallback, Plan, PlanSource, Planner};
 pub use problem::{
     x_ref_for_goal, KktResiduals, MpcProblem, MpcSolution, QuadCost, SolveStatus, TrifingerWeights,
 };

@@ -87,3 +87,42 @@ impl<S: MpcSolver> Planner<S> {
         }
     }
 }
+
+/// Tries `primary`, and on failure `secondary` (e.g. native, then IPOPT).
+pub struct Fallback<A: MpcSolver, B: MpcSolver> {
+    pub primary: A,
+    pub secondary: B,
+    /// How many solves needed the secondary solver.
+    pub fallbacks: usize,
+}
+
+impl<A: MpcSolver, B: MpcSolver> Fallback<A, B> {
+    pub fn new(primary: A, secondary: B) -> Self {
+        Self {
+            primary,
+            secondary,
+            fallbacks: 0,
+        }
+    }
+}
+
+impl<A: MpcSolver, B: MpcSolver> MpcSolver for Fallback<A, B> {
+    fn name(&self) -> &'static str {
+        self.primary.name()
+    }
+
+    fn solve(
+        &mut self,
+        p: &MpcProblem,
+        warm: Option<&MpcSolution>,
+    ) -> Result<MpcSolution, MpcError> {
+        match self.primary.solve(p, warm) {
+            Ok(s) => Ok(s),
+            Err(MpcError::NotConverged { .. }) => {
+                self.fallbacks += 1;
+                self.secondary.solve(p, warm)
+            }
+            Err(e) => Err(e),
+        }
+    }
+}

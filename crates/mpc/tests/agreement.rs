@@ -125,3 +125,43 @@ fn vjp_from_ipopt_solution_matches_native() {
     }
     assert!(checked >= 5);
 }
+
+/// IPOPT solves from several threads at once are serialised (Debian's MUMPS is not
+/// thread-safe) and give the same answers as sequential ones.
+#[test]
+fn ipopt_is_safe_to_call_from_threads() {
+    let problems: Vec<_> = (0..4)
+        .map(|s| random_problem(DIMS, 5, 0.5, 0.05, 500 + s).1)
+        .collect();
+    let sequential: Vec<_> = problems
+        .iter()
+        .map(|p| IpoptSolver::default().solve(p, None).unwrap().u[0].clone())
+        .collect();
+    let parallel: Vec<_> = std::thread::scope(|sc| {
+        let hs: Vec<_> = problems
+            .iter()
+            .map(|p| sc.spawn(move || IpoptSolver::default().solve(p, None).unwrap().u[0].clone()))
+            .collect();
+        hs.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    assert_eq!(sequential, parallel);
+}
+
+/// Native first, IPOPT when native does not converge.
+#[test]
+fn fallback_solver_uses_ipopt_only_on_failure() {
+    let mut f = mpc::Fallback::new(NativeSolver::default(), IpoptSolver::default());
+    let (_, p) = random_problem(DIMS, 5, 0.5, 0.05, 3);
+    f.solve(&p, None).unwrap();
+    assert_eq!(f.fallbacks, 0);
+    let mut starved = mpc::Fallback::new(
+        NativeSolver::new(NativeOptions {
+            max_iter: 1,
+            ..Default::default()
+        }),
+        IpoptSolver::default(),
+    );
+    let s = starved.solve(&p, None).unwrap();
+    assert_eq!(starved.fallbacks, 1);
+    assert!(s.residuals.max() < 1e-6);
+}
