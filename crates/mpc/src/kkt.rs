@@ -427,3 +427,163 @@ impl KktFactor {
         out
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::instances::random_problem;
+    use rand::{Rng, SeedableRng};
+
+    /// The Riccati solve against a dense LU solve of the full KKT system
+    /// [W Jᵀ; J 0][Δz; y⁺] = −[g; r], at a random primal-dual point.
+    #[test]
+    fn riccati_step_matches_dense_kkt_solve() {
+        let dims = lcs::LcsDims {
+            nx: 4,
+            nu: 3,
+            nl: 2,
+        };
+        let (h, nx, nu, nl) = (3, 4, 3, 2);
+        let (_, p) = random_problem(dims, h, 1.0, 0.3, 11);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut rv =
+            |n: usize, lo: f64, hi: f64| DVector::from_fn(n, |_, _| rng.random_range(lo..hi));
+        let mut pt = crate::native::cold_start(&p, 0.1, 0.1);
+        for k in 0..h {
+            pt.lam[k] = rv(nl, 0.1, 1.0);
+            pt.s[k] = rv(nl, 0.1, 1.0);
+            pt.zeta[k] = rv(nl, -0.2, 0.2);
+        }
+        let sigma: Vec<_> = (0..h).map(|_| rv(nu, 0.0, 2.0)).collect();
+        let pinned: Vec<Vec<bool>> = (0..h)
+            .map(|k| (0..nu).map(|i| k == 1 && i == 0).collect())
+            .collect();
+        let rhs = Rhs {
+            g_u: (0..h).map(|_| rv(nu, -1.0, 1.0)).collect(),
+            g_x: (0..h).map(|_| rv(nx, -1.0, 1.0)).collect(),
+            g_lam: Some((0..h).map(|_| rv(nl, -1.0, 1.0)).collect()),
+            g_s: Some((0..h).map(|_| rv(nl, -1.0, 1.0)).collect()),
+            r_dyn: Some((0..h).map(|_| rv(nx, -1.0, 1.0)).collect()),
+            r_sdef: Some((0..h).map(|_| rv(nl, -1.0, 1.0)).collect()),
+            r_comp: Some((0..h).map(|_| rv(nl, -1.0, 1.0)).collect()),
+        };
+        let extras = HessianExtras {
+            sigma_u: Some(&sigma),
+            delta_u: 0.3,
+            pinned: Some(&pinned),
+        };
+        let step = KktFactor::new(&p, &pt, &extras)
+            .unwrap()
+            .solve(&p, &pt, &rhs);
+
+        // Dense assembly: per stage z = [u, λ, s, x_{k+1}], y = [ν, η, ζ], plus one row per
+        // pinned input (Δu_i = 0).
+        let ns = nu + 2 * nl + nx;
+        let mc = nx + 2 * nl;
+        let n_pin = pinned.iter().flatten().filter(|&&b| b).count();
+        let (n, m) = (h * ns, h * mc + n_pin);
+        let mut kmat = DMatrix::<f64>::zeros(n + m, n + m);
+        let mut b = DVector::<f64>::zeros(n + m);
+        let (iu, il, is, ix) = (
+            |k: usize| k * ns,
+            |k: usize| k * ns + nu,
+            |k: usize| k * ns + nu + nl,
+            |k: usize| (k - 1) * ns + nu + 2 * nl,
+        );
+        let l = &p.lcs;
+        let mut put_j = |kmat: &mut DMatrix<f64>, r: usize, c: usize, v: f64| {
+            kmat[(n + r, c)] += v;
+            kmat[(c, n + r)] += v;
+        };
+        let mut pin_row = h * mc;
+        for k in 0..h {
+            for i in 0..nu {
+                for j in 0..nu {
+                    kmat[(iu(k) + i, iu(k) + j)] += 2.0 * p.cost.r[(i, j)];
+                }
+                kmat[(iu(k) + i, iu(k) + i)] += sigma[k][i] + 0.3;
+                b[iu(k) + i] = -rhs.g_u[k][i];
+                if pinned[k][i] {
+                    put_j(&mut kmat, pin_row, iu(k) + i, 1.0);
+                    pin_row += 1;
+                }
+            }
+            let w = if k + 1 == h { &p.cost.q_f } else { &p.cost.q };
+            for i in 0..nx {
+                for j in 0..nx {
+                    kmat[(ix(k + 1) + i, ix(k + 1) + j)] += 2.0 * w[(i, j)];
+                }
+                b[ix(k + 1) + i] = -rhs.g_x[k][i];
+            }
+            for i in 0..nl {
+                kmat[(il(k) + i, is(k) + i)] += pt.zeta[k][i];
+                kmat[(is(k) + i, il(k) + i)] += pt.zeta[k][i];
+                b[il(k) + i] = -rhs.g_lam.as_ref().unwrap()[k][i];
+                b[is(k) + i] = -rhs.g_s.as_ref().unwrap()[k][i];
+            }
+            let r0 = k * mc;
+            for i in 0..nx {
+                if k >= 1 {
+                    for j in 0..nx {
+                        put_j(&mut kmat, r0 + i, ix(k) + j, l.a[(i, j)]);
+                    }
+                }
+                for j in 0..nu {
+                    put_j(&mut kmat, r0 + i, iu(k) + j, l.b[(i, j)]);
+                }
+                for j in 0..nl {
+                    put_j(&mut kmat, r0 + i, il(k) + j, l.c[(i, j)]);
+                }
+                put_j(&mut kmat, r0 + i, ix(k + 1) + i, -1.0);
+                b[n + r0 + i] = -rhs.r_dyn.as_ref().unwrap()[k][i];
+            }
+            for i in 0..nl {
+                let r = r0 + nx + i;
+                if k >= 1 {
+                    for j in 0..nx {
+                        put_j(&mut kmat, r, ix(k) + j, l.dd[(i, j)]);
+                    }
+                }
+                for j in 0..nu {
+                    put_j(&mut kmat, r, iu(k) + j, l.e[(i, j)]);
+                }
+                for j in 0..nl {
+                    put_j(&mut kmat, r, il(k) + j, l.f[(i, j)]);
+                }
+                put_j(&mut kmat, r, is(k) + i, -1.0);
+                b[n + r] = -rhs.r_sdef.as_ref().unwrap()[k][i];
+                let rc = r0 + nx + nl + i;
+                put_j(&mut kmat, rc, il(k) + i, pt.s[k][i]);
+                put_j(&mut kmat, rc, is(k) + i, pt.lam[k][i]);
+                b[n + rc] = -rhs.r_comp.as_ref().unwrap()[k][i];
+            }
+        }
+        // Pinned inputs: the dense system's own u-stationarity rows are absorbed by the
+        // pin multipliers, exactly what the Riccati pass does.
+        let sol = kmat.lu().solve(&b).expect("nonsingular KKT");
+        let close = |a: &DVector<f64>, b: &[f64], what: &str| {
+            for i in 0..a.len() {
+                assert!(
+                    (a[i] - b[i]).abs() < 1e-9 * (1.0 + b[i].abs()),
+                    "{what}[{i}]: {} vs {}",
+                    a[i],
+                    b[i]
+                );
+            }
+        };
+        for k in 0..h {
+            close(&step.du[k], &sol.as_slice()[iu(k)..iu(k) + nu], "Δu");
+            close(&step.dlam[k], &sol.as_slice()[il(k)..il(k) + nl], "Δλ");
+            close(&step.ds[k], &sol.as_slice()[is(k)..is(k) + nl], "Δs");
+            close(
+                &step.dx[k],
+                &sol.as_slice()[ix(k + 1)..ix(k + 1) + nx],
+                "Δx",
+            );
+            let y = &sol.as_slice()[n + k * mc..];
+            close(&step.nu[k], &y[..nx], "ν");
+            close(&step.eta[k], &y[nx..nx + nl], "η");
+            close(&step.zeta[k], &y[nx + nl..mc], "ζ");
+        }
+    }
+}
