@@ -570,7 +570,7 @@ fn solve_native(
         let mut alpha = a_pr;
         let mut trial;
         loop {
-            trial = take_step(&pt, &step, &dz_lo, &dz_hi, alpha, a_du);
+            trial = take_step(p, &pt, &step, &dz_lo, &dz_hi, alpha, a_du);
             let phi =
                 barrier_objective(p, &trial, mu) + rho * kkt::constraints(p, &trial, tau).norm1();
             // Armijo, with room for the merit's own rounding error near the solution.
@@ -637,6 +637,7 @@ fn debug() -> bool {
 }
 
 fn take_step(
+    p: &MpcProblem,
     pt: &MpcSolution,
     st: &kkt::Step,
     dz_lo: &[DVector<f64>],
@@ -647,6 +648,17 @@ fn take_step(
     let mut t = pt.clone();
     for k in 0..pt.u.len() {
         t.u[k] += a * &st.du[k];
+        // Fraction to the boundary keeps u inside its bounds in exact arithmetic; in floating
+        // point a slack of 1e-20 rounds to zero. Keep a margin of a few ulps.
+        for i in 0..t.u[k].len() {
+            let (lo, hi) = (p.u_lo[i], p.u_hi[i]);
+            if lo.is_finite() {
+                t.u[k][i] = t.u[k][i].max(lo + 1e-15 * lo.abs().max(1.0));
+            }
+            if hi.is_finite() {
+                t.u[k][i] = t.u[k][i].min(hi - 1e-15 * hi.abs().max(1.0));
+            }
+        }
         t.lam[k] += a * &st.dlam[k];
         t.s[k] += a * &st.ds[k];
         t.x[k + 1] += a * &st.dx[k];
