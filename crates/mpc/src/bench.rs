@@ -144,27 +144,6 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
                     }
                 }
             };
-            if cfg.cold {
-                let (res, ms) = timed(|| native.solve(&p, None));
-                match res {
-                    Ok(s) => {
-                        t_nc.push(ms);
-                        i_nc.push(s.iterations as f64);
-                    }
-                    Err(_) => f_nc += 1,
-                }
-            }
-            #[cfg(feature = "ipopt")]
-            if cfg.cold && cfg.ipopt {
-                let (res, ms) = timed(|| ipopt.solve(&p, None));
-                match res {
-                    Ok(s) => {
-                        t_ic.push(ms);
-                        i_ic.push(s.iterations as f64);
-                    }
-                    Err(_) => f_ic += 1,
-                }
-            }
             let w = nalgebra::DVector::from_element(p.nu(), 1.0);
             let (g, ms) = timed(|| Sensitivity::new(&p, &sol).and_then(|s| s.vjp(&w)));
             if g.is_ok() {
@@ -193,6 +172,27 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
                         f_ip += 1;
                         warm_ip = None;
                     }
+                }
+            }
+            if cfg.cold {
+                let (res, ms) = timed(|| native.solve(&p, None));
+                match res {
+                    Ok(s) => {
+                        t_nc.push(ms);
+                        i_nc.push(s.iterations as f64);
+                    }
+                    Err(_) => f_nc += 1,
+                }
+            }
+            #[cfg(feature = "ipopt")]
+            if cfg.cold && cfg.ipopt {
+                let (res, ms) = timed(|| ipopt.solve(&p, None));
+                match res {
+                    Ok(s) => {
+                        t_ic.push(ms);
+                        i_ic.push(s.iterations as f64);
+                    }
+                    Err(_) => f_ic += 1,
                 }
             }
             // The plant: the same LCS, its LCP solved by a path-following interior point to
