@@ -77,7 +77,7 @@ impl MpcSolver for NativeSolver {
         if warm.is_some() {
             starts.push((warm, self.opts.mu_init_warm));
         }
-        for mu in [self.opts.mu_init, 1e-3, 1e-2] {
+        for mu in [self.opts.mu_init, 1e-3, 1.0, 1e-2, 0.3] {
             starts.push((None, mu));
         }
         let mut spent = 0;
@@ -104,7 +104,7 @@ impl MpcSolver for NativeSolver {
             } => MpcError::NotConverged {
                 solver,
                 iterations: spent,
-                reason: format!("{reason} (after a warm start and three cold starts)"),
+                reason: format!("{reason} (after all restarts)"),
                 primal,
                 dual,
             },
