@@ -183,3 +183,28 @@ impl MpcSolver for Switch {
         }
     }
 }
+
+#[test]
+fn solves_are_bit_for_bit_reproducible() {
+    let (_, p) = random_problem(
+        LcsDims {
+            nx: 9,
+            nu: 6,
+            nl: 5,
+        },
+        5,
+        0.5,
+        0.3,
+        4,
+    );
+    let a = NativeSolver::default().solve(&p, None).unwrap();
+    let b = NativeSolver::default().solve(&p, None).unwrap();
+    assert_eq!(a, b);
+    let wa = NativeSolver::default()
+        .solve(&p, Some(&a.shifted()))
+        .unwrap();
+    let wb = NativeSolver::default()
+        .solve(&p, Some(&b.shifted()))
+        .unwrap();
+    assert_eq!(wa, wb);
+}
