@@ -19,7 +19,13 @@
 //! Solvers implement [`MpcSolver`]: [`native::NativeSolver`] (a primal-dual interior point
 //! whose Newton systems are solved stage by stage by a Riccati recursion) and, with the
 //! `ipopt` feature (default), [`ipopt::IpoptSolver`] (the reference). [`sens`] gives
-//! wᵀ du₀*/dΘ and du₀*/dΘ by the implicit-function theorem.
+//! wᵀ du₀*/dΘ and du₀*/dΘ by the implicit-function theorem. [`Planner`] runs a solver
+//! step after step (warm starts, counted fallback to the previous plan) and [`Fallback`]
+//! chains two solvers (native, then IPOPT).
+//!
+//! The `ipopt` feature is on by default: scripts/setup.sh installs Debian's
+//! coinor-libipopt-dev, and pkgconfig/ipopt.pc makes `ipopt-sys` link its shared library.
+//! `--no-default-features` builds everything else without it.
 
 pub mod bench;
 pub mod instances;
