@@ -228,7 +228,7 @@ impl MpcProblem {
         Ok(())
     }
 
-    /// The objective at a trajectory (x has H+1 entries, x[0] = x0; u has H entries).
+    /// The objective at a trajectory (x has H+1 entries, `x[0]` = x0; u has H entries).
     pub fn objective(&self, x: &[DVector<f64>], u: &[DVector<f64>]) -> f64 {
         let c = &self.cost;
         let h = self.horizon;
@@ -273,9 +273,9 @@ impl KktResiduals {
 /// A primal-dual point of the NLP (multiplier signs as in the crate-level Lagrangian).
 #[derive(Clone, Debug, PartialEq)]
 pub struct MpcSolution {
-    /// u_0..u_{H−1}; u[0] is the MPC action.
+    /// u_0..u_{H−1}; `u[0]` is the MPC action.
     pub u: Vec<DVector<f64>>,
-    /// x_0..x_H (x[0] = the problem's x0).
+    /// x_0..x_H (`x[0]` = the problem's x0).
     pub x: Vec<DVector<f64>>,
     pub lam: Vec<DVector<f64>>,
     pub s: Vec<DVector<f64>>,

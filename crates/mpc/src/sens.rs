@@ -155,7 +155,7 @@ pub fn jacobian(p: &MpcProblem, sol: &MpcSolution) -> Result<Vec<LcsGrad>, MpcEr
     Sensitivity::new(p, sol)?.jacobian()
 }
 
-/// du₀*/dΘ as an nu × nθ matrix (row i: the gradient of u₀[i]).
+/// du₀*/dΘ as an nu × nθ matrix (row i: the gradient of `u₀[i]`).
 pub fn jacobian_theta(
     p: &MpcProblem,
     sol: &MpcSolution,
