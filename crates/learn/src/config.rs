@@ -139,6 +139,9 @@ pub struct MpcSettings {
     pub epsilon: f64,
     /// `native` or `ipopt`.
     pub solver: String,
+    /// The native solver's initial barrier parameter when warm-started from the previous
+    /// plan (a small value stays near the previous local optimum; IPOPT restarts at 0.1).
+    pub native_mu_warm: f64,
 }
 
 impl Default for MpcSettings {
@@ -147,6 +150,7 @@ impl Default for MpcSettings {
             horizon: 5,
             epsilon: 1e-5,
             solver: "native".into(),
+            native_mu_warm: 1e-7,
         }
     }
 }
@@ -232,6 +236,9 @@ impl TrainConfig {
         }
         if !(self.warmup.trust_k_std > 0.0 && self.warmup.trust_growth > 0.0) {
             return bad("warmup.trust_k_std / trust_growth", "must be positive");
+        }
+        if !(self.mpc.native_mu_warm > 0.0 && self.mpc.native_mu_warm.is_finite()) {
+            return bad("mpc.native_mu_warm", "must be positive");
         }
         if self.eval.every == 0 {
             return bad("eval.every", "must be at least 1");

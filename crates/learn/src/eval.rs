@@ -57,6 +57,18 @@ pub fn evaluate(
     seed: u64,
     n_goals: usize,
 ) -> Result<EvalResult, LearnError> {
+    Ok(evaluate_episodes(task, lcs, settings, bounds, seed, n_goals)?.0)
+}
+
+/// [`evaluate`], also returning every episode (in goal order).
+pub fn evaluate_episodes(
+    task: &Task,
+    lcs: &lcs::Lcs,
+    settings: &MpcSettings,
+    bounds: &Bounds,
+    seed: u64,
+    n_goals: usize,
+) -> Result<(EvalResult, Vec<crate::buffer::Episode>), LearnError> {
     let specs = eval_specs(seed, n_goals);
     let eps = collect(
         task,
@@ -68,7 +80,7 @@ pub fn evaluate(
         },
         &specs,
     )?;
-    Ok(summarise(&eps))
+    Ok((summarise(&eps), eps))
 }
 
 pub fn summarise(eps: &[crate::buffer::Episode]) -> EvalResult {

@@ -21,12 +21,21 @@ pub fn mpc_weights(w: &trifinger::CostWeights) -> TrifingerWeights {
     }
 }
 
-/// A solver by name (`native`, `ipopt`).
+/// A solver by name (`native`, `ipopt`), with default options.
 pub fn make_solver(name: &str) -> Result<Box<dyn MpcSolver>, LearnError> {
-    match name {
-        "native" => Ok(Box::new(mpc::NativeSolver::new(
-            mpc::NativeOptions::default(),
-        ))),
+    solver_for(&MpcSettings {
+        solver: name.into(),
+        ..MpcSettings::default()
+    })
+}
+
+/// The solver `settings` names, with its options.
+pub fn solver_for(settings: &MpcSettings) -> Result<Box<dyn MpcSolver>, LearnError> {
+    match settings.solver.as_str() {
+        "native" => Ok(Box::new(mpc::NativeSolver::new(mpc::NativeOptions {
+            mu_init_warm: settings.native_mu_warm,
+            ..mpc::NativeOptions::default()
+        }))),
         "ipopt" => Ok(Box::new(mpc::ipopt::IpoptSolver::new(
             mpc::ipopt::IpoptOptions::default(),
         ))),
@@ -84,7 +93,7 @@ impl MpcPolicy {
         Ok(Self {
             problem,
             weights,
-            solver: make_solver(&settings.solver)?,
+            solver: solver_for(settings)?,
             warm: None,
             failures: 0,
         })

@@ -7,7 +7,7 @@ use clap::Args;
 
 use lcs::io::write_atomic;
 use learn::config::MpcSettings;
-use learn::eval::evaluate;
+use learn::eval::evaluate_episodes;
 use learn::policy::Bounds;
 
 use super::train::load_task;
@@ -36,6 +36,9 @@ pub struct EvalArgs {
     /// Write the result here as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Write every episode (goal, states, actions, success, errors) here, one JSON per line.
+    #[arg(long)]
+    pub episodes: Option<PathBuf>,
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
@@ -67,7 +70,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         ..MpcSettings::default()
     };
     let started = std::time::Instant::now();
-    let r = evaluate(
+    let (r, eps) = evaluate_episodes(
         &task,
         &params.to_lcs(),
         &settings,
@@ -101,6 +104,14 @@ pub fn run(args: EvalArgs) -> Result<()> {
     println!("wall          {wall:.1} s");
     if let Some(j) = &args.json {
         write_atomic(j, serde_json::to_string_pretty(&r)?.as_bytes())?;
+    }
+    if let Some(p) = &args.episodes {
+        let mut text = String::new();
+        for e in &eps {
+            text.push_str(&serde_json::to_string(e)?);
+            text.push('\n');
+        }
+        write_atomic(p, text.as_bytes())?;
     }
     Ok(())
 }
