@@ -288,11 +288,15 @@ impl KktFactor {
                 let sig = extras.sigma_u.map_or(0.0, |sg| sg[k][i]);
                 qw[(nx + i, nx + i)] += sig + extras.delta_u;
             }
-            qw.gemm_tr(1.0, &kmat, &zs, 1.0);
-            qw.gemm_tr(1.0, &zs, &kmat, 1.0);
+            // (gemm on explicit transposes: nalgebra's gemm_tr is a column-by-column dot loop)
+            let kt = kmat.transpose();
+            qw.gemm(1.0, &kt, &zs, 1.0);
+            let zt = zs.transpose();
+            qw.gemm(1.0, &zt, &kmat, 1.0);
             let mut pg = DMatrix::zeros(nx, nw);
             pg.gemm(1.0, &pk, &g, 0.0);
-            qw.gemm_tr(1.0, &g, &pg, 1.0);
+            let gt = g.transpose();
+            qw.gemm(1.0, &gt, &pg, 1.0);
             let pinned = extras
                 .pinned
                 .map_or_else(|| vec![false; nu], |pn| pn[k].clone());
