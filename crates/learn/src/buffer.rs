@@ -18,6 +18,9 @@ pub struct Episode {
     pub final_yaw_err: f64,
     /// MPC solves that failed during the episode (the fallback action was used).
     pub mpc_failures: usize,
+    /// The Gaussian policy's sampled (unclipped) actions, when it acted (eq. 6).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sampled: Option<Vec<Vec<f64>>>,
 }
 
 impl Episode {

@@ -25,6 +25,14 @@ pub enum Behaviour<'a> {
         bounds: &'a Bounds,
         explore_std: f64,
     },
+    /// The LCS-MPC stochastic policy (eq. 6): u ~ N(μ_Θ(x), diag(exp(log_std))²); the episode
+    /// records the sampled action in `sampled`, the executed one is clipped to the bounds.
+    Gaussian {
+        lcs: &'a lcs::Lcs,
+        settings: &'a MpcSettings,
+        bounds: &'a Bounds,
+        log_std: &'a [f64],
+    },
 }
 
 /// One rollout specification: the episode's seed (initial noise, goal when `goal` is None,
@@ -61,6 +69,7 @@ pub fn run_episode(
         final_pos_err: f64::NAN,
         final_yaw_err: f64::NAN,
         mpc_failures: 0,
+        sampled: matches!(behaviour, Behaviour::Gaussian { .. }).then(Vec::new),
     };
     let b = task.action_bound;
     for _ in 0..task.episode_len {
@@ -78,6 +87,17 @@ pub fn run_episode(
                     for ui in &mut u {
                         *ui += n.sample(&mut rng);
                     }
+                }
+                u
+            }
+            Behaviour::Gaussian { log_std, .. } => {
+                let p = policy
+                    .as_deref_mut()
+                    .expect("a Gaussian behaviour has a policy");
+                let mu = p.act(&x, &goal);
+                let u = crate::gaussian::sample(&mu, log_std, &mut rng);
+                if let Some(s) = ep.sampled.as_mut() {
+                    s.push(u.clone());
                 }
                 u
             }
@@ -115,6 +135,12 @@ pub fn collect(
                 let policy = match behaviour {
                     Behaviour::Random => None,
                     Behaviour::Mpc {
+                        lcs,
+                        settings,
+                        bounds,
+                        ..
+                    }
+                    | Behaviour::Gaussian {
                         lcs,
                         settings,
                         bounds,

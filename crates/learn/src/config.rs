@@ -11,6 +11,10 @@ use crate::LearnError;
 pub enum Method {
     /// Violation loss only (Jin & Posa; the paper's Algorithm 1 alone).
     Vio,
+    /// LCS-RL: the warm-up (Algorithm 1) then PPO through the MPC (Algorithm 2).
+    LcsRl,
+    /// Algorithm 2 from the initial parameters, without warm-up (the PPO-only baseline).
+    Ppo,
 }
 
 impl std::str::FromStr for Method {
@@ -18,8 +22,10 @@ impl std::str::FromStr for Method {
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "vio" => Ok(Method::Vio),
+            "lcs-rl" => Ok(Method::LcsRl),
+            "ppo" => Ok(Method::Ppo),
             other => Err(LearnError::Config(format!(
-                "unknown method {other:?} (known: vio)"
+                "unknown method {other:?} (known: vio, lcs-rl, ppo)"
             ))),
         }
     }
@@ -29,6 +35,8 @@ impl std::fmt::Display for Method {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.write_str(match self {
             Method::Vio => "vio",
+            Method::LcsRl => "lcs-rl",
+            Method::Ppo => "ppo",
         })
     }
 }
@@ -46,6 +54,8 @@ pub struct TrainConfig {
     pub mpc: MpcSettings,
     pub vio: lcs::VioConfig,
     pub eval: EvalSettings,
+    /// Algorithm 2 (methods `lcs-rl`, `ppo`).
+    pub ppo: crate::ppo::PpoSettings,
 }
 
 impl Default for TrainConfig {
@@ -59,6 +69,7 @@ impl Default for TrainConfig {
             mpc: MpcSettings::default(),
             vio: lcs::VioConfig::default(),
             eval: EvalSettings::default(),
+            ppo: crate::ppo::PpoSettings::default(),
         }
     }
 }
@@ -243,6 +254,7 @@ impl TrainConfig {
         if self.eval.every == 0 {
             return bad("eval.every", "must be at least 1");
         }
+        self.ppo.validate()?;
         Ok(())
     }
 }

@@ -5,8 +5,12 @@ pub mod buffer;
 pub mod collect;
 pub mod config;
 pub mod eval;
+pub mod gaussian;
 pub mod policy;
+pub mod ppo;
+pub mod rl;
 pub mod seeds;
+pub mod value;
 pub mod vio;
 
 pub use config::TrainConfig;

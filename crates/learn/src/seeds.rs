@@ -22,6 +22,7 @@ pub enum Purpose {
     EvalGoals = 4,
     EvalEpisode = 5,
     Ppo = 6,
+    Value = 7,
 }
 
 /// A seed for `purpose` at iteration `iter`, item `index`.

@@ -46,6 +46,19 @@ pub struct IterMetrics {
     pub rollout_success: f64,
     /// Wall time since the run started (summed over resumed sessions), seconds.
     pub wall_s: f64,
+    /// PPO's own figures (main phase of `lcs-rl`/`ppo`; absent otherwise), over the last
+    /// epoch's minibatches: the loss of eq. 4, the fraction of clipped ratios, the mean
+    /// approximate KL; the value network's MSE after fitting; the policy's mean σ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ppo_loss: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clip_fraction: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub approx_kl: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_loss: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<f64>,
 }
 
 /// The whole state of a violation-loss run between iterations.
@@ -249,6 +262,11 @@ impl VioRun {
             mpc_failures,
             rollout_success,
             wall_s: self.wall_s,
+            ppo_loss: None,
+            clip_fraction: None,
+            approx_kl: None,
+            value_loss: None,
+            sigma: None,
         };
         self.metrics.push(m.clone());
         Ok(m)

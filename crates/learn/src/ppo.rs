@@ -1,0 +1,416 @@
+//! PPO through the LCS-MPC (paper §III-D, §IV; SPEC §4–5): generalised advantages (eq. 5),
+//! the clipped surrogate (eq. 4) and its gradient with respect to θ = [Θ, log σ] (eq. 8),
+//! where dμ/dΘ is the MPC's vector–Jacobian product (implicit function theorem, `mpc::sens`).
+//!
+//! Every evaluation of the loss re-solves the MPC of every sample at the current Θ (cold
+//! start, so a sample's μ does not depend on which thread solved what before it); samples
+//! are processed in parallel and reduced in their order, so results are thread-count free.
+
+use nalgebra::DVector;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use lcs::{Lcs, LcsParams};
+use mpc::{MpcProblem, MpcSolution, MpcSolver, QuadCost, TrifingerWeights};
+
+use crate::gaussian::{self, SigmaMode};
+use crate::policy::Bounds;
+use crate::LearnError;
+
+/// The `[ppo]` section: Algorithm 2's settings (PPO's own hyper-parameters are not
+/// published; these are the common continuous-control defaults, SPEC §5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PpoSettings {
+    /// `lcs-rl`: the warm-up (Algorithm 1) runs up to this much data.
+    pub warmup_minutes: f64,
+    /// The run stops after this much data (warm-up included).
+    pub total_minutes: f64,
+    /// N̄: rollouts collected per main-phase iteration.
+    pub rollouts_per_iter: usize,
+    /// N̄_p is `epochs` passes over the batch in minibatches of `minibatch` samples.
+    pub epochs: usize,
+    pub minibatch: usize,
+    /// Adam's learning rate η̄ for Θ (entries of the LCS are ~1e-2..1).
+    pub lr: f64,
+    /// Adam's learning rate for log σ (`sigma_mode = "learned"`).
+    pub log_std_lr: f64,
+    /// γ and ζ (GAE λ) of eq. 5.
+    pub gamma: f64,
+    pub gae_lambda: f64,
+    /// ε of eq. 4.
+    pub clip: f64,
+    /// The gradient of L_c is rescaled to at most this norm.
+    pub max_grad_norm: f64,
+    /// β of eq. 7 (the paper's main phase: 1, PPO only).
+    pub beta: f64,
+    /// Normalise advantages over the batch (zero mean, unit std).
+    pub norm_adv: bool,
+    /// Stop the epochs of an iteration once a minibatch's approximate KL exceeds this (0: off).
+    pub target_kl: f64,
+    pub sigma_mode: SigmaMode,
+    /// σ0, decay per main-phase iteration, floor (m).
+    pub sigma0: f64,
+    pub sigma_decay: f64,
+    pub sigma_floor: f64,
+    /// The value network's Adam learning rate, epochs and minibatch per iteration.
+    pub value_lr: f64,
+    pub value_epochs: usize,
+    pub value_minibatch: usize,
+    /// Main phase: keep the warm-up's final trust-region bounds for the MPC (`lcs-rl`);
+    /// `false` uses the robot's bounds. The PPO-only baseline always uses the robot's.
+    pub keep_warmup_bounds: bool,
+}
+
+impl Default for PpoSettings {
+    fn default() -> Self {
+        Self {
+            warmup_minutes: 6.0,
+            total_minutes: 30.0,
+            rollouts_per_iter: 5,
+            epochs: 10,
+            minibatch: 50,
+            lr: 1e-4,
+            log_std_lr: 3e-3,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            clip: 0.2,
+            max_grad_norm: 0.5,
+            beta: 1.0,
+            norm_adv: true,
+            target_kl: 0.0,
+            sigma_mode: SigmaMode::Schedule,
+            sigma0: 0.004,
+            sigma_decay: 0.99,
+            sigma_floor: 0.001,
+            value_lr: 1e-3,
+            value_epochs: 20,
+            value_minibatch: 50,
+            keep_warmup_bounds: true,
+        }
+    }
+}
+
+impl PpoSettings {
+    /// Checks every value's range, naming the key.
+    pub fn validate(&self) -> Result<(), LearnError> {
+        let bad = |key: &str, why: &str| Err(LearnError::Config(format!("ppo.{key}: {why}")));
+        let pos = |v: f64| v > 0.0 && v.is_finite();
+        if !(self.warmup_minutes >= 0.0 && self.warmup_minutes.is_finite()) {
+            return bad("warmup_minutes", "must be non-negative");
+        }
+        if !(self.total_minutes.is_finite() && self.total_minutes >= self.warmup_minutes) {
+            return bad(
+                "total_minutes",
+                "must be finite and at least warmup_minutes",
+            );
+        }
+        for (k, v) in [
+            ("rollouts_per_iter", self.rollouts_per_iter),
+            ("epochs", self.epochs),
+            ("minibatch", self.minibatch),
+            ("value_minibatch", self.value_minibatch),
+        ] {
+            if v == 0 {
+                return bad(k, "must be at least 1");
+            }
+        }
+        for (k, v) in [
+            ("lr", self.lr),
+            ("log_std_lr", self.log_std_lr),
+            ("clip", self.clip),
+            ("max_grad_norm", self.max_grad_norm),
+            ("sigma0", self.sigma0),
+            ("sigma_decay", self.sigma_decay),
+            ("sigma_floor", self.sigma_floor),
+            ("value_lr", self.value_lr),
+        ] {
+            if !pos(v) {
+                return bad(k, "must be positive and finite");
+            }
+        }
+        for (k, v) in [
+            ("gamma", self.gamma),
+            ("gae_lambda", self.gae_lambda),
+            ("beta", self.beta),
+        ] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(k, "must be in [0, 1]");
+            }
+        }
+        if !(self.target_kl >= 0.0 && self.target_kl.is_finite()) {
+            return bad("target_kl", "must be non-negative (0: off)");
+        }
+        Ok(())
+    }
+}
+
+/// Generalised advantages of one finished episode (eq. 5): δ_t = r_t + γV(x_{t+1}) − V(x_t),
+/// A_t = Σ_l (γζ)^l δ_{t+l}. `values` holds V(x_0..x_T) with V(x_T) = 0 for a terminal end.
+pub fn gae(rewards: &[f64], values: &[f64], gamma: f64, lambda: f64) -> Vec<f64> {
+    assert_eq!(values.len(), rewards.len() + 1, "GAE: need V(x_0..x_T)");
+    let mut adv = vec![0.0; rewards.len()];
+    let mut acc = 0.0;
+    for t in (0..rewards.len()).rev() {
+        let delta = rewards[t] + gamma * values[t + 1] - values[t];
+        acc = delta + gamma * lambda * acc;
+        adv[t] = acc;
+    }
+    adv
+}
+
+/// Zero mean, unit (population) std; unchanged when fewer than two values.
+pub fn normalise(v: &mut [f64]) {
+    if v.len() < 2 {
+        return;
+    }
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let std = (v.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / n).sqrt();
+    for a in v.iter_mut() {
+        *a = (*a - mean) / (std + 1e-8);
+    }
+}
+
+/// One PPO sample: state, goal [x, y, yaw], the sampled (unclipped) action, log π_old, A_t.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    pub x: Vec<f64>,
+    pub goal: [f64; 3],
+    pub u: Vec<f64>,
+    pub logp_old: f64,
+    pub adv: f64,
+}
+
+/// How μ_Θ(x) is computed: the MPC's cost weights, horizon, ε, input bounds and solver.
+pub struct MpcContext<'a> {
+    pub weights: TrifingerWeights,
+    pub horizon: usize,
+    pub eps: f64,
+    pub bounds: &'a Bounds,
+    pub make_solver: &'a (dyn Fn() -> Box<dyn MpcSolver> + Sync),
+}
+
+impl MpcContext<'_> {
+    /// The LCS-MPC problem (eq. 3) at state x for goal [x, y, yaw].
+    pub fn problem(&self, lcs: &Lcs, x: &[f64], goal: &[f64; 3]) -> Result<MpcProblem, LearnError> {
+        Ok(MpcProblem::new(
+            lcs.clone(),
+            QuadCost::trifinger(
+                &self.weights,
+                mpc::x_ref_for_goal([goal[0], goal[1]], goal[2]),
+            ),
+            self.horizon,
+            DVector::from_column_slice(x),
+            DVector::from_column_slice(&self.bounds.lo),
+            DVector::from_column_slice(&self.bounds.hi),
+            self.eps,
+        )?)
+    }
+
+    /// μ_Θ(x) by a cold solve, with the problem and solution for the VJP.
+    pub fn solve(
+        &self,
+        solver: &mut dyn MpcSolver,
+        lcs: &Lcs,
+        x: &[f64],
+        goal: &[f64; 3],
+    ) -> Result<(MpcProblem, MpcSolution), LearnError> {
+        let p = self.problem(lcs, x, goal)?;
+        let sol = solver.solve(&p, None)?;
+        Ok((p, sol))
+    }
+
+    /// μ_Θ(x_i) for every sample (None where the solve failed), in parallel, in order.
+    pub fn means(&self, lcs: &Lcs, samples: &[(Vec<f64>, [f64; 3])]) -> Vec<Option<Vec<f64>>> {
+        samples
+            .par_iter()
+            .map_init(
+                || (self.make_solver)(),
+                |solver, (x, g)| {
+                    self.solve(solver.as_mut(), lcs, x, g)
+                        .ok()
+                        .map(|(_, s)| s.u[0].as_slice().to_vec())
+                },
+            )
+            .collect()
+    }
+}
+
+/// The PPO loss (eq. 4) of a batch at θ = [Θ, log σ] and its gradient (eq. 8).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PpoLoss {
+    /// −(1/n) Σ min(h A, clip(h, 1 ± ε) A).
+    pub loss: f64,
+    /// dL/dΘ (layout of [`LcsParams::theta`]); empty when not requested.
+    pub d_theta: Vec<f64>,
+    /// dL/d log σ.
+    pub d_log_std: Vec<f64>,
+    /// Fraction of samples with |h − 1| > ε.
+    pub clip_fraction: f64,
+    /// Mean of (h − 1) − log h (an estimate of KL(π_old ‖ π)).
+    pub approx_kl: f64,
+    /// Samples whose MPC solve or sensitivity failed (they contribute nothing).
+    pub failures: usize,
+}
+
+struct PerSample {
+    loss: f64,
+    d_theta: Option<Vec<f64>>,
+    d_log_std: Vec<f64>,
+    clipped: bool,
+    kl: f64,
+}
+
+/// L_PPO and (if `with_grad`) its gradient, re-solving the MPC of every sample at `params`.
+pub fn ppo_loss(
+    ctx: &MpcContext<'_>,
+    params: &LcsParams,
+    log_std: &[f64],
+    samples: &[&Sample],
+    clip: f64,
+    with_grad: bool,
+) -> Result<PpoLoss, LearnError> {
+    let lcs = params.to_lcs();
+    let nu = log_std.len();
+    let per: Vec<Option<PerSample>> = samples
+        .par_iter()
+        .map_init(
+            || (ctx.make_solver)(),
+            |solver, s| -> Option<PerSample> {
+                let (p, sol) = ctx.solve(solver.as_mut(), &lcs, &s.x, &s.goal).ok()?;
+                let mu = sol.u[0].as_slice();
+                // h = π_θ(u|x) / π_θold(u|x) (eq. 4, 6)
+                let h = (gaussian::log_density(&s.u, mu, log_std) - s.logp_old).exp();
+                let a = s.adv;
+                let h_clip = h.clamp(1.0 - clip, 1.0 + clip);
+                let loss = -(h * a).min(h_clip * a);
+                // eq. 8: the gradient flows only where the unclipped term is the active one.
+                let active = if a >= 0.0 {
+                    h <= 1.0 + clip
+                } else {
+                    h >= 1.0 - clip
+                };
+                let dl_dlogp = if active { -a * h } else { 0.0 };
+                let (dlogp_dmu, dlogp_dls) = gaussian::log_density_grads(&s.u, mu, log_std);
+                let d_log_std: Vec<f64> = dlogp_dls.iter().map(|g| dl_dlogp * g).collect();
+                let d_theta = if with_grad && dl_dlogp != 0.0 {
+                    // dL/dΘ = (dL/dμ)ᵀ dμ/dΘ: one VJP through the MPC's KKT system.
+                    let w = DVector::from_iterator(nu, dlogp_dmu.iter().map(|g| dl_dlogp * g));
+                    Some(mpc::vjp_theta(&p, &sol, params, &w).ok()?)
+                } else {
+                    None
+                };
+                Some(PerSample {
+                    loss,
+                    d_theta,
+                    d_log_std,
+                    clipped: (h - 1.0).abs() > clip,
+                    kl: (h - 1.0) - h.ln(),
+                })
+            },
+        )
+        .collect();
+    // Ordered reduction: the same sums whatever the thread count.
+    let n = samples.len().max(1) as f64;
+    let mut out = PpoLoss {
+        loss: 0.0,
+        d_theta: if with_grad {
+            vec![0.0; params.n_params()]
+        } else {
+            Vec::new()
+        },
+        d_log_std: vec![0.0; nu],
+        clip_fraction: 0.0,
+        approx_kl: 0.0,
+        failures: 0,
+    };
+    for r in per {
+        let Some(r) = r else {
+            out.failures += 1;
+            continue;
+        };
+        out.loss += r.loss / n;
+        if let Some(g) = r.d_theta {
+            for (o, gi) in out.d_theta.iter_mut().zip(&g) {
+                *o += gi / n;
+            }
+        }
+        for (o, gi) in out.d_log_std.iter_mut().zip(&r.d_log_std) {
+            *o += gi / n;
+        }
+        out.clip_fraction += r.clipped as u8 as f64 / n;
+        out.approx_kl += r.kl / n;
+    }
+    Ok(out)
+}
+
+/// Rescales `g` (all parts together) to norm at most `max_norm`; returns the norm before.
+pub fn clip_grad_norm(parts: &mut [&mut [f64]], max_norm: f64) -> f64 {
+    let norm = parts
+        .iter()
+        .flat_map(|p| p.iter())
+        .map(|v| v * v)
+        .sum::<f64>()
+        .sqrt();
+    if norm > max_norm {
+        let k = max_norm / (norm + 1e-12);
+        for p in parts.iter_mut() {
+            for v in p.iter_mut() {
+                *v *= k;
+            }
+        }
+    }
+    norm
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gae_matches_a_hand_computed_case() {
+        // r = [1, 2, 3], V = [0.5, 1.0, 1.5, 0], γ = 0.9, ζ = 0.8 (γζ = 0.72):
+        // δ2 = 3 − 1.5 = 1.5; δ1 = 2 + 0.9·1.5 − 1 = 2.35; δ0 = 1 + 0.9·1 − 0.5 = 1.4
+        // A2 = 1.5; A1 = 2.35 + 0.72·1.5 = 3.43; A0 = 1.4 + 0.72·3.43 = 3.8696
+        let a = gae(&[1.0, 2.0, 3.0], &[0.5, 1.0, 1.5, 0.0], 0.9, 0.8);
+        let expect = [3.8696, 3.43, 1.5];
+        for (x, e) in a.iter().zip(expect) {
+            assert!((x - e).abs() < 1e-12, "{a:?}");
+        }
+        // ζ = 1, V = 0: the discounted return-to-go.
+        let a = gae(&[1.0, 1.0], &[0.0, 0.0, 0.0], 0.5, 1.0);
+        assert_eq!(a, vec![1.5, 1.0]);
+    }
+
+    #[test]
+    fn normalise_gives_zero_mean_unit_std() {
+        let mut v = vec![1.0, 2.0, 3.0, 10.0];
+        normalise(&mut v);
+        let m = v.iter().sum::<f64>() / 4.0;
+        let s = (v.iter().map(|a| (a - m).powi(2)).sum::<f64>() / 4.0).sqrt();
+        assert!(m.abs() < 1e-12 && (s - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn clip_grad_norm_rescales_only_above_the_limit() {
+        let mut a = vec![3.0];
+        let mut b = vec![4.0];
+        let n = clip_grad_norm(&mut [&mut a, &mut b], 0.5);
+        assert_eq!(n, 5.0);
+        assert!((a[0] - 0.3).abs() < 1e-12 && (b[0] - 0.4).abs() < 1e-12);
+        let mut c = vec![0.1];
+        clip_grad_norm(&mut [&mut c], 0.5);
+        assert_eq!(c, vec![0.1]);
+    }
+
+    #[test]
+    fn settings_validate_names_the_key() {
+        let s = PpoSettings {
+            clip: -1.0,
+            ..Default::default()
+        };
+        assert!(s.validate().unwrap_err().to_string().contains("ppo.clip"));
+        assert!(PpoSettings::default().validate().is_ok());
+    }
+}

@@ -1,0 +1,475 @@
+//! LCS-RL (paper §IV): the warm-up phase (Algorithm 1, [`VioRun`] itself) up to
+//! `ppo.warmup_minutes` of data, then the main phase (Algorithm 2) up to
+//! `ppo.total_minutes`; and the PPO-only baseline (the main phase from the initial Θ).
+//!
+//! ```text
+//! main-phase iteration k:
+//!   collect N̄ rollouts with π_θ = N(μ_Θ(x), Σ_k)        (eq. 6; stored actions as sampled)
+//!   μ_old, log π_old: the MPC re-solved at Θ_k for every sample
+//!   A_t by GAE with V_φ (eq. 5); R_t = A_t + V_φ(x_t); A normalised
+//!   epochs × minibatches: L_c = β L_PPO + (1 − β) L_vio (eq. 7), ∇ by eq. 8 (MPC VJP,
+//!                         re-solving each sample at the current Θ), norm-clipped, Adam
+//!   fit V_φ by MSE to R_t; evaluate on the fixed goal set
+//! ```
+//!
+//! Every random draw of iteration i comes from generators seeded by (seed, i), and the run's
+//! state between iterations is [`RlRun`]'s fields (Adam moments and value weights included),
+//! so a resumed run continues with the same numbers as one never interrupted.
+
+use std::time::Instant;
+
+use rand::seq::SliceRandom;
+use serde::{Deserialize, Serialize};
+
+use lcs::{LcsDims, LcsParams};
+use trifinger::Task;
+
+use crate::collect::{collect, Behaviour, EpisodeSpec};
+use crate::config::{Method, TrainConfig};
+use crate::eval::{evaluate, EvalResult};
+use crate::gaussian::{self, SigmaMode};
+use crate::policy::{mpc_weights, solver_for, Bounds};
+use crate::ppo::{self, MpcContext, Sample};
+use crate::seeds::{self, Purpose};
+use crate::value::{value_features, AdamState, ValueNet};
+use crate::vio::{minutes_of_data, IterMetrics, VioRun};
+use crate::LearnError;
+
+/// Steps per episode assumed for planning the iteration count (SPEC §6); the real count
+/// comes from the task once it has been seen.
+const DEFAULT_EPISODE_LEN: usize = 20;
+
+/// The whole state of an LCS-RL or PPO-only run between iterations.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RlRun {
+    pub cfg: TrainConfig,
+    /// Algorithm 1 while the warm-up lasts (`lcs-rl`); `None` in the main phase.
+    pub warmup: Option<VioRun>,
+    /// Completed iterations (warm-up and main).
+    pub iter: usize,
+    /// Completed main-phase iterations (k of the σ schedule).
+    pub main_iter: usize,
+    pub theta: Vec<f64>,
+    /// log σ per action component (θ = [Θ, log σ]).
+    pub log_std: Vec<f64>,
+    pub theta_adam: AdamState,
+    pub log_std_adam: AdamState,
+    pub value: ValueNet,
+    /// The MPC's input bounds in the main phase (set at its first iteration).
+    pub main_bounds: Option<Bounds>,
+    pub env_steps: usize,
+    pub episode_len: usize,
+    pub metrics: Vec<IterMetrics>,
+    pub wall_s: f64,
+    #[serde(skip)]
+    params: Option<LcsParams>,
+}
+
+fn steps_of(minutes: f64) -> usize {
+    (minutes * 600.0).round() as usize
+}
+
+impl RlRun {
+    pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
+        if !matches!(cfg.method, Method::LcsRl | Method::Ppo) {
+            return Err(LearnError::Config(format!(
+                "method {} is not an RL method (lcs-rl, ppo)",
+                cfg.method
+            )));
+        }
+        // VioRun draws the same initial Θ from the seed for both methods.
+        let vio = VioRun::new(cfg.clone())?;
+        let theta = vio.theta.clone();
+        let n_theta = theta.len();
+        let s = &cfg.ppo;
+        let nu = trifinger::NU;
+        Ok(Self {
+            warmup: (cfg.method == Method::LcsRl).then_some(vio),
+            iter: 0,
+            main_iter: 0,
+            theta,
+            log_std: vec![s.sigma0.ln(); nu],
+            theta_adam: AdamState::new(n_theta, s.lr),
+            log_std_adam: AdamState::new(nu, s.log_std_lr),
+            value: ValueNet::new(
+                trifinger::NX + 1,
+                s.value_lr,
+                seeds::derive(cfg.seed, Purpose::Init, 0, 1),
+            ),
+            main_bounds: None,
+            env_steps: 0,
+            episode_len: DEFAULT_EPISODE_LEN,
+            metrics: Vec::new(),
+            wall_s: 0.0,
+            params: None,
+            cfg,
+        })
+    }
+
+    /// Starts from a given model (transfer) instead of the random one.
+    pub fn with_initial_model(mut self, params: LcsParams) -> Result<Self, LearnError> {
+        // VioRun's check of the model's dimensions, for both methods.
+        let v = match self.warmup.take() {
+            Some(v) => v,
+            None => VioRun::new(self.cfg.clone())?,
+        };
+        let v = v.with_initial_model(params.clone())?;
+        self.warmup = (self.cfg.method == Method::LcsRl).then_some(v);
+        self.theta = params.theta();
+        self.params = Some(params);
+        Ok(self)
+    }
+
+    fn in_warmup(&self) -> bool {
+        match &self.warmup {
+            Some(v) => !v.is_done() && v.env_steps < steps_of(self.cfg.ppo.warmup_minutes),
+            None => false,
+        }
+    }
+
+    /// Iterations of the whole run (the main phase's count estimated from the episode length).
+    pub fn total_iterations(&self) -> usize {
+        let t = self.episode_len;
+        let mut it = self.iter;
+        let mut steps = self.env_steps;
+        if let Some(v) = &self.warmup {
+            let w = &self.cfg.warmup;
+            let mut vi = v.iter;
+            while vi < v.total_iterations() && steps < steps_of(self.cfg.ppo.warmup_minutes) {
+                steps += t * if vi == 0 {
+                    w.random_rollouts
+                } else {
+                    w.rollouts_per_iter
+                };
+                vi += 1;
+                it += 1;
+            }
+        }
+        let total = steps_of(self.cfg.ppo.total_minutes);
+        let per = t * self.cfg.ppo.rollouts_per_iter;
+        it + total.saturating_sub(steps).div_ceil(per.max(1))
+    }
+
+    pub fn is_done(&self) -> bool {
+        !self.in_warmup() && self.env_steps >= steps_of(self.cfg.ppo.total_minutes)
+    }
+
+    /// The current model.
+    pub fn params(&mut self) -> &LcsParams {
+        if let Some(v) = self.warmup.as_mut() {
+            return v.params();
+        }
+        if self.params.is_none() {
+            let dims = LcsDims {
+                nx: trifinger::NX,
+                nu: trifinger::NU,
+                nl: self.cfg.lcs.n_lambda,
+            };
+            let mut p = LcsParams::zeros(dims, self.cfg.lcs.s, self.cfg.lcs.learn_c);
+            p.set_theta(&self.theta)
+                .expect("checkpoint Θ has the configured length");
+            self.params = Some(p);
+        }
+        self.params.as_ref().unwrap()
+    }
+
+    /// The MPC's input bounds: Algorithm 1's during the warm-up; in the main phase the
+    /// warm-up's last ones (`ppo.keep_warmup_bounds`) or the robot's.
+    pub fn bounds(&self, task: &Task) -> Bounds {
+        if let Some(b) = &self.main_bounds {
+            return b.clone();
+        }
+        match &self.warmup {
+            Some(v) if self.cfg.ppo.keep_warmup_bounds || self.in_warmup() => v.bounds(task),
+            _ => Bounds::symmetric(trifinger::NU, task.action_bound),
+        }
+    }
+
+    /// σ of main-phase iteration k (eq. 6's Σ = diag(σ²)).
+    fn current_log_std(&self) -> Vec<f64> {
+        let s = &self.cfg.ppo;
+        match s.sigma_mode {
+            SigmaMode::Schedule => {
+                let sig = gaussian::scheduled_sigma(
+                    s.sigma0,
+                    s.sigma_decay,
+                    s.sigma_floor,
+                    self.main_iter,
+                );
+                vec![sig.ln(); trifinger::NU]
+            }
+            SigmaMode::Learned => self.log_std.clone(),
+        }
+    }
+
+    /// Runs the next iteration and returns its metrics.
+    pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
+        self.episode_len = task.episode_len;
+        if self.in_warmup() {
+            let v = self.warmup.as_mut().expect("in warm-up");
+            let mut m = v.step(task)?;
+            m.iter = self.iter;
+            self.iter += 1;
+            self.env_steps = v.env_steps;
+            self.theta = v.theta.clone();
+            self.wall_s = v.wall_s;
+            self.metrics.push(m.clone());
+            return Ok(m);
+        }
+        if self.main_bounds.is_none() {
+            // The transition to the main phase: Θ_M and the bounds from the warm-up.
+            let b = self.bounds(task);
+            if let Some(mut v) = self.warmup.take() {
+                self.theta = v.theta.clone();
+                self.params = Some(v.params().clone());
+            }
+            self.main_bounds = Some(b);
+        }
+        self.main_step(task)
+    }
+
+    fn main_step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
+        let started = Instant::now();
+        let i = self.iter;
+        let s = self.cfg.ppo.clone();
+        let bounds = self
+            .main_bounds
+            .clone()
+            .expect("set on entering the main phase");
+        let mut params = self.params().clone();
+        let log_std = self.current_log_std();
+
+        // Algorithm 2 line 2: N̄ new rollouts of π_θk (eq. 6).
+        let lcs_now = params.to_lcs();
+        let specs: Vec<EpisodeSpec> = (0..s.rollouts_per_iter)
+            .map(|k| EpisodeSpec {
+                seed: seeds::derive(self.cfg.seed, Purpose::Rollout, i as u64, k as u64),
+                goal: None,
+            })
+            .collect();
+        let behaviour = Behaviour::Gaussian {
+            lcs: &lcs_now,
+            settings: &self.cfg.mpc,
+            bounds: &bounds,
+            log_std: &log_std,
+        };
+        let episodes = collect(task, behaviour, &specs)?;
+        let mut mpc_failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
+        let rollout_success =
+            episodes.iter().filter(|e| e.success).count() as f64 / episodes.len().max(1) as f64;
+        self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
+
+        // μ_old = μ_Θk(x_t), re-solved the same way as in the policy-improvement steps.
+        let settings = self.cfg.mpc.clone();
+        solver_for(&settings)?; // an unknown name fails here, not in a worker
+        let make = move || solver_for(&settings).expect("checked above");
+        let ctx = MpcContext {
+            weights: mpc_weights(&task.cost),
+            horizon: self.cfg.mpc.horizon,
+            eps: self.cfg.mpc.epsilon,
+            bounds: &bounds,
+            make_solver: &make,
+        };
+        let points: Vec<(Vec<f64>, [f64; 3])> = episodes
+            .iter()
+            .flat_map(|e| (0..e.len()).map(|t| (e.states[t].clone(), e.goal)))
+            .collect();
+        let mu_old = ctx.means(&lcs_now, &points);
+
+        // Algorithm 2 line 3: A_t by GAE (eq. 5), R_t = A_t + V(x_t).
+        let mut samples: Vec<Sample> = Vec::new();
+        let mut feats = Vec::new();
+        let mut returns = Vec::new();
+        let mut k = 0;
+        for e in &episodes {
+            let t_len = e.len();
+            let f: Vec<Vec<f64>> = (0..=t_len)
+                .map(|t| value_features(&e.states[t], &e.goal, t, task.episode_len))
+                .collect();
+            let mut v: Vec<f64> = f.iter().map(|fi| self.value.value(fi)).collect();
+            v[t_len] = 0.0; // the episode's end is terminal
+            let adv = ppo::gae(&e.rewards, &v, s.gamma, s.gae_lambda);
+            let sampled = e.sampled.as_ref().expect("Gaussian rollouts record u");
+            for t in 0..t_len {
+                feats.push(f[t].clone());
+                returns.push(adv[t] + v[t]);
+                if let Some(mu) = &mu_old[k] {
+                    samples.push(Sample {
+                        x: e.states[t].clone(),
+                        goal: e.goal,
+                        u: sampled[t].clone(),
+                        logp_old: gaussian::log_density(&sampled[t], mu, &log_std),
+                        adv: adv[t],
+                    });
+                } else {
+                    mpc_failures += 1;
+                }
+                k += 1;
+            }
+        }
+        if s.norm_adv {
+            let mut a: Vec<f64> = samples.iter().map(|x| x.adv).collect();
+            ppo::normalise(&mut a);
+            for (x, ai) in samples.iter_mut().zip(a) {
+                x.adv = ai;
+            }
+        }
+
+        // L_vio's data (eq. 7, used when β < 1): this iteration's transitions.
+        let transitions: Vec<lcs::Transition> = episodes
+            .iter()
+            .flat_map(|e| {
+                (0..e.len()).map(move |t| {
+                    lcs::Transition::new(&e.states[t], &e.actions[t], &e.states[t + 1])
+                })
+            })
+            .collect();
+        let vio_data = lcs::Dataset::new(trifinger::NX, trifinger::NU, &transitions)?;
+
+        // Algorithm 2 lines 4–7: N̄_p policy-improvement steps on L_c (eq. 7).
+        let mut theta = params.theta();
+        let mut ls = self.log_std.clone();
+        let (mut clip_fracs, mut kls, mut ppo_losses) = (Vec::new(), Vec::new(), Vec::new());
+        let mut idx: Vec<usize> = (0..samples.len()).collect();
+        'epochs: for epoch in 0..s.epochs {
+            idx.shuffle(&mut seeds::rng(
+                self.cfg.seed,
+                Purpose::Ppo,
+                i as u64,
+                epoch as u64,
+            ));
+            for chunk in idx.chunks(s.minibatch) {
+                let batch: Vec<&Sample> = chunk.iter().map(|&j| &samples[j]).collect();
+                let cur_ls = match s.sigma_mode {
+                    SigmaMode::Schedule => log_std.clone(),
+                    SigmaMode::Learned => ls.clone(),
+                };
+                let r = ppo::ppo_loss(&ctx, &params, &cur_ls, &batch, s.clip, true)?;
+                mpc_failures += r.failures;
+                clip_fracs.push(r.clip_fraction);
+                kls.push(r.approx_kl);
+                ppo_losses.push(r.loss);
+                let mut g_theta: Vec<f64> = r.d_theta.iter().map(|g| s.beta * g).collect();
+                if s.beta < 1.0 {
+                    let (_, g_vio) =
+                        lcs::violation_loss_and_grad(&params, &vio_data, &self.cfg.vio)?;
+                    for (g, gv) in g_theta.iter_mut().zip(g_vio) {
+                        *g += (1.0 - s.beta) * gv;
+                    }
+                }
+                let mut g_ls: Vec<f64> = match s.sigma_mode {
+                    SigmaMode::Schedule => vec![0.0; ls.len()],
+                    SigmaMode::Learned => r.d_log_std.iter().map(|g| s.beta * g).collect(),
+                };
+                ppo::clip_grad_norm(&mut [&mut g_theta, &mut g_ls], s.max_grad_norm);
+                self.theta_adam.step(&mut theta, &g_theta);
+                params.set_theta(&theta)?;
+                if s.sigma_mode == SigmaMode::Learned {
+                    self.log_std_adam.step(&mut ls, &g_ls);
+                    let floor = s.sigma_floor.ln();
+                    for l in &mut ls {
+                        *l = l.max(floor);
+                    }
+                }
+                if s.target_kl > 0.0 && r.approx_kl > s.target_kl {
+                    break 'epochs;
+                }
+            }
+        }
+        self.theta = theta;
+        self.params = Some(params);
+        self.log_std = ls;
+
+        // Algorithm 2 lines 8–9: fit V_φ by MSE to R_t.
+        let value_loss = self.value.fit(
+            &feats,
+            &returns,
+            s.value_epochs,
+            s.value_minibatch,
+            seeds::derive(self.cfg.seed, Purpose::Value, i as u64, 0),
+        );
+        let lcs_new = self.params().to_lcs();
+        let train_loss = lcs::violation_loss(&lcs_new, &vio_data, &self.cfg.vio)?;
+        self.iter += 1;
+        self.main_iter += 1;
+
+        // Evaluate on the fixed goals with the updated model (the mean action, no noise).
+        let last = self.is_done();
+        let eval: Option<EvalResult> = if last || (self.iter - 1) % self.cfg.eval.every == 0 {
+            Some(evaluate(
+                task,
+                &lcs_new,
+                &self.cfg.mpc,
+                &bounds,
+                self.cfg.eval.seed,
+                self.cfg.eval.n_goals,
+            )?)
+        } else {
+            None
+        };
+        if let Some(e) = &eval {
+            mpc_failures += e.mpc_failures;
+        }
+        self.wall_s += started.elapsed().as_secs_f64();
+        let mean = |v: &[f64]| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        let n_last = samples.len().div_ceil(s.minibatch).min(clip_fracs.len());
+        let tail = |v: &[f64]| mean(&v[v.len() - n_last..]);
+        let m = IterMetrics {
+            iter: i,
+            env_steps: self.env_steps,
+            minutes_of_data: minutes_of_data(self.env_steps),
+            success_rate: eval.as_ref().map(|e| e.success_rate),
+            ci95: eval.as_ref().map(|e| e.ci95),
+            mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
+            mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
+            train_loss,
+            mpc_failures,
+            rollout_success,
+            wall_s: self.wall_s,
+            ppo_loss: Some(tail(&ppo_losses)),
+            clip_fraction: Some(tail(&clip_fracs)),
+            approx_kl: Some(tail(&kls)),
+            value_loss: Some(value_loss),
+            sigma: Some(mean(&log_std.iter().map(|l| l.exp()).collect::<Vec<_>>())),
+        };
+        self.metrics.push(m.clone());
+        Ok(m)
+    }
+
+    /// Serialises the whole run state (JSON) for a checkpoint.
+    pub fn to_checkpoint(&self) -> String {
+        serde_json::to_string(self).expect("run state serialises")
+    }
+
+    /// Restores a run from [`RlRun::to_checkpoint`]'s output.
+    pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
+        let run: RlRun = serde_json::from_str(text)
+            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
+        let dims = LcsDims {
+            nx: trifinger::NX,
+            nu: trifinger::NU,
+            nl: run.cfg.lcs.n_lambda,
+        };
+        let expect = LcsParams::zeros(dims, run.cfg.lcs.s, run.cfg.lcs.learn_c).n_params();
+        if run.theta.len() != expect || run.theta_adam.m.len() != expect {
+            return Err(LearnError::Checkpoint(format!(
+                "checkpoint Θ has {} entries, the configuration needs {expect}",
+                run.theta.len()
+            )));
+        }
+        if run.log_std.len() != trifinger::NU {
+            return Err(LearnError::Checkpoint(format!(
+                "checkpoint log σ has {} entries, expected {}",
+                run.log_std.len(),
+                trifinger::NU
+            )));
+        }
+        Ok(run)
+    }
+}

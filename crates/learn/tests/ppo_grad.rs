@@ -1,0 +1,170 @@
+//! The PPO loss's gradient with respect to θ = [Θ, log σ] (eq. 8, through the MPC's VJP)
+//! against central finite differences of the loss recomputed by re-solving every sample's
+//! MPC, on a TriFinger-shaped LCS (nx = 9, nu = 6, nλ = 5) where strict complementarity of the
+//! input bounds holds.
+
+use learn::gaussian;
+use learn::policy::Bounds;
+use learn::ppo::{ppo_loss, MpcContext, Sample};
+use mpc::instances::{trifinger_initial_state, trifinger_like_params};
+use mpc::{MpcSolver, NativeOptions, NativeSolver, TrifingerWeights};
+use rand::{Rng, SeedableRng};
+
+fn make_solver() -> Box<dyn MpcSolver> {
+    Box::new(NativeSolver::new(NativeOptions {
+        tol: 1e-11,
+        ..Default::default()
+    }))
+}
+
+/// Every input component at every stage either clearly inside its bounds or clearly on one.
+fn strictly_complementary(p: &mpc::MpcProblem, sol: &mpc::MpcSolution) -> bool {
+    (0..p.horizon).all(|k| {
+        (0..p.nu()).all(|i| {
+            let (u, lo, hi) = (sol.u[k][i], p.u_lo[i], p.u_hi[i]);
+            (u - lo > 1e-4 || sol.z_lo[k][i] > 1e-4) && (hi - u > 1e-4 || sol.z_hi[k][i] > 1e-4)
+        })
+    })
+}
+
+#[test]
+fn ppo_gradient_matches_central_differences_through_the_mpc() {
+    let params = trifinger_like_params(0.02, 11);
+    let bounds = Bounds::symmetric(6, 0.015);
+    let make = make_solver;
+    let ctx = MpcContext {
+        weights: TrifingerWeights::paper(),
+        horizon: 5,
+        eps: 1e-5,
+        bounds: &bounds,
+        make_solver: &make,
+    };
+    let lcs = params.to_lcs();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let sigma = 0.004f64;
+    let log_std = vec![sigma.ln(); 6];
+    let mut samples = Vec::new();
+    // h = exp(log π − log π_old): offsets keep most ratios inside [1 − ε, 1 + ε] (gradient
+    // flows) and put the last sample clipped (A < 0, h < 1 − ε: zero gradient).
+    let offsets = [0.05, -0.08, 0.02, -0.03, 0.1, -0.5];
+    let advs = [1.0, -0.7, 0.4, -1.2, 0.8, -1.0];
+    while samples.len() < offsets.len() {
+        let x = trifinger_initial_state(&mut rng);
+        let goal = [
+            rng.random_range(-0.06..=0.06),
+            rng.random_range(-0.06..=0.06),
+            rng.random_range(-0.5..=0.5),
+        ];
+        let mut solver = make_solver();
+        let (p, sol) = ctx
+            .solve(solver.as_mut(), &lcs, x.as_slice(), &goal)
+            .unwrap();
+        if !strictly_complementary(&p, &sol) {
+            continue;
+        }
+        let mu = sol.u[0].as_slice().to_vec();
+        let u = gaussian::sample(&mu, &log_std, &mut rng);
+        let j = samples.len();
+        samples.push(Sample {
+            x: x.as_slice().to_vec(),
+            goal,
+            logp_old: gaussian::log_density(&u, &mu, &log_std) - offsets[j],
+            u,
+            adv: advs[j],
+        });
+    }
+    let batch: Vec<&Sample> = samples.iter().collect();
+    let clip = 0.2;
+    let r = ppo_loss(&ctx, &params, &log_std, &batch, clip, true).unwrap();
+    assert_eq!(r.failures, 0);
+    assert!(
+        r.clip_fraction > 0.0 && r.clip_fraction < 1.0,
+        "{}",
+        r.clip_fraction
+    );
+    let g_norm = r.d_theta.iter().map(|g| g * g).sum::<f64>().sqrt();
+    assert!(g_norm > 1e-3, "gradient is trivially small: {g_norm}");
+
+    let theta0 = params.theta();
+    let loss_at = |theta: &[f64], ls: &[f64]| {
+        let mut q = params.clone();
+        q.set_theta(theta).unwrap();
+        let r = ppo_loss(&ctx, &q, ls, &batch, clip, false).unwrap();
+        assert_eq!(r.failures, 0);
+        r.loss
+    };
+    let h = 1e-6;
+    // Directional derivatives along random directions and along the largest coordinates.
+    let mut dirs: Vec<Vec<f64>> = (0..3)
+        .map(|_| {
+            (0..theta0.len())
+                .map(|_| rng.random_range(-1.0..=1.0))
+                .collect()
+        })
+        .collect();
+    let mut order: Vec<usize> = (0..theta0.len()).collect();
+    order.sort_by(|&a, &b| r.d_theta[b].abs().total_cmp(&r.d_theta[a].abs()));
+    for &i in &order[..4] {
+        let mut d = vec![0.0; theta0.len()];
+        d[i] = 1.0;
+        dirs.push(d);
+    }
+    for (n, d) in dirs.iter().enumerate() {
+        let plus: Vec<f64> = theta0.iter().zip(d).map(|(t, di)| t + h * di).collect();
+        let minus: Vec<f64> = theta0.iter().zip(d).map(|(t, di)| t - h * di).collect();
+        let fd = (loss_at(&plus, &log_std) - loss_at(&minus, &log_std)) / (2.0 * h);
+        let an: f64 = r.d_theta.iter().zip(d).map(|(g, di)| g * di).sum();
+        let d_norm = d.iter().map(|v| v * v).sum::<f64>().sqrt();
+        assert!(
+            (fd - an).abs() <= 1e-4 * g_norm * d_norm + 1e-6,
+            "direction {n}: finite difference {fd:.8e}, eq. 8 {an:.8e} (|g| {g_norm:.3e})"
+        );
+    }
+    // log σ.
+    for i in 0..6 {
+        let (mut a, mut b) = (log_std.clone(), log_std.clone());
+        a[i] += h;
+        b[i] -= h;
+        let fd = (loss_at(&theta0, &a) - loss_at(&theta0, &b)) / (2.0 * h);
+        assert!(
+            (fd - r.d_log_std[i]).abs() <= 1e-6 * fd.abs().max(1.0),
+            "log σ[{i}]: finite difference {fd}, analytic {}",
+            r.d_log_std[i]
+        );
+    }
+}
+
+#[test]
+fn clipped_samples_carry_no_gradient() {
+    // A single sample with A > 0 and h > 1 + ε: the loss is −(1 + ε)A, flat in θ.
+    let params = trifinger_like_params(0.02, 3);
+    let bounds = Bounds::symmetric(6, 0.015);
+    let make = make_solver;
+    let ctx = MpcContext {
+        weights: TrifingerWeights::paper(),
+        horizon: 5,
+        eps: 1e-5,
+        bounds: &bounds,
+        make_solver: &make,
+    };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+    let x = trifinger_initial_state(&mut rng);
+    let goal = [0.03, -0.02, 0.2];
+    let log_std = vec![0.004f64.ln(); 6];
+    let mu = ctx.means(&params.to_lcs(), &[(x.as_slice().to_vec(), goal)])[0]
+        .clone()
+        .unwrap();
+    let u = gaussian::sample(&mu, &log_std, &mut rng);
+    let s = Sample {
+        x: x.as_slice().to_vec(),
+        goal,
+        logp_old: gaussian::log_density(&u, &mu, &log_std) - 0.5,
+        u,
+        adv: 2.0,
+    };
+    let r = ppo_loss(&ctx, &params, &log_std, &[&s], 0.2, true).unwrap();
+    assert!((r.loss + 1.2 * 2.0).abs() < 1e-12, "{}", r.loss);
+    assert!(r.d_theta.iter().all(|g| *g == 0.0));
+    assert!(r.d_log_std.iter().all(|g| *g == 0.0));
+    assert_eq!(r.clip_fraction, 1.0);
+}
