@@ -161,7 +161,7 @@ impl Default for MpcSettings {
             horizon: 5,
             epsilon: 1e-5,
             solver: "native".into(),
-            native_mu_warm: 1e-7,
+            native_mu_warm: 0.1,
         }
     }
 }

@@ -10,6 +10,7 @@ use crate::TaskError;
 const BUILTIN: &[(&str, &str)] = &[
     ("cube", include_str!("../tasks/cube.toml")),
     ("cube-real", include_str!("../tasks/cube-real.toml")),
+    ("cube-jp", include_str!("../tasks/cube-jp.toml")),
 ];
 
 /// Weights of the stage cost C and the final cost C_f (paper eq. 13).
@@ -327,7 +328,7 @@ pub struct Task {
 impl Task {
     /// Names of the built-in tasks.
     pub fn builtin_names() -> &'static [&'static str] {
-        &["cube", "cube-real"]
+        &["cube", "cube-real", "cube-jp"]
     }
 
     /// A built-in task by name.
