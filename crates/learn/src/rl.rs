@@ -473,3 +473,109 @@ impl RlRun {
         Ok(run)
     }
 }
+
+/// A run of any method (`vio`: [`VioRun`]; `lcs-rl`, `ppo`: [`RlRun`]) behind one interface,
+/// for the command line.
+#[derive(Clone, Debug)]
+pub enum Run {
+    Vio(VioRun),
+    Rl(Box<RlRun>),
+}
+
+impl Run {
+    pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
+        Ok(match cfg.method {
+            Method::Vio => Run::Vio(VioRun::new(cfg)?),
+            Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::new(cfg)?)),
+        })
+    }
+
+    pub fn with_initial_model(self, params: LcsParams) -> Result<Self, LearnError> {
+        Ok(match self {
+            Run::Vio(v) => Run::Vio(v.with_initial_model(params)?),
+            Run::Rl(r) => Run::Rl(Box::new(r.with_initial_model(params)?)),
+        })
+    }
+
+    pub fn cfg(&self) -> &TrainConfig {
+        match self {
+            Run::Vio(v) => &v.cfg,
+            Run::Rl(r) => &r.cfg,
+        }
+    }
+
+    /// Completed iterations.
+    pub fn iter(&self) -> usize {
+        match self {
+            Run::Vio(v) => v.iter,
+            Run::Rl(r) => r.iter,
+        }
+    }
+
+    pub fn metrics(&self) -> &[IterMetrics] {
+        match self {
+            Run::Vio(v) => &v.metrics,
+            Run::Rl(r) => &r.metrics,
+        }
+    }
+
+    pub fn total_iterations(&self) -> usize {
+        match self {
+            Run::Vio(v) => v.total_iterations(),
+            Run::Rl(r) => r.total_iterations(),
+        }
+    }
+
+    pub fn is_done(&self) -> bool {
+        match self {
+            Run::Vio(v) => v.is_done(),
+            Run::Rl(r) => r.is_done(),
+        }
+    }
+
+    pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
+        match self {
+            Run::Vio(v) => v.step(task),
+            Run::Rl(r) => r.step(task),
+        }
+    }
+
+    pub fn params(&mut self) -> &LcsParams {
+        match self {
+            Run::Vio(v) => v.params(),
+            Run::Rl(r) => r.params(),
+        }
+    }
+
+    pub fn bounds(&self, task: &Task) -> Bounds {
+        match self {
+            Run::Vio(v) => v.bounds(task),
+            Run::Rl(r) => r.bounds(task),
+        }
+    }
+
+    pub fn to_checkpoint(&self) -> String {
+        match self {
+            Run::Vio(v) => v.to_checkpoint(),
+            Run::Rl(r) => r.to_checkpoint(),
+        }
+    }
+
+    /// Restores either kind from its checkpoint (the method recorded in its configuration).
+    pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
+        #[derive(Deserialize)]
+        struct Probe {
+            cfg: ProbeCfg,
+        }
+        #[derive(Deserialize)]
+        struct ProbeCfg {
+            method: Method,
+        }
+        let probe: Probe = serde_json::from_str(text)
+            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
+        Ok(match probe.cfg.method {
+            Method::Vio => Run::Vio(VioRun::from_checkpoint(text)?),
+            Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::from_checkpoint(text)?)),
+        })
+    }
+}

@@ -1,0 +1,102 @@
+//! Algorithm 2 as a run: LCS-RL's warm-up hands over to the main phase at the configured
+//! amount of data, PPO-only starts in the main phase, the same seed gives the same numbers,
+//! and a run resumed from a checkpoint after every iteration matches an uninterrupted one.
+
+use learn::config::{Method, TrainConfig};
+use learn::rl::RlRun;
+use learn::vio::IterMetrics;
+
+/// A tiny LCS-RL run on the real task: 80 warm-up steps (2 random rollouts, then one
+/// iteration of 2 MPC rollouts), then 2 main-phase iterations of 2 rollouts each.
+fn tiny(method: Method) -> TrainConfig {
+    let mut c = TrainConfig {
+        task: "cube".into(),
+        method,
+        seed: 3,
+        ..Default::default()
+    };
+    c.warmup.random_rollouts = 2;
+    c.warmup.random_epochs = 20;
+    c.warmup.iterations = 1;
+    c.warmup.rollouts_per_iter = 2;
+    c.warmup.epochs_per_iter = 5;
+    c.ppo.rollouts_per_iter = 2;
+    c.ppo.epochs = 2;
+    c.ppo.minibatch = 20;
+    c.ppo.value_epochs = 3;
+    c.ppo.warmup_minutes = 80.0 / 600.0;
+    c.ppo.total_minutes = 160.0 / 600.0;
+    c.eval.n_goals = 2;
+    c
+}
+
+fn strip_wall(ms: &[IterMetrics]) -> Vec<IterMetrics> {
+    ms.iter()
+        .map(|m| IterMetrics {
+            wall_s: 0.0,
+            ..m.clone()
+        })
+        .collect()
+}
+
+#[test]
+fn lcs_rl_warms_up_then_runs_ppo_deterministically_and_resumes() {
+    let task = trifinger::Task::builtin("cube").unwrap();
+    let mut a = RlRun::new(tiny(Method::LcsRl)).unwrap();
+    assert_eq!(a.total_iterations(), 4);
+    while !a.is_done() {
+        a.step(&task).unwrap();
+    }
+    assert_eq!(a.iter, 4);
+    assert_eq!(a.env_steps, 160);
+    // Warm-up iterations carry no PPO figures, main-phase ones do.
+    assert!(a.metrics[..2].iter().all(|m| m.clip_fraction.is_none()));
+    for m in &a.metrics[2..] {
+        assert!(m.approx_kl.unwrap().is_finite() && m.value_loss.unwrap().is_finite());
+        assert!((m.sigma.unwrap() - 0.004 * 0.99f64.powi((m.iter - 2) as i32)).abs() < 1e-12);
+        assert!(m.success_rate.is_some());
+    }
+    // The warm-up's Θ was changed by PPO.
+    assert_eq!(a.main_iter, 2);
+
+    // Same seed: the same numbers; resumed from a checkpoint after every iteration.
+    let mut b = RlRun::new(tiny(Method::LcsRl)).unwrap();
+    while !b.is_done() {
+        b.step(&task).unwrap();
+        b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
+    }
+    assert_eq!(strip_wall(&a.metrics), strip_wall(&b.metrics));
+    assert_eq!(a.theta, b.theta);
+    assert_eq!(a.value, b.value);
+}
+
+#[test]
+fn ppo_only_starts_in_the_main_phase() {
+    let task = trifinger::Task::builtin("cube").unwrap();
+    let mut cfg = tiny(Method::Ppo);
+    cfg.ppo.warmup_minutes = 0.0;
+    cfg.ppo.total_minutes = 40.0 / 600.0;
+    let mut r = RlRun::new(cfg).unwrap();
+    let theta0 = r.theta.clone();
+    assert_eq!(r.total_iterations(), 1);
+    let m = r.step(&task).unwrap();
+    assert!(r.is_done());
+    assert!(m.clip_fraction.is_some());
+    assert_eq!(m.env_steps, 40);
+    assert_ne!(r.theta, theta0, "PPO moved Θ");
+    // The robot's bounds (no warm-up trust region).
+    assert_eq!(r.bounds(&task), learn::policy::Bounds::symmetric(6, task.action_bound));
+}
+
+#[test]
+fn bad_checkpoints_are_named() {
+    let e = RlRun::from_checkpoint("{not json").unwrap_err().to_string();
+    assert!(e.contains("malformed checkpoint"), "{e}");
+    let r = RlRun::new(tiny(Method::Ppo)).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(&r.to_checkpoint()).unwrap();
+    v["log_std"] = serde_json::json!([0.0]);
+    let e = RlRun::from_checkpoint(&v.to_string()).unwrap_err().to_string();
+    assert!(e.contains("log σ"), "{e}");
+    let e = RlRun::new(tiny(Method::Vio)).unwrap_err().to_string();
+    assert!(e.contains("not an RL method"), "{e}");
+}
