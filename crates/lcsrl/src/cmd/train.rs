@@ -13,7 +13,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use lcs::io::write_atomic;
 use learn::config::{Method, TrainConfig};
-use learn::vio::{IterMetrics, VioRun};
+use learn::rl::Run;
+use learn::vio::IterMetrics;
 
 use crate::plot::{success_curves, Curve};
 
@@ -90,14 +91,14 @@ pub fn run(args: TrainArgs) -> Result<()> {
         }
         let text = std::fs::read_to_string(&ckpt)
             .with_context(|| format!("reading {}", ckpt.display()))?;
-        let run = VioRun::from_checkpoint(&text)?;
+        let run = Run::from_checkpoint(&text)?;
         if args.config.is_some()
             || args.task.is_some()
             || args.method.is_some()
             || args.seed.is_some()
         {
             let asked = resolve_config(&args)?;
-            if asked != run.cfg {
+            if asked != *run.cfg() {
                 bail!(
                     "--resume: the configuration given differs from the run's own ({}); resume without --config/--task/--method/--seed or start a new --out",
                     out.join("config.toml").display()
@@ -114,7 +115,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
         }
         let cfg = resolve_config(&args)?;
         load_task(&cfg.task)?; // an unknown task fails before anything is written
-        let mut run = VioRun::new(cfg)?;
+        let mut run = Run::new(cfg)?;
         if let Some(m) = &args.init_model {
             let params = lcs::LcsParams::load(m)?;
             run = run.with_initial_model(params)?;
@@ -123,11 +124,11 @@ pub fn run(args: TrainArgs) -> Result<()> {
             .with_context(|| format!("creating {}", out.display()))?;
         write_atomic(
             &out.join("config.toml"),
-            state_config_toml(&run.cfg).as_bytes(),
+            state_config_toml(run.cfg()).as_bytes(),
         )?;
         run
     };
-    let task = load_task(&state.cfg.task)?;
+    let task = load_task(&state.cfg().task)?;
 
     let total = state.total_iterations() as u64;
     let bar = if args.quiet {
@@ -142,12 +143,16 @@ pub fn run(args: TrainArgs) -> Result<()> {
         .expect("valid template")
         .progress_chars("=> "),
     );
-    bar.set_prefix(format!("train {} on {}", state.cfg.method, state.cfg.task));
-    bar.set_position(state.iter as u64);
+    bar.set_prefix(format!(
+        "train {} on {}",
+        state.cfg().method,
+        state.cfg().task
+    ));
+    bar.set_position(state.iter() as u64);
     while !state.is_done() {
         let m = state.step(&task)?;
         save_iteration(out, &mut state, &task, &m)?;
-        bar.set_position(state.iter as u64);
+        bar.set_position(state.iter() as u64);
         bar.set_message(format!(
             "{:.1} min data, success {}",
             m.minutes_of_data,
@@ -172,7 +177,7 @@ fn state_config_toml(cfg: &TrainConfig) -> String {
 /// files leaves a checkpoint that redoes at most this iteration.
 fn save_iteration(
     out: &Path,
-    state: &mut VioRun,
+    state: &mut Run,
     task: &trifinger::Task,
     m: &IterMetrics,
 ) -> Result<()> {
@@ -185,7 +190,7 @@ fn save_iteration(
         serde_json::to_string_pretty(&bounds)?.as_bytes(),
     )?;
     let mut lines = String::new();
-    for mm in &state.metrics {
+    for mm in state.metrics() {
         lines.push_str(&serde_json::to_string(mm)?);
         lines.push('\n');
     }
@@ -197,14 +202,14 @@ fn save_iteration(
     Ok(())
 }
 
-fn draw_curve(out: &Path, state: &VioRun) -> Result<()> {
+fn draw_curve(out: &Path, state: &Run) -> Result<()> {
     let evald: Vec<&IterMetrics> = state
-        .metrics
+        .metrics()
         .iter()
         .filter(|m| m.success_rate.is_some())
         .collect();
     let curve = Curve {
-        label: format!("{} seed {}", state.cfg.method, state.cfg.seed),
+        label: format!("{} seed {}", state.cfg().method, state.cfg().seed),
         points: evald
             .iter()
             .map(|m| (m.minutes_of_data, m.success_rate.unwrap()))
@@ -223,24 +228,28 @@ fn draw_curve(out: &Path, state: &VioRun) -> Result<()> {
         &out.join("curve.png"),
         &format!(
             "{} on {}: success on {} goals (Wilson 95%)",
-            state.cfg.method, state.cfg.task, state.cfg.eval.n_goals
+            state.cfg().method,
+            state.cfg().task,
+            state.cfg().eval.n_goals
         ),
         &[curve],
     )
 }
 
-fn print_summary(out: &Path, state: &VioRun) {
+fn print_summary(out: &Path, state: &Run) {
     let evald: Vec<&IterMetrics> = state
-        .metrics
+        .metrics()
         .iter()
         .filter(|m| m.success_rate.is_some())
         .collect();
-    let last = state.metrics.last();
+    let last = state.metrics().last();
     println!(
         "== lcsrl train: {} on {} (seed {})",
-        state.cfg.method, state.cfg.task, state.cfg.seed
+        state.cfg().method,
+        state.cfg().task,
+        state.cfg().seed
     );
-    println!("iterations      {}", state.iter);
+    println!("iterations      {}", state.iter());
     if let Some(l) = last {
         println!(
             "data            {} steps = {:.1} min",
@@ -256,7 +265,7 @@ fn print_summary(out: &Path, state: &VioRun) {
             100.0 * f.success_rate.unwrap(),
             100.0 * lo,
             100.0 * hi,
-            state.cfg.eval.n_goals,
+            state.cfg().eval.n_goals,
             f.mean_pos_err.unwrap(),
             f.mean_yaw_err.unwrap()
         );
@@ -271,7 +280,7 @@ fn print_summary(out: &Path, state: &VioRun) {
             p.minutes_of_data
         );
     }
-    let fails: usize = state.metrics.iter().map(|m| m.mpc_failures).sum();
+    let fails: usize = state.metrics().iter().map(|m| m.mpc_failures).sum();
     println!("MPC failures    {fails}");
     println!("curve           {}", out.join("curve.png").display());
     println!("model           {}", out.join("model.json").display());
