@@ -58,7 +58,10 @@ pub struct PpoSettings {
     pub value_epochs: usize,
     pub value_minibatch: usize,
     /// Main phase: keep the warm-up's final trust-region bounds for the MPC (`lcs-rl`);
-    /// `false` uses the robot's bounds. The PPO-only baseline always uses the robot's.
+    /// `false` (default) uses the robot's bounds. The PPO-only baseline always uses the
+    /// robot's. (On `cube`, seed 1, the trust region pinned many MPC actions to its narrow
+    /// bounds, where dμ/dΘ = 0, and success drifted 62% → 55% by 9 min; with the robot's
+    /// bounds it rose 62% → 74%.)
     pub keep_warmup_bounds: bool,
 }
 
@@ -86,7 +89,7 @@ impl Default for PpoSettings {
             value_lr: 1e-3,
             value_epochs: 20,
             value_minibatch: 50,
-            keep_warmup_bounds: true,
+            keep_warmup_bounds: false,
         }
     }
 }
