@@ -284,7 +284,10 @@ pub fn ppo_loss(
                 let (p, sol) = ctx.solve(solver.as_mut(), &lcs, &s.x, &s.goal).ok()?;
                 let mu = sol.u[0].as_slice();
                 // h = π_θ(u|x) / π_θold(u|x) (eq. 4, 6)
-                let h = (gaussian::log_density(&s.u, mu, log_std) - s.logp_old).exp();
+                // (log h clamped to ±50: a μ that jumps to another contact mode can make
+                // log h ~ 100, and an infinite h would turn the clipped gradient into NaN.)
+                let log_h = gaussian::log_density(&s.u, mu, log_std) - s.logp_old;
+                let h = log_h.clamp(-50.0, 50.0).exp();
                 let a = s.adv;
                 let h_clip = h.clamp(1.0 - clip, 1.0 + clip);
                 let loss = -(h * a).min(h_clip * a);
