@@ -395,18 +395,19 @@ impl RlRun {
 
         // Evaluate on the fixed goals with the updated model (the mean action, no noise).
         let last = self.is_done();
-        let eval: Option<EvalResult> = if last || (self.iter - 1) % self.cfg.eval.every == 0 {
-            Some(evaluate(
-                task,
-                &lcs_new,
-                &self.cfg.mpc,
-                &bounds,
-                self.cfg.eval.seed,
-                self.cfg.eval.n_goals,
-            )?)
-        } else {
-            None
-        };
+        let eval: Option<EvalResult> =
+            if last || (self.iter - 1).is_multiple_of(self.cfg.eval.every) {
+                Some(evaluate(
+                    task,
+                    &lcs_new,
+                    &self.cfg.mpc,
+                    &bounds,
+                    self.cfg.eval.seed,
+                    self.cfg.eval.n_goals,
+                )?)
+            } else {
+                None
+            };
         if let Some(e) = &eval {
             mpc_failures += e.mpc_failures;
         }
@@ -478,21 +479,21 @@ impl RlRun {
 /// for the command line.
 #[derive(Clone, Debug)]
 pub enum Run {
-    Vio(VioRun),
+    Vio(Box<VioRun>),
     Rl(Box<RlRun>),
 }
 
 impl Run {
     pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
         Ok(match cfg.method {
-            Method::Vio => Run::Vio(VioRun::new(cfg)?),
+            Method::Vio => Run::Vio(Box::new(VioRun::new(cfg)?)),
             Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::new(cfg)?)),
         })
     }
 
     pub fn with_initial_model(self, params: LcsParams) -> Result<Self, LearnError> {
         Ok(match self {
-            Run::Vio(v) => Run::Vio(v.with_initial_model(params)?),
+            Run::Vio(v) => Run::Vio(Box::new(v.with_initial_model(params)?)),
             Run::Rl(r) => Run::Rl(Box::new(r.with_initial_model(params)?)),
         })
     }
@@ -574,7 +575,7 @@ impl Run {
         let probe: Probe = serde_json::from_str(text)
             .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
         Ok(match probe.cfg.method {
-            Method::Vio => Run::Vio(VioRun::from_checkpoint(text)?),
+            Method::Vio => Run::Vio(Box::new(VioRun::from_checkpoint(text)?)),
             Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::from_checkpoint(text)?)),
         })
     }
