@@ -88,6 +88,22 @@ pub struct LcsInit {
     pub init_scale: f64,
 }
 
+impl LcsInit {
+    /// The learned LCS's dimensions on the TriFinger task: nx = 9, nu = 6, nλ = `n_lambda`.
+    pub fn dims(&self) -> lcs::LcsDims {
+        lcs::LcsDims {
+            nx: trifinger::NX,
+            nu: trifinger::NU,
+            nl: self.n_lambda,
+        }
+    }
+
+    /// All-zero parameters of the configured shape (Θ's layout and length).
+    pub fn zeros(&self) -> lcs::LcsParams {
+        lcs::LcsParams::zeros(self.dims(), self.s, self.learn_c)
+    }
+}
+
 impl Default for LcsInit {
     fn default() -> Self {
         Self {

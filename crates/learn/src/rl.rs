@@ -21,7 +21,7 @@ use std::time::Instant;
 use rand::seq::SliceRandom;
 use serde::{Deserialize, Serialize};
 
-use lcs::{LcsDims, LcsParams};
+use lcs::LcsParams;
 use trifinger::Task;
 
 use crate::collect::{collect, Behaviour, EpisodeSpec};
@@ -160,12 +160,7 @@ impl RlRun {
             return v.params();
         }
         if self.params.is_none() {
-            let dims = LcsDims {
-                nx: trifinger::NX,
-                nu: trifinger::NU,
-                nl: self.cfg.lcs.n_lambda,
-            };
-            let mut p = LcsParams::zeros(dims, self.cfg.lcs.s, self.cfg.lcs.learn_c);
+            let mut p = self.cfg.lcs.zeros();
             p.set_theta(&self.theta)
                 .expect("checkpoint Θ has the configured length");
             self.params = Some(p);
@@ -452,12 +447,7 @@ impl RlRun {
     pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
         let run: RlRun = serde_json::from_str(text)
             .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
-        let dims = LcsDims {
-            nx: trifinger::NX,
-            nu: trifinger::NU,
-            nl: run.cfg.lcs.n_lambda,
-        };
-        let expect = LcsParams::zeros(dims, run.cfg.lcs.s, run.cfg.lcs.learn_c).n_params();
+        let expect = run.cfg.lcs.zeros().n_params();
         if run.theta.len() != expect || run.theta_adam.m.len() != expect {
             return Err(LearnError::Checkpoint(format!(
                 "checkpoint Θ has {} entries, the configuration needs {expect}",

@@ -16,7 +16,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use lcs::{LcsDims, LcsParams};
+use lcs::LcsParams;
 use trifinger::Task;
 
 use crate::buffer::Buffer;
@@ -84,11 +84,7 @@ pub fn minutes_of_data(env_steps: usize) -> f64 {
 impl VioRun {
     pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
         cfg.validate()?;
-        let dims = LcsDims {
-            nx: trifinger::NX,
-            nu: trifinger::NU,
-            nl: cfg.lcs.n_lambda,
-        };
+        let dims = cfg.lcs.dims();
         let params = LcsParams::random(
             dims,
             cfg.lcs.s,
@@ -110,10 +106,7 @@ impl VioRun {
 
     /// Starts from a given model (transfer: `--init-model`) instead of the random one.
     pub fn with_initial_model(mut self, params: LcsParams) -> Result<Self, LearnError> {
-        if params.dims().nl != self.cfg.lcs.n_lambda
-            || params.dims().nx != trifinger::NX
-            || params.dims().nu != trifinger::NU
-        {
+        if params.dims() != self.cfg.lcs.dims() {
             return Err(LearnError::Config(format!(
                 "initial model has dims {:?}, the task needs nx={}, nu={}, nλ={} (lcs.n_lambda)",
                 params.dims(),
@@ -139,12 +132,7 @@ impl VioRun {
     /// The current model.
     pub fn params(&mut self) -> &LcsParams {
         if self.params.is_none() {
-            let dims = LcsDims {
-                nx: trifinger::NX,
-                nu: trifinger::NU,
-                nl: self.cfg.lcs.n_lambda,
-            };
-            let mut p = LcsParams::zeros(dims, self.cfg.lcs.s, self.cfg.lcs.learn_c);
+            let mut p = self.cfg.lcs.zeros();
             p.set_theta(&self.theta)
                 .expect("checkpoint Θ has the configured length");
             self.params = Some(p);
@@ -281,12 +269,7 @@ impl VioRun {
     pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
         let run: VioRun = serde_json::from_str(text)
             .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
-        let dims = LcsDims {
-            nx: trifinger::NX,
-            nu: trifinger::NU,
-            nl: run.cfg.lcs.n_lambda,
-        };
-        let expect = LcsParams::zeros(dims, run.cfg.lcs.s, run.cfg.lcs.learn_c).n_params();
+        let expect = run.cfg.lcs.zeros().n_params();
         if run.theta.len() != expect {
             return Err(LearnError::Checkpoint(format!(
                 "checkpoint Θ has {} entries, the configuration needs {expect}",

@@ -85,7 +85,10 @@ fn ppo_only_starts_in_the_main_phase() {
     assert_eq!(m.env_steps, 40);
     assert_ne!(r.theta, theta0, "PPO moved Θ");
     // The robot's bounds (no warm-up trust region).
-    assert_eq!(r.bounds(&task), learn::policy::Bounds::symmetric(6, task.action_bound));
+    assert_eq!(
+        r.bounds(&task),
+        learn::policy::Bounds::symmetric(6, task.action_bound)
+    );
 }
 
 #[test]
@@ -95,7 +98,9 @@ fn bad_checkpoints_are_named() {
     let r = RlRun::new(tiny(Method::Ppo)).unwrap();
     let mut v: serde_json::Value = serde_json::from_str(&r.to_checkpoint()).unwrap();
     v["log_std"] = serde_json::json!([0.0]);
-    let e = RlRun::from_checkpoint(&v.to_string()).unwrap_err().to_string();
+    let e = RlRun::from_checkpoint(&v.to_string())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("log σ"), "{e}");
     let e = RlRun::new(tiny(Method::Vio)).unwrap_err().to_string();
     assert!(e.contains("not an RL method"), "{e}");
