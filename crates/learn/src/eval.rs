@@ -83,6 +83,23 @@ pub fn evaluate_episodes(
     Ok((summarise(&eps), eps))
 }
 
+/// The evaluation of training: on the run's fixed goal set after iteration `completed`
+/// (1-based) when it is due — every `eval.every` iterations starting with the first, and the
+/// last one always; `None` otherwise.
+pub fn scheduled_evaluation(
+    task: &Task,
+    lcs: &lcs::Lcs,
+    cfg: &crate::config::TrainConfig,
+    bounds: &Bounds,
+    completed: usize,
+    last: bool,
+) -> Result<Option<EvalResult>, LearnError> {
+    if !(last || (completed - 1).is_multiple_of(cfg.eval.every)) {
+        return Ok(None);
+    }
+    evaluate(task, lcs, &cfg.mpc, bounds, cfg.eval.seed, cfg.eval.n_goals).map(Some)
+}
+
 pub fn summarise(eps: &[crate::buffer::Episode]) -> EvalResult {
     let n = eps.len();
     let k = eps.iter().filter(|e| e.success).count();

@@ -26,7 +26,7 @@ use trifinger::Task;
 
 use crate::collect::{collect, Behaviour, EpisodeSpec};
 use crate::config::{Method, TrainConfig};
-use crate::eval::{evaluate, EvalResult};
+use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
 use crate::policy::{mpc_weights, solver_for, Bounds};
 use crate::ppo::{self, MpcContext, Sample};
@@ -390,19 +390,7 @@ impl RlRun {
 
         // Evaluate on the fixed goals with the updated model (the mean action, no noise).
         let last = self.is_done();
-        let eval: Option<EvalResult> =
-            if last || (self.iter - 1).is_multiple_of(self.cfg.eval.every) {
-                Some(evaluate(
-                    task,
-                    &lcs_new,
-                    &self.cfg.mpc,
-                    &bounds,
-                    self.cfg.eval.seed,
-                    self.cfg.eval.n_goals,
-                )?)
-            } else {
-                None
-            };
+        let eval = scheduled_evaluation(task, &lcs_new, &self.cfg, &bounds, self.iter, last)?;
         if let Some(e) = &eval {
             mpc_failures += e.mpc_failures;
         }

@@ -22,7 +22,7 @@ use trifinger::Task;
 use crate::buffer::Buffer;
 use crate::collect::{collect, Behaviour, EpisodeSpec};
 use crate::config::TrainConfig;
-use crate::eval::{evaluate, EvalResult};
+use crate::eval::scheduled_evaluation;
 use crate::policy::Bounds;
 use crate::seeds::{self, Purpose};
 use crate::LearnError;
@@ -220,20 +220,15 @@ impl VioRun {
 
         // Evaluate on the fixed goals with the updated model.
         let last = self.iter == self.total_iterations();
-        let eval: Option<EvalResult> = if last || (self.iter - 1) % self.cfg.eval.every == 0 {
-            let lcs_new = self.params().to_lcs();
-            let bounds_new = self.bounds(task);
-            Some(evaluate(
-                task,
-                &lcs_new,
-                &self.cfg.mpc,
-                &bounds_new,
-                self.cfg.eval.seed,
-                self.cfg.eval.n_goals,
-            )?)
-        } else {
-            None
-        };
+        let lcs_new = self.params().to_lcs();
+        let eval = scheduled_evaluation(
+            task,
+            &lcs_new,
+            &self.cfg,
+            &self.bounds(task),
+            self.iter,
+            last,
+        )?;
         if let Some(e) = &eval {
             mpc_failures += e.mpc_failures;
         }
