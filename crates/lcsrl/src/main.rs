@@ -32,6 +32,9 @@ enum Command {
     Eval(cmd::eval::EvalArgs),
     /// Learning curves of several runs by method (mean, 95% band) and a table.
     Compare(cmd::compare::CompareArgs),
+    /// The paper's grid (methods × tasks × seeds, in parallel, resumable) and its report.
+    #[command(subcommand)]
+    Experiment(cmd::experiment::ExperimentCmd),
     // (subcommands: one variant per command, its code in src/cmd/<name>.rs)
 }
 
@@ -44,5 +47,6 @@ fn main() -> anyhow::Result<()> {
         Command::Train(a) => cmd::train::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Compare(a) => cmd::compare::run(a),
+        Command::Experiment(c) => cmd::experiment::run(c),
     }
 }

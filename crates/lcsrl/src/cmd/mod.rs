@@ -6,6 +6,7 @@ pub mod bench_lcs;
 pub mod bench_mpc;
 pub mod compare;
 pub mod eval;
+pub mod experiment;
 pub mod rollout;
 pub mod task;
 pub mod train;

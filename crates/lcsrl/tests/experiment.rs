@@ -1,0 +1,212 @@
+//! End-to-end test of `lcsrl experiment` on the real task (MuJoCo, the native MPC, the real
+//! trainers, tiny schedules): a grid of 2 methods on the cube runs in parallel and writes its
+//! report; a cell killed mid-run is reported as failed without stopping the other, and the
+//! rerun resumes it and skips the finished one; a transfer cell starts from the cube's model;
+//! `experiment report` regenerates the report alone.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant, SystemTime};
+
+const BIN: &str = env!("CARGO_BIN_EXE_lcsrl");
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("lcsrl-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Tiny configurations: vio (2 random rollouts, then 8 iterations of 2 MPC rollouts) and
+/// lcs-rl (80 warm-up steps, then 2 PPO iterations); 3 evaluation goals.
+fn tiny_configs(d: &Path) -> PathBuf {
+    let c = d.join("cfg");
+    std::fs::create_dir_all(&c).unwrap();
+    let warm =
+        "random_rollouts = 2\nrandom_epochs = 20\nrollouts_per_iter = 2\nepochs_per_iter = 5\n";
+    std::fs::write(
+        c.join("vio.toml"),
+        format!("[warmup]\n{warm}iterations = 8\n[eval]\nn_goals = 3\n"),
+    )
+    .unwrap();
+    std::fs::write(
+        c.join("lcs-rl.toml"),
+        format!(
+            "[warmup]\n{warm}iterations = 1\n[ppo]\nrollouts_per_iter = 2\nepochs = 2\nminibatch = 20\n\
+             value_epochs = 3\nwarmup_minutes = {}\ntotal_minutes = {}\n[eval]\nn_goals = 3\n",
+            80.0 / 600.0,
+            160.0 / 600.0
+        ),
+    )
+    .unwrap();
+    c
+}
+
+fn experiment(cfg: &Path, out: &Path, tasks: &str, methods: &str) -> Command {
+    let mut c = Command::new(BIN);
+    c.args(["experiment", "paper", "--seeds", "1", "--jobs", "2"])
+        .args(["--tasks", tasks, "--methods", methods, "--config-dir"])
+        .arg(cfg)
+        .arg("--out")
+        .arg(out);
+    c
+}
+
+fn text(o: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
+}
+
+fn mtime(p: &Path) -> SystemTime {
+    std::fs::metadata(p).unwrap().modified().unwrap()
+}
+
+fn lines(p: &Path) -> usize {
+    std::fs::read_to_string(p)
+        .map(|t| t.lines().count())
+        .unwrap_or(0)
+}
+
+#[test]
+fn grid_runs_in_parallel_resumes_a_killed_cell_skips_finished_ones_and_reports() {
+    let d = tmpdir("experiment");
+    let cfg = tiny_configs(&d);
+    let out = d.join("grid");
+    let vio = out.join("cube/vio/seed1");
+    let rl = out.join("cube/lcs-rl/seed1");
+
+    // First run: kill the vio cell's trainer once it has checkpointed 2 iterations.
+    let child = experiment(&cfg, &out, "cube", "vio,lcs-rl")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let start = Instant::now();
+    let killed = loop {
+        let pid = std::fs::read_to_string(vio.join("running.pid")).ok();
+        if let (Some(pid), true) = (pid, lines(&vio.join("metrics.jsonl")) >= 2) {
+            let k = Command::new("kill")
+                .args(["-9", pid.trim()])
+                .status()
+                .unwrap();
+            break k.success();
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(300),
+            "the vio cell did not start"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(killed);
+    let o = child.wait_with_output().unwrap();
+    let t = text(&o);
+    assert!(!o.status.success(), "{t}");
+    assert!(t.contains("FAILED cube/vio/seed1"), "{t}");
+    assert!(t.contains("done cube/lcs-rl/seed1"), "{t}");
+    assert!(
+        lines(&vio.join("metrics.jsonl")) < 9,
+        "vio finished before the kill"
+    );
+    // The report holds the finished cell and names the unfinished one.
+    let table = std::fs::read_to_string(out.join("table1.md")).unwrap();
+    assert!(table.contains("| LCS-RL |"), "{table}");
+    assert!(table.contains("unfinished): cube/vio/seed1"), "{table}");
+
+    // Second run: lcs-rl is skipped (its files untouched), vio resumes from its checkpoint.
+    let rl_mtime = mtime(&rl.join("metrics.jsonl"));
+    let first_vio_line = std::fs::read_to_string(vio.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .next()
+        .unwrap()
+        .to_string();
+    let o = experiment(&cfg, &out, "cube", "vio,lcs-rl")
+        .output()
+        .unwrap();
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("skip cube/lcs-rl/seed1 (finished)"), "{t}");
+    assert!(t.contains("resume cube/vio/seed1 at iteration"), "{t}");
+    assert!(
+        t.contains("1 trained now, 1 already finished, 0 failed"),
+        "{t}"
+    );
+    assert_eq!(mtime(&rl.join("metrics.jsonl")), rl_mtime);
+    let m = std::fs::read_to_string(vio.join("metrics.jsonl")).unwrap();
+    assert_eq!(m.lines().count(), 9);
+    assert_eq!(m.lines().next().unwrap(), first_vio_line, "vio restarted");
+    for f in [
+        "table1.md",
+        "summary.json",
+        "curves-cube.png",
+        "experiment.log",
+    ] {
+        assert!(out.join(f).is_file(), "{f} missing");
+    }
+    let table = std::fs::read_to_string(out.join("table1.md")).unwrap();
+    assert!(table.contains("| L_vio only | peak 55"), "{table}");
+    assert!(!table.contains("unfinished"), "{table}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary.as_array().unwrap().len(), 2);
+    for g in summary.as_array().unwrap() {
+        assert_eq!(g["seeds"], 1);
+        let (p, f) = (
+            g["peak_mean"].as_f64().unwrap(),
+            g["final_mean"].as_f64().unwrap(),
+        );
+        assert!((0.0..=1.0).contains(&f) && p >= f, "{g}");
+    }
+
+    // Transfer: cube-real's vio starts from the cube's vio model (the cube cell is skipped).
+    let o = experiment(&cfg, &out, "cube-real", "vio-from-cube")
+        .output()
+        .unwrap();
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("skip cube/vio/seed1"), "{t}");
+    assert!(
+        t.contains("start cube-real/vio-from-cube/seed1 from")
+            && t.contains("cube/vio/seed1/model.json"),
+        "{t}"
+    );
+    assert!(out.join("transfer-cube-real.png").is_file());
+    let table = std::fs::read_to_string(out.join("table1.md")).unwrap();
+    assert!(table.contains("## Fig. 4"), "{table}");
+
+    // The report alone.
+    for f in ["table1.md", "curves-cube.png", "transfer-cube-real.png"] {
+        std::fs::remove_file(out.join(f)).unwrap();
+    }
+    let o = Command::new(BIN)
+        .args(["experiment", "report"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    for f in ["table1.md", "curves-cube.png", "transfer-cube-real.png"] {
+        assert!(out.join(f).is_file(), "{f} not regenerated");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn unknown_task_or_method_fails_before_anything_runs() {
+    let d = tmpdir("experiment-bad");
+    let cfg = tiny_configs(&d);
+    let o = experiment(&cfg, &d.join("g"), "pyramid", "vio")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(text(&o).contains("pyramid"), "{}", text(&o));
+    let o = experiment(&cfg, &d.join("g"), "cube", "sac")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(text(&o).contains("sac"), "{}", text(&o));
+    assert!(!d.join("g/cube").exists());
+    let _ = std::fs::remove_dir_all(&d);
+}
