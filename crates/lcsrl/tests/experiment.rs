@@ -177,6 +177,18 @@ fn grid_runs_in_parallel_resumes_a_killed_cell_skips_finished_ones_and_reports()
     let table = std::fs::read_to_string(out.join("table1.md")).unwrap();
     assert!(table.contains("## Fig. 4"), "{table}");
 
+    // A changed configuration does not pass for the finished cell made with the old one.
+    let lcsrl_cfg = cfg.join("lcs-rl.toml");
+    let changed = std::fs::read_to_string(&lcsrl_cfg)
+        .unwrap()
+        .replace("n_goals = 3", "n_goals = 4");
+    std::fs::write(&lcsrl_cfg, changed).unwrap();
+    let o = experiment(&cfg, &out, "cube", "lcs-rl").output().unwrap();
+    let t = text(&o);
+    assert!(!o.status.success(), "{t}");
+    assert!(t.contains("another configuration"), "{t}");
+    assert_eq!(mtime(&rl.join("metrics.jsonl")), rl_mtime);
+
     // The report alone.
     for f in ["table1.md", "curves-cube.png", "transfer-cube-real.png"] {
         std::fs::remove_file(out.join(f)).unwrap();

@@ -15,6 +15,8 @@ pub enum Method {
     LcsRl,
     /// Algorithm 2 from the initial parameters, without warm-up (the PPO-only baseline).
     Ppo,
+    /// PDDM: an MLP ensemble planned through by filtered MPPI (SPEC §8, `crate::pddm`).
+    Pddm,
 }
 
 impl std::str::FromStr for Method {
@@ -24,8 +26,9 @@ impl std::str::FromStr for Method {
             "vio" => Ok(Method::Vio),
             "lcs-rl" => Ok(Method::LcsRl),
             "ppo" => Ok(Method::Ppo),
+            "pddm" => Ok(Method::Pddm),
             other => Err(LearnError::Config(format!(
-                "unknown method {other:?} (known: vio, lcs-rl, ppo)"
+                "unknown method {other:?} (known: vio, lcs-rl, ppo, pddm)"
             ))),
         }
     }
@@ -37,6 +40,7 @@ impl std::fmt::Display for Method {
             Method::Vio => "vio",
             Method::LcsRl => "lcs-rl",
             Method::Ppo => "ppo",
+            Method::Pddm => "pddm",
         })
     }
 }
@@ -56,6 +60,8 @@ pub struct TrainConfig {
     pub eval: EvalSettings,
     /// Algorithm 2 (methods `lcs-rl`, `ppo`).
     pub ppo: crate::ppo::PpoSettings,
+    /// The PDDM baseline (method `pddm`).
+    pub pddm: crate::pddm::PddmSettings,
 }
 
 impl Default for TrainConfig {
@@ -70,6 +76,7 @@ impl Default for TrainConfig {
             vio: lcs::VioConfig::default(),
             eval: EvalSettings::default(),
             ppo: crate::ppo::PpoSettings::default(),
+            pddm: crate::pddm::PddmSettings::default(),
         }
     }
 }
@@ -271,6 +278,7 @@ impl TrainConfig {
             return bad("eval.every", "must be at least 1");
         }
         self.ppo.validate()?;
+        self.pddm.validate()?;
         Ok(())
     }
 }

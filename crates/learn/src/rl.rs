@@ -459,6 +459,7 @@ impl RlRun {
 pub enum Run {
     Vio(Box<VioRun>),
     Rl(Box<RlRun>),
+    Pddm(Box<crate::pddm::PddmRun>),
 }
 
 impl Run {
@@ -466,6 +467,7 @@ impl Run {
         Ok(match cfg.method {
             Method::Vio => Run::Vio(Box::new(VioRun::new(cfg)?)),
             Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::new(cfg)?)),
+            Method::Pddm => Run::Pddm(Box::new(crate::pddm::PddmRun::new(cfg)?)),
         })
     }
 
@@ -473,6 +475,11 @@ impl Run {
         Ok(match self {
             Run::Vio(v) => Run::Vio(Box::new(v.with_initial_model(params)?)),
             Run::Rl(r) => Run::Rl(Box::new(r.with_initial_model(params)?)),
+            Run::Pddm(_) => {
+                return Err(LearnError::Config(
+                    "an initial LCS model: method pddm learns no LCS".into(),
+                ))
+            }
         })
     }
 
@@ -480,6 +487,7 @@ impl Run {
         match self {
             Run::Vio(v) => &v.cfg,
             Run::Rl(r) => &r.cfg,
+            Run::Pddm(p) => &p.cfg,
         }
     }
 
@@ -488,6 +496,7 @@ impl Run {
         match self {
             Run::Vio(v) => v.iter,
             Run::Rl(r) => r.iter,
+            Run::Pddm(p) => p.iter,
         }
     }
 
@@ -495,6 +504,7 @@ impl Run {
         match self {
             Run::Vio(v) => &v.metrics,
             Run::Rl(r) => &r.metrics,
+            Run::Pddm(p) => &p.metrics,
         }
     }
 
@@ -502,6 +512,7 @@ impl Run {
         match self {
             Run::Vio(v) => v.total_iterations(),
             Run::Rl(r) => r.total_iterations(),
+            Run::Pddm(p) => p.total_iterations(),
         }
     }
 
@@ -509,6 +520,7 @@ impl Run {
         match self {
             Run::Vio(v) => v.is_done(),
             Run::Rl(r) => r.is_done(),
+            Run::Pddm(p) => p.is_done(),
         }
     }
 
@@ -516,13 +528,30 @@ impl Run {
         match self {
             Run::Vio(v) => v.step(task),
             Run::Rl(r) => r.step(task),
+            Run::Pddm(p) => p.step(task),
         }
     }
 
+    /// The current LCS. Panics for `pddm`, which has none: use [`Run::lcs_params`].
     pub fn params(&mut self) -> &LcsParams {
+        self.lcs_params()
+            .expect("method pddm learns no LCS (use Run::lcs_params)")
+    }
+
+    /// The current LCS, `None` for `pddm`.
+    pub fn lcs_params(&mut self) -> Option<&LcsParams> {
         match self {
-            Run::Vio(v) => v.params(),
-            Run::Rl(r) => r.params(),
+            Run::Vio(v) => Some(v.params()),
+            Run::Rl(r) => Some(r.params()),
+            Run::Pddm(_) => None,
+        }
+    }
+
+    /// The PDDM run, when this is one.
+    pub fn pddm(&self) -> Option<&crate::pddm::PddmRun> {
+        match self {
+            Run::Pddm(p) => Some(p),
+            _ => None,
         }
     }
 
@@ -530,6 +559,7 @@ impl Run {
         match self {
             Run::Vio(v) => v.bounds(task),
             Run::Rl(r) => r.bounds(task),
+            Run::Pddm(_) => Bounds::symmetric(trifinger::NU, task.action_bound),
         }
     }
 
@@ -537,6 +567,7 @@ impl Run {
         match self {
             Run::Vio(v) => v.to_checkpoint(),
             Run::Rl(r) => r.to_checkpoint(),
+            Run::Pddm(p) => p.to_checkpoint(),
         }
     }
 
@@ -555,6 +586,7 @@ impl Run {
         Ok(match probe.cfg.method {
             Method::Vio => Run::Vio(Box::new(VioRun::from_checkpoint(text)?)),
             Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::from_checkpoint(text)?)),
+            Method::Pddm => Run::Pddm(Box::new(crate::pddm::PddmRun::from_checkpoint(text)?)),
         })
     }
 }

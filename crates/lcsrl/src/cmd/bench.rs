@@ -10,6 +10,8 @@ pub enum Bench {
     Lcs(super::bench_lcs::LcsArgs),
     /// LCS-MPC solve time per solver (native, IPOPT) and VJP time, closed loop, H = 5.
     Mpc(super::bench_mpc::MpcArgs),
+    /// PDDM: ensemble fit time per iteration and MPPI planning time per step.
+    Pddm(super::bench_pddm::PddmArgs),
     // (bench targets: one variant each, e.g. `Env(EnvArgs)`, `Lcs(LcsArgs)`, `Mpc(MpcArgs)`)
 }
 
@@ -18,6 +20,7 @@ pub fn run(b: Bench) -> anyhow::Result<()> {
         Bench::Env(a) => super::bench_env::run(a),
         Bench::Lcs(a) => super::bench_lcs::run(a),
         Bench::Mpc(a) => super::bench_mpc::run(a),
+        Bench::Pddm(a) => super::bench_pddm::run(a),
     }
 }
 

@@ -32,7 +32,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use learn::config::Method;
+use learn::config::{Method, TrainConfig};
 use learn::rl::Run;
 
 use crate::cmd::compare::mean_ci;
@@ -298,7 +298,22 @@ enum CellState {
     Finished,
 }
 
-fn cell_state(dir: &Path) -> Result<CellState> {
+/// The configuration `lcsrl train` resolves for a cell (its file, then --task/--method/--seed).
+fn expected_config(cell: &Cell) -> Result<TrainConfig> {
+    let mut cfg = match &cell.config {
+        Some(p) => TrainConfig::from_file(p)?,
+        None => TrainConfig::default(),
+    };
+    cfg.task = cell.task.clone();
+    cfg.method = cell.method.base.parse()?;
+    cfg.seed = cell.seed;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// A run folder's state; with `expected`, a run made with another configuration is an error
+/// (a finished one would otherwise be kept silently).
+fn cell_state(dir: &Path, expected: Option<&TrainConfig>) -> Result<CellState> {
     let ckpt = dir.join("checkpoint.json");
     if !ckpt.is_file() {
         return Ok(CellState::Fresh);
@@ -306,6 +321,13 @@ fn cell_state(dir: &Path) -> Result<CellState> {
     let text =
         std::fs::read_to_string(&ckpt).with_context(|| format!("reading {}", ckpt.display()))?;
     let run = Run::from_checkpoint(&text).with_context(|| format!("{}", ckpt.display()))?;
+    if expected.is_some_and(|e| e != run.cfg()) {
+        bail!(
+            "the run in {} was made with another configuration than this grid's (see its config.toml); \
+             use another --out or delete the cell",
+            dir.display()
+        );
+    }
     Ok(if run.is_done() {
         CellState::Finished
     } else {
@@ -391,7 +413,11 @@ fn run_cell(root: &Path, cells: &[Cell], i: usize, threads: usize, log: &Log) ->
         log.event(&format!("FAILED {name}: {why}"));
         Status::Failed(why)
     };
-    let state = match cell_state(&dir) {
+    let expected = match expected_config(cell) {
+        Ok(c) => c,
+        Err(e) => return fail(format!("{e:#}")),
+    };
+    let state = match cell_state(&dir, Some(&expected)) {
         Ok(s) => s,
         Err(e) => return fail(format!("{e:#}")),
     };
@@ -464,7 +490,7 @@ fn run_cell(root: &Path, cells: &[Cell], i: usize, threads: usize, log: &Log) ->
     let _ = std::fs::remove_file(&pid_file);
     let secs = start.elapsed().as_secs_f64();
     match status {
-        Ok(s) if s.success() => match cell_state(&dir) {
+        Ok(s) if s.success() => match cell_state(&dir, Some(&expected)) {
             Ok(CellState::Finished) => {
                 log.event(&format!("done {name} in {secs:.0} s"));
                 Status::Done { ran: true, secs }
@@ -785,7 +811,7 @@ fn scan(dir: &Path) -> Result<(Vec<CellCurve>, Vec<String>)> {
                     continue;
                 }
                 let rel = s.strip_prefix(dir).unwrap_or(&s).display().to_string();
-                if !matches!(cell_state(&s), Ok(CellState::Finished)) {
+                if !matches!(cell_state(&s, None), Ok(CellState::Finished)) {
                     unfinished.push(rel);
                     continue;
                 }

@@ -4,6 +4,7 @@ pub mod bench;
 pub mod bench_env;
 pub mod bench_lcs;
 pub mod bench_mpc;
+pub mod bench_pddm;
 pub mod compare;
 pub mod eval;
 pub mod experiment;

@@ -2,7 +2,8 @@
 //!
 //! The folder holds `config.toml` (the resolved configuration), `metrics.jsonl` (one line
 //! per iteration), `model.json` (the latest LCS), `models/iter_NNN.json`, `policy.json`
-//! (the MPC's input bounds), `curve.png` and `checkpoint.json` (the whole run state). Every
+//! (the MPC's input bounds), `curve.png` and `checkpoint.json` (the whole run state); a
+//! `pddm` run writes `ensemble.safetensors` instead of the LCS files. Every
 //! file is written atomically; `--resume` continues from the checkpoint.
 
 use std::path::{Path, PathBuf};
@@ -181,9 +182,15 @@ fn save_iteration(
     task: &trifinger::Task,
     m: &IterMetrics,
 ) -> Result<()> {
-    let params = state.params().clone();
-    params.save(&out.join("models").join(format!("iter_{:03}.json", m.iter)))?;
-    params.save(&out.join("model.json"))?;
+    if let Some(params) = state.lcs_params().cloned() {
+        params.save(&out.join("models").join(format!("iter_{:03}.json", m.iter)))?;
+        params.save(&out.join("model.json"))?;
+    }
+    if let Some(p) = state.pddm() {
+        // PDDM has no LCS: its model is the ensemble.
+        p.ensemble
+            .save_safetensors(&out.join("ensemble.safetensors"))?;
+    }
     let bounds = state.bounds(task);
     write_atomic(
         &out.join("policy.json"),
@@ -283,5 +290,10 @@ fn print_summary(out: &Path, state: &Run) {
     let fails: usize = state.metrics().iter().map(|m| m.mpc_failures).sum();
     println!("MPC failures    {fails}");
     println!("curve           {}", out.join("curve.png").display());
-    println!("model           {}", out.join("model.json").display());
+    let model = if state.pddm().is_some() {
+        "ensemble.safetensors"
+    } else {
+        "model.json"
+    };
+    println!("model           {}", out.join(model).display());
 }

@@ -1,0 +1,173 @@
+//! `lcsrl bench pddm`: PDDM's two costs (SPEC §8), single thread: the fit of the ensemble
+//! on all data (one iteration's training, candle) at given amounts of random-rollout data,
+//! and one filtered-MPPI planning step (N samples × H steps × K members, batched) with the
+//! candle and the plain-Rust forward pass, closed loop on the task.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use clap::Args;
+use serde::Serialize;
+
+use learn::collect::{collect, Behaviour, EpisodeSpec};
+use learn::pddm::ensemble::Sample;
+use learn::pddm::run::{median, run_mppi_episode};
+use learn::pddm::{Ensemble, PddmSettings};
+use trifinger::Env;
+
+use super::bench::percentile;
+use super::train::load_task;
+
+#[derive(Args, Debug)]
+pub struct PddmArgs {
+    /// Task (built-in name or TOML file).
+    #[arg(long, default_value = "cube")]
+    pub task: String,
+    /// Amounts of data (minutes, comma-separated) at which one fit is timed.
+    #[arg(long, default_value = "1,6", value_delimiter = ',')]
+    pub minutes: Vec<f64>,
+    /// Planning steps timed per backend (whole episodes).
+    #[arg(long, default_value_t = 40)]
+    pub plan_steps: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the results as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct FitTime {
+    minutes_of_data: f64,
+    transitions: usize,
+    epochs: usize,
+    fit_s: f64,
+    final_loss: f64,
+}
+
+#[derive(Serialize)]
+struct PlanTime {
+    forward: String,
+    steps: usize,
+    median_ms: f64,
+    p90_ms: f64,
+}
+
+#[derive(Serialize)]
+struct PddmBench {
+    task: String,
+    ensemble: usize,
+    hidden: Vec<usize>,
+    samples: usize,
+    horizon: usize,
+    /// RAYON_NUM_THREADS as set (candle's matmul threads follow it).
+    rayon_num_threads: String,
+    fit: Vec<FitTime>,
+    plan: Vec<PlanTime>,
+}
+
+pub fn run(a: PddmArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(!a.minutes.is_empty(), "--minutes: give at least one amount");
+    anyhow::ensure!(a.plan_steps > 0, "--plan-steps must be at least 1");
+    let task = load_task(&a.task)?;
+    let s = PddmSettings::default();
+    let mut fits = Vec::new();
+    let mut ens = Ensemble::new(trifinger::NX, trifinger::NU, &s.hidden, s.ensemble, a.seed);
+    let max_min = a.minutes.iter().cloned().fold(0.0, f64::max);
+    let n_eps = ((max_min * 600.0) / task.episode_len as f64).ceil() as usize;
+    let specs: Vec<EpisodeSpec> = (0..n_eps)
+        .map(|k| EpisodeSpec {
+            seed: a.seed * 1_000_003 + k as u64,
+            goal: None,
+        })
+        .collect();
+    let eps = collect(&task, Behaviour::Random, &specs)?;
+    for &m in &a.minutes {
+        anyhow::ensure!(m > 0.0, "--minutes: amounts must be positive (got {m})");
+        let n_ep = ((m * 600.0) / task.episode_len as f64).ceil() as usize;
+        let samples: Vec<Sample<'_>> = eps[..n_ep]
+            .iter()
+            .flat_map(|e| {
+                (0..e.len()).map(move |t| Sample {
+                    x: &e.states[t],
+                    u: &e.actions[t],
+                    x_next: &e.states[t + 1],
+                })
+            })
+            .collect();
+        let mut e = Ensemble::new(trifinger::NX, trifinger::NU, &s.hidden, s.ensemble, a.seed);
+        let t0 = Instant::now();
+        let loss = e.fit(&samples, s.fit(), a.seed)?;
+        fits.push(FitTime {
+            minutes_of_data: m,
+            transitions: samples.len(),
+            epochs: s.epochs,
+            fit_s: t0.elapsed().as_secs_f64(),
+            final_loss: loss,
+        });
+        ens = e;
+    }
+    let mut env = Env::new(&task)?;
+    let mut plans = Vec::new();
+    for forward in ["candle", "rust"] {
+        let ps = PddmSettings {
+            forward: forward.into(),
+            ..s.clone()
+        };
+        let mut times = Vec::new();
+        let mut k = 0;
+        while times.len() < a.plan_steps {
+            let spec = EpisodeSpec {
+                seed: a.seed + 77 + k,
+                goal: None,
+            };
+            let (_, t) = run_mppi_episode(&mut env, &ens, &ps, spec)?;
+            times.extend(t);
+            k += 1;
+        }
+        times.truncate(a.plan_steps);
+        let mut sorted = times.clone();
+        let med = median(&mut sorted);
+        plans.push(PlanTime {
+            forward: forward.into(),
+            steps: times.len(),
+            median_ms: 1e3 * med,
+            p90_ms: 1e3 * percentile(&sorted, 90.0),
+        });
+    }
+    let out = PddmBench {
+        task: task.name.clone(),
+        ensemble: s.ensemble,
+        hidden: s.hidden.clone(),
+        samples: s.samples,
+        horizon: s.horizon,
+        rayon_num_threads: std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+        fit: fits,
+        plan: plans,
+    };
+    println!(
+        "== lcsrl bench pddm: {} ({} × MLP {:?}, N = {}, H = {}, RAYON_NUM_THREADS {})",
+        out.task, out.ensemble, out.hidden, out.samples, out.horizon, out.rayon_num_threads
+    );
+    println!("fit (one iteration, {} epochs, candle):", s.epochs);
+    println!("  minutes  transitions  fit s   loss");
+    for f in &out.fit {
+        println!(
+            "  {:7.1}  {:11}  {:6.2}  {:.4}",
+            f.minutes_of_data, f.transitions, f.fit_s, f.final_loss
+        );
+    }
+    println!("planning step (closed loop):");
+    println!("  forward  steps  median ms  p90 ms");
+    for p in &out.plan {
+        println!(
+            "  {:7}  {:5}  {:9.1}  {:6.1}",
+            p.forward, p.steps, p.median_ms, p.p90_ms
+        );
+    }
+    if let Some(path) = &a.json {
+        std::fs::write(path, serde_json::to_string_pretty(&out)?)?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,129 @@
+//! PDDM, the deep model-based baseline (Nagabandi et al., CoRL 2019; SPEC §8).
+//!
+//! ```text
+//! iteration 0:  `warmup.random_rollouts` random rollouts
+//! iteration i:  `warmup.rollouts_per_iter` rollouts of filtered MPPI through the ensemble
+//! every iteration: fit the K MLPs on all data so far (Adam, `pddm.epochs` epochs),
+//!                  evaluate the MPPI planner on the fixed goal set (the other methods'
+//!                  goals and schedule, `eval.*`)
+//! ```
+//!
+//! The data schedule is the violation-loss run's (`warmup.random_rollouts`,
+//! `warmup.rollouts_per_iter`, `warmup.iterations`), so curves compare at equal minutes of
+//! data.
+//!
+//! Training uses candle (candle-core/candle-nn 0.11.1). The planner's batched forward pass
+//! (N × K MLP evaluations per horizon step) runs either through candle or through a plain
+//! Rust loop over the same `f32` weights (`pddm.forward = "candle" | "rust"`); both were
+//! measured with `lcsrl bench pddm` (see README) and the default is the faster one there:
+//! `candle` (its gemm kernels beat the auto-vectorised plain loop several times over at
+//! N = 700, rows × 250 × 250).
+//!
+//! Every random draw comes from generators seeded by (seed, purpose, iteration, index), and
+//! the run's state between iterations is [`PddmRun`]'s fields (ensemble weights as `f32`,
+//! which JSON round-trips exactly; all data), so a resumed run repeats an uninterrupted one.
+//! Adam's moments restart at every fit (the weights carry over).
+
+pub mod ensemble;
+pub mod mppi;
+pub mod run;
+
+use serde::{Deserialize, Serialize};
+
+pub use ensemble::{Ensemble, FitSettings};
+pub use mppi::{BatchDynamics, Mppi, MppiSettings, Objective};
+pub use run::{collect_mppi, evaluate_pddm, EnsembleDynamics, PddmRun, TaskObjective};
+
+/// The `[pddm]` section of the training TOML (SPEC §8's values by default).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PddmSettings {
+    /// Ensemble size K.
+    pub ensemble: usize,
+    /// Hidden layer widths (ReLU).
+    pub hidden: Vec<usize>,
+    /// Adam learning rate.
+    pub lr: f64,
+    pub batch: usize,
+    /// Epochs over all data per iteration.
+    pub epochs: usize,
+    /// MPPI horizon H.
+    pub horizon: usize,
+    /// MPPI samples N.
+    pub samples: usize,
+    /// MPPI noise σ (normalised action units, a = u / action_bound).
+    pub sigma: f64,
+    /// MPPI filter β.
+    pub beta: f64,
+    /// MPPI reward weight κ.
+    pub kappa: f64,
+    /// The planner's forward pass: `candle` or `rust`.
+    pub forward: String,
+}
+
+impl Default for PddmSettings {
+    fn default() -> Self {
+        let m = MppiSettings::default();
+        Self {
+            ensemble: 3,
+            hidden: vec![250, 250],
+            lr: 1e-3,
+            batch: 512,
+            epochs: 40,
+            horizon: m.horizon,
+            samples: m.samples,
+            sigma: m.sigma,
+            beta: m.beta,
+            kappa: m.kappa,
+            forward: "candle".into(),
+        }
+    }
+}
+
+impl PddmSettings {
+    pub fn mppi(&self) -> MppiSettings {
+        MppiSettings {
+            horizon: self.horizon,
+            samples: self.samples,
+            sigma: self.sigma,
+            beta: self.beta,
+            kappa: self.kappa,
+        }
+    }
+
+    pub fn fit(&self) -> FitSettings {
+        FitSettings {
+            lr: self.lr,
+            batch: self.batch,
+            epochs: self.epochs,
+        }
+    }
+
+    /// Whether the planner's forward pass uses candle.
+    pub fn candle_forward(&self) -> bool {
+        self.forward == "candle"
+    }
+
+    pub fn validate(&self) -> Result<(), crate::LearnError> {
+        let bad = |why: String| Err(crate::LearnError::Config(why));
+        if self.ensemble == 0 {
+            return bad("pddm.ensemble: must be at least 1".into());
+        }
+        if self.hidden.contains(&0) {
+            return bad("pddm.hidden: widths must be at least 1".into());
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return bad("pddm.lr: must be positive".into());
+        }
+        if self.batch == 0 {
+            return bad("pddm.batch: must be at least 1".into());
+        }
+        if !["candle", "rust"].contains(&self.forward.as_str()) {
+            return bad(format!(
+                "pddm.forward: unknown backend {:?} (known: candle, rust)",
+                self.forward
+            ));
+        }
+        self.mppi().validate().map_err(crate::LearnError::Config)
+    }
+}

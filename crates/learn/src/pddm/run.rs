@@ -1,0 +1,338 @@
+//! The PDDM training run ([`PddmRun`]): rollouts with filtered MPPI through the ensemble,
+//! fits on all data, evaluation on the fixed goal set.
+
+use std::time::Instant;
+
+use rand::SeedableRng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use trifinger::{Env, Goal, Task};
+
+use super::ensemble::{Ensemble, Sample};
+use super::mppi::{BatchDynamics, Mppi, Objective};
+use super::PddmSettings;
+use crate::buffer::{Buffer, Episode};
+use crate::collect::{collect, Behaviour, EpisodeSpec};
+use crate::config::{Method, TrainConfig};
+use crate::eval::{eval_specs, summarise, EvalResult};
+use crate::seeds::{self, Purpose};
+use crate::vio::{minutes_of_data, IterMetrics};
+use crate::LearnError;
+
+/// The ensemble as the planner's batched dynamics.
+pub struct EnsembleDynamics<'a> {
+    pub ensemble: &'a Ensemble,
+    /// candle (true) or the plain-Rust loop for the forward pass.
+    pub candle: bool,
+}
+
+impl BatchDynamics for EnsembleDynamics<'_> {
+    fn n_models(&self) -> usize {
+        self.ensemble.members.len()
+    }
+    fn nx(&self) -> usize {
+        self.ensemble.nx
+    }
+    fn nu(&self) -> usize {
+        self.ensemble.nu
+    }
+    fn predict(&self, xs: &[&[f64]], u: &[f64], n: usize) -> Vec<Vec<f64>> {
+        self.ensemble.predict_members(xs, u, n, self.candle)
+    }
+}
+
+/// The task's reward (eq. 14 without the non-smooth failure penalty): r = −C(x, u), and the
+/// terminal −C_f(x_H) (eq. 13).
+pub struct TaskObjective {
+    pub weights: trifinger::CostWeights,
+    pub goal: Goal,
+}
+
+impl Objective for TaskObjective {
+    fn reward(&self, x: &[f64], u: &[f64]) -> f64 {
+        let x: &[f64; trifinger::NX] = x.try_into().expect("state of length NX");
+        let u: &[f64; trifinger::NU] = u.try_into().expect("action of length NU");
+        -trifinger::stage_cost(&self.weights, x, u, &self.goal)
+    }
+    fn terminal(&self, x: &[f64]) -> f64 {
+        let x: &[f64; trifinger::NX] = x.try_into().expect("state of length NX");
+        -trifinger::final_cost(&self.weights, x, &self.goal)
+    }
+}
+
+/// One episode of the MPPI planner through `ensemble` (planning noise seeded by `spec`).
+/// Also returns the planning time of every step (s).
+pub fn run_mppi_episode(
+    env: &mut Env,
+    ensemble: &Ensemble,
+    s: &PddmSettings,
+    spec: EpisodeSpec,
+) -> Result<(Episode, Vec<f64>), LearnError> {
+    let task = env.task().clone();
+    // The planner's own stream, apart from the environment's use of the same seed.
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed ^ 0xA5A5_5A5A_F00D_BEEF);
+    let mut x = env.reset(spec.seed, spec.goal);
+    let goal = env.goal();
+    let dynamics = EnsembleDynamics {
+        ensemble,
+        candle: s.candle_forward(),
+    };
+    let objective = TaskObjective {
+        weights: task.cost.clone(),
+        goal,
+    };
+    let mut planner = Mppi::new(s.mppi(), trifinger::NU, task.action_bound);
+    let mut ep = Episode {
+        goal: goal.to_array(),
+        states: vec![x.to_vec()],
+        actions: Vec::with_capacity(task.episode_len),
+        rewards: Vec::with_capacity(task.episode_len),
+        success: false,
+        final_pos_err: f64::NAN,
+        final_yaw_err: f64::NAN,
+        mpc_failures: 0,
+        sampled: None,
+    };
+    let mut times = Vec::with_capacity(task.episode_len);
+    for _ in 0..task.episode_len {
+        let t0 = Instant::now();
+        let u = planner.act(&dynamics, &objective, &x, &mut rng);
+        times.push(t0.elapsed().as_secs_f64());
+        let step = env.step(&u)?;
+        ep.actions.push(u);
+        ep.rewards.push(step.reward);
+        ep.states.push(step.state.to_vec());
+        x = step.state;
+        if step.done {
+            ep.success = step.info.success;
+            ep.final_pos_err = step.info.pos_err;
+            ep.final_yaw_err = step.info.yaw_err;
+            break;
+        }
+    }
+    ep.mpc_failures = planner.degenerate;
+    Ok((ep, times))
+}
+
+/// Runs every episode of `specs` with the MPPI planner in parallel (results in the order of
+/// `specs`, independent of the thread count); also every step's planning time.
+pub fn collect_mppi(
+    task: &Task,
+    ensemble: &Ensemble,
+    s: &PddmSettings,
+    specs: &[EpisodeSpec],
+) -> Result<(Vec<Episode>, Vec<f64>), LearnError> {
+    let out: Vec<(Episode, Vec<f64>)> = specs
+        .par_iter()
+        .map_init(
+            || Env::new(task).map_err(LearnError::from),
+            |env, spec| match env {
+                Ok(env) => run_mppi_episode(env, ensemble, s, *spec),
+                Err(e) => Err(LearnError::Config(format!(
+                    "setting up a rollout worker: {e}"
+                ))),
+            },
+        )
+        .collect::<Result<_, _>>()?;
+    let times = out.iter().flat_map(|(_, t)| t.iter().copied()).collect();
+    Ok((out.into_iter().map(|(e, _)| e).collect(), times))
+}
+
+/// The MPPI planner (its own seeded noise, no other exploration) on the run's fixed goal set.
+pub fn evaluate_pddm(
+    task: &Task,
+    ensemble: &Ensemble,
+    s: &PddmSettings,
+    seed: u64,
+    n_goals: usize,
+) -> Result<EvalResult, LearnError> {
+    let (eps, _) = collect_mppi(task, ensemble, s, &eval_specs(seed, n_goals))?;
+    Ok(summarise(&eps))
+}
+
+/// The whole state of a PDDM run between iterations.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PddmRun {
+    pub cfg: TrainConfig,
+    /// Completed iterations (0 before the random phase).
+    pub iter: usize,
+    pub ensemble: Ensemble,
+    /// All rollouts so far.
+    pub data: Buffer,
+    pub env_steps: usize,
+    pub metrics: Vec<IterMetrics>,
+    pub wall_s: f64,
+    /// Seconds of the last iteration's fit.
+    pub last_fit_s: Option<f64>,
+    /// Median planning time per step of the last iteration's rollouts (s; none for random).
+    pub last_plan_s: Option<f64>,
+}
+
+/// The median (NaN for none).
+pub fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    v[v.len() / 2]
+}
+
+impl PddmRun {
+    pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
+        cfg.validate()?;
+        if cfg.method != Method::Pddm {
+            return Err(LearnError::Config(format!(
+                "method {} is not pddm",
+                cfg.method
+            )));
+        }
+        let p = &cfg.pddm;
+        let ensemble = Ensemble::new(
+            trifinger::NX,
+            trifinger::NU,
+            &p.hidden,
+            p.ensemble,
+            seeds::derive(cfg.seed, Purpose::Init, 0, 2),
+        );
+        Ok(Self {
+            iter: 0,
+            ensemble,
+            data: Buffer::new(usize::MAX),
+            env_steps: 0,
+            metrics: Vec::new(),
+            wall_s: 0.0,
+            last_fit_s: None,
+            last_plan_s: None,
+            cfg,
+        })
+    }
+
+    /// The random phase plus `warmup.iterations` (the violation-loss run's schedule).
+    pub fn total_iterations(&self) -> usize {
+        1 + self.cfg.warmup.iterations
+    }
+
+    pub fn is_done(&self) -> bool {
+        self.iter >= self.total_iterations()
+    }
+
+    /// Runs the next iteration and returns its metrics.
+    pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
+        let started = Instant::now();
+        let i = self.iter;
+        let w = self.cfg.warmup.clone();
+        let p = self.cfg.pddm.clone();
+        let n_roll = if i == 0 {
+            w.random_rollouts
+        } else {
+            w.rollouts_per_iter
+        };
+        let specs: Vec<EpisodeSpec> = (0..n_roll)
+            .map(|k| EpisodeSpec {
+                seed: seeds::derive(self.cfg.seed, Purpose::Rollout, i as u64, k as u64),
+                goal: None,
+            })
+            .collect();
+        let episodes = if i == 0 {
+            self.last_plan_s = None;
+            collect(task, Behaviour::Random, &specs)?
+        } else {
+            let (eps, mut times) = collect_mppi(task, &self.ensemble, &p, &specs)?;
+            self.last_plan_s = Some(median(&mut times));
+            eps
+        };
+        let mut failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
+        let rollout_success = if episodes.is_empty() {
+            f64::NAN
+        } else {
+            episodes.iter().filter(|e| e.success).count() as f64 / episodes.len() as f64
+        };
+        self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
+        self.data.extend(episodes);
+
+        // Fit every member on all data.
+        let t_fit = Instant::now();
+        let samples: Vec<Sample<'_>> = self
+            .data
+            .episodes
+            .iter()
+            .flat_map(|e| {
+                (0..e.len()).map(move |t| Sample {
+                    x: &e.states[t],
+                    u: &e.actions[t],
+                    x_next: &e.states[t + 1],
+                })
+            })
+            .collect();
+        let mut ensemble = self.ensemble.clone();
+        let train_loss = ensemble.fit(
+            &samples,
+            p.fit(),
+            seeds::derive(self.cfg.seed, Purpose::Train, i as u64, 0),
+        )?;
+        self.ensemble = ensemble;
+        self.last_fit_s = Some(t_fit.elapsed().as_secs_f64());
+        self.iter += 1;
+
+        // Evaluate with the planner on the fixed goals, on the other methods' schedule.
+        let last = self.is_done();
+        let eval = if last || (self.iter - 1).is_multiple_of(self.cfg.eval.every) {
+            Some(evaluate_pddm(
+                task,
+                &self.ensemble,
+                &p,
+                self.cfg.eval.seed,
+                self.cfg.eval.n_goals,
+            )?)
+        } else {
+            None
+        };
+        if let Some(e) = &eval {
+            failures += e.mpc_failures;
+        }
+        self.wall_s += started.elapsed().as_secs_f64();
+        let m = IterMetrics {
+            iter: i,
+            env_steps: self.env_steps,
+            minutes_of_data: minutes_of_data(self.env_steps),
+            success_rate: eval.as_ref().map(|e| e.success_rate),
+            ci95: eval.as_ref().map(|e| e.ci95),
+            mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
+            mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
+            train_loss,
+            mpc_failures: failures,
+            rollout_success,
+            wall_s: self.wall_s,
+            ppo_loss: None,
+            clip_fraction: None,
+            approx_kl: None,
+            value_loss: None,
+            sigma: None,
+        };
+        self.metrics.push(m.clone());
+        Ok(m)
+    }
+
+    /// Serialises the whole run state (JSON) for a checkpoint.
+    pub fn to_checkpoint(&self) -> String {
+        serde_json::to_string(self).expect("run state serialises")
+    }
+
+    /// Restores a run from [`PddmRun::to_checkpoint`]'s output.
+    pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
+        let run: PddmRun = serde_json::from_str(text)
+            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
+        run.ensemble
+            .validate()
+            .map_err(|e| LearnError::Checkpoint(format!("ensemble: {e}")))?;
+        if run.ensemble.members.len() != run.cfg.pddm.ensemble {
+            return Err(LearnError::Checkpoint(format!(
+                "checkpoint has {} ensemble members, the configuration needs {}",
+                run.ensemble.members.len(),
+                run.cfg.pddm.ensemble
+            )));
+        }
+        Ok(run)
+    }
+}
