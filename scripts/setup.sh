@@ -3,7 +3,8 @@
 #  1. Debian packages (IPOPT for the mpc crate, a font for plots, build tools), only if missing;
 #  2. MuJoCo 3.17.0's shared library and headers from the PyPI wheel `mujoco==3.17.0`
 #     into third_party/mujoco-3.17.0/{lib,include} (ignored by git), found by mujoco-rs
-#     through MUJOCO_DYNAMIC_LINK_DIR (.cargo/config.toml).
+#     through MUJOCO_DYNAMIC_LINK_DIR (.cargo/config.toml);
+#  3. the YCB objects' convex decompositions (scripts/setup_ycb.sh, into third_party/ycb).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -68,3 +69,6 @@ PYEOF
     mv "$MJ_DIR.partial" "$MJ_DIR"
     echo "setup: MuJoCo installed in $MJ_DIR"
 fi
+
+# --- 3. YCB objects -----------------------------------------------------------------------
+bash "$ROOT/scripts/setup_ycb.sh"

@@ -3,7 +3,8 @@
 //! State x = [p_obj (2), α_obj (1), p_tips (6)] (eq. 9), action u = Δp_tips (6), |u_i| <=
 //! `action_bound` (eq. 10). [`Env`] is the Gymnasium-style interface (reset with a seed or
 //! an explicit goal, step returning next state, reward, done, info); [`Task`] is the TOML
-//! description of one task (built-in: `cube`, `cube-real`).
+//! description of one task (built-in: `cube`, `cube-real`, `cube-jp`, and the YCB objects
+//! of Table I, [`ycb`]).
 //!
 //! ```
 //! let task = trifinger::Task::builtin("cube").unwrap();
@@ -19,6 +20,7 @@ pub mod model;
 pub mod policy;
 pub mod render;
 pub mod task;
+pub mod ycb;
 
 pub use cost::{final_cost, stage_cost, Goal};
 pub use env::{Env, StepInfo, StepResult};
@@ -54,6 +56,8 @@ pub enum TaskError {
     NonFiniteAction { index: usize, value: f64 },
     #[error("the episode is over (t = {t} = episode_len); call reset")]
     EpisodeOver { t: usize },
+    #[error("YCB object '{name}': {message}")]
+    Ycb { name: String, message: String },
     #[error("MuJoCo could not compile the generated model: {0}")]
     Model(String),
     #[error("simulation failed: {0}")]

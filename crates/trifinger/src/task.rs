@@ -11,6 +11,12 @@ const BUILTIN: &[(&str, &str)] = &[
     ("cube", include_str!("../tasks/cube.toml")),
     ("cube-real", include_str!("../tasks/cube-real.toml")),
     ("cube-jp", include_str!("../tasks/cube-jp.toml")),
+    ("sugar-box", include_str!("../tasks/sugar-box.toml")),
+    ("fish-can", include_str!("../tasks/fish-can.toml")),
+    ("mug", include_str!("../tasks/mug.toml")),
+    ("wrench", include_str!("../tasks/wrench.toml")),
+    ("clamp", include_str!("../tasks/clamp.toml")),
+    ("banana", include_str!("../tasks/banana.toml")),
 ];
 
 /// Weights of the stage cost C and the final cost C_f (paper eq. 13).
@@ -104,8 +110,8 @@ fn identity_quat() -> [f64; 4] {
 }
 
 /// Shape of the object, as data: one primitive or a union of convex parts (e.g. a convex
-/// decomposition of a scanned mesh). The object frame's origin is its reference point
-/// (p_obj in the state); its lowest point rests on the table at reset.
+/// decomposition of a scanned mesh), or a YCB object by name. The object frame's origin is
+/// its reference point (p_obj in the state); its lowest point rests on the table at reset.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "type", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Shape {
@@ -118,6 +124,14 @@ pub enum Shape {
         half_height: f64,
     },
     ConvexParts {
+        parts: Vec<Part>,
+    },
+    /// A scanned YCB object (`sugar_box`, `fish_can`, `mug`, `wrench`, `clamp`, `banana`):
+    /// its cached convex decomposition, read when the task is loaded ([`Shape::resolve`];
+    /// see [`crate::ycb`] for the object frame). Only the name is written back to TOML.
+    Ycb {
+        name: String,
+        #[serde(skip)]
         parts: Vec<Part>,
     },
 }
@@ -140,8 +154,19 @@ impl Shape {
                 pos: [0.0; 3],
                 quat: identity_quat(),
             }],
-            Shape::ConvexParts { parts } => parts.clone(),
+            Shape::ConvexParts { parts } | Shape::Ycb { parts, .. } => parts.clone(),
         }
+    }
+
+    /// Read the convex parts of a [`Shape::Ycb`] from the cache (installing it on first use,
+    /// see [`crate::ycb::load`]); other shapes are data already.
+    pub fn resolve(&mut self) -> Result<(), TaskError> {
+        if let Shape::Ycb { name, parts } = self {
+            if parts.is_empty() {
+                *parts = crate::ycb::load(name)?;
+            }
+        }
+        Ok(())
     }
 
     /// Points on the surface of each part (object frame); the convex hull of a part's points
@@ -328,7 +353,17 @@ pub struct Task {
 impl Task {
     /// Names of the built-in tasks.
     pub fn builtin_names() -> &'static [&'static str] {
-        &["cube", "cube-real", "cube-jp"]
+        &[
+            "cube",
+            "cube-real",
+            "cube-jp",
+            "sugar-box",
+            "fish-can",
+            "mug",
+            "wrench",
+            "clamp",
+            "banana",
+        ]
     }
 
     /// A built-in task by name.
@@ -372,10 +407,11 @@ impl Task {
     }
 
     fn parse(text: &str, source: &str) -> Result<Task, TaskError> {
-        let task: Task = toml::from_str(text).map_err(|e| TaskError::Parse {
+        let mut task: Task = toml::from_str(text).map_err(|e| TaskError::Parse {
             source_name: source.to_string(),
             message: e.to_string(),
         })?;
+        task.object.shape.resolve()?;
         task.validate().map_err(|message| TaskError::Invalid {
             source_name: source.to_string(),
             message,
@@ -468,6 +504,13 @@ impl Task {
 }
 
 fn validate_shape(shape: &Shape) -> Result<(), String> {
+    if let Shape::Ycb { name, parts } = shape {
+        if parts.is_empty() {
+            return Err(format!(
+                "object.shape: YCB object '{name}' is not loaded (call Shape::resolve)"
+            ));
+        }
+    }
     let parts = shape.parts();
     if parts.is_empty() {
         return Err("object.shape has no parts".into());
