@@ -639,7 +639,7 @@ fn paper(args: PaperArgs) -> Result<()> {
     let finished = AtomicBool::new(false);
     let parents: Vec<Option<usize>> = cells.iter().map(|c| c.parent).collect();
     let st = std::thread::scope(|s| {
-        // The running cells and their iterations, once a second.
+        // The running cells and their iterations, twice a second.
         s.spawn(|| {
             while !finished.load(Ordering::Relaxed) {
                 let msg: Vec<String> = running
@@ -951,8 +951,13 @@ fn method_name(m: &str) -> String {
     format!("{b}{from}")
 }
 
-fn pct(m: f64, h: f64) -> String {
-    format!("{:.1} ± {:.1}", 100.0 * m, 100.0 * h)
+/// "mean ± half-width (seeds)" in percent; a single seed has no interval.
+fn pct(m: f64, h: f64, seeds: usize) -> String {
+    if seeds < 2 {
+        format!("{:.1} (1)", 100.0 * m)
+    } else {
+        format!("{:.1} ± {:.1} ({seeds})", 100.0 * m, 100.0 * h)
+    }
 }
 
 struct Report {
@@ -1025,8 +1030,8 @@ fn report(dir: &Path) -> Result<Report> {
     }
 
     let ours = |g: Option<&Group>, peak: bool| match g {
-        Some(g) if peak => format!("{} ({})", pct(g.peak_mean, g.peak_ci95), g.seeds),
-        Some(g) => format!("{} ({})", pct(g.final_mean, g.final_ci95), g.seeds),
+        Some(g) if peak => pct(g.peak_mean, g.peak_ci95, g.seeds),
+        Some(g) => pct(g.final_mean, g.final_ci95, g.seeds),
         None => "–".into(),
     };
     let mut md = String::new();
@@ -1105,7 +1110,7 @@ fn report(dir: &Path) -> Result<Report> {
             let base = g.method.trim_end_matches(TRANSFER_SUFFIX);
             let s = get(&g.task, base);
             let mean = |g: Option<&Group>| {
-                g.map(|g| format!("{} ({})", pct(g.curve_mean, g.curve_mean_ci95), g.seeds))
+                g.map(|g| pct(g.curve_mean, g.curve_mean_ci95, g.seeds))
                     .unwrap_or("–".into())
             };
             md.push_str(&format!(
