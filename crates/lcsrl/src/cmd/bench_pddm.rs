@@ -2,6 +2,10 @@
 //! on all data (one iteration's training, candle) at given amounts of random-rollout data,
 //! and one filtered-MPPI planning step (N samples × H steps × K members, batched) with the
 //! candle and the plain-Rust forward pass, closed loop on the task.
+//!
+//! Wall times on a shared machine include waiting for the CPU, so the process's CPU time
+//! (`/proc/self/stat`, 10 ms ticks; run with `RAYON_NUM_THREADS=1` so it is one thread's)
+//! is reported beside them: per fit, and per planning step as the mean over all steps.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -42,6 +46,7 @@ struct FitTime {
     transitions: usize,
     epochs: usize,
     fit_s: f64,
+    fit_cpu_s: f64,
     final_loss: f64,
 }
 
@@ -51,6 +56,26 @@ struct PlanTime {
     steps: usize,
     median_ms: f64,
     p90_ms: f64,
+    /// CPU time per step (mean over the steps, environment steps excluded).
+    cpu_mean_ms: f64,
+}
+
+/// CPU seconds (user + system) of this process so far; NaN where /proc is unavailable.
+fn process_cpu_s() -> f64 {
+    let Ok(stat) = std::fs::read_to_string("/proc/self/stat") else {
+        return f64::NAN;
+    };
+    // Fields after the parenthesised command name: state is field 3, utime 14, stime 15.
+    let rest = match stat.rfind(')') {
+        Some(i) => &stat[i + 2..],
+        None => return f64::NAN,
+    };
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let tick = |i: usize| f.get(i).and_then(|v| v.parse::<f64>().ok());
+    match (tick(11), tick(12)) {
+        (Some(u), Some(s)) => (u + s) / 100.0,
+        _ => f64::NAN,
+    }
 }
 
 #[derive(Serialize)]
@@ -96,13 +121,14 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
             })
             .collect();
         let mut e = Ensemble::new(trifinger::NX, trifinger::NU, &s.hidden, s.ensemble, a.seed);
-        let t0 = Instant::now();
+        let (t0, c0) = (Instant::now(), process_cpu_s());
         let loss = e.fit(&samples, s.fit(), a.seed)?;
         fits.push(FitTime {
             minutes_of_data: m,
             transitions: samples.len(),
             epochs: s.epochs,
             fit_s: t0.elapsed().as_secs_f64(),
+            fit_cpu_s: process_cpu_s() - c0,
             final_loss: loss,
         });
         ens = e;
@@ -116,15 +142,26 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
         };
         let mut times = Vec::new();
         let mut k = 0;
+        let mut cpu = 0.0;
         while times.len() < a.plan_steps {
+            let c0 = process_cpu_s();
             let spec = EpisodeSpec {
                 seed: a.seed + 77 + k,
                 goal: None,
             };
-            let (_, t) = run_mppi_episode(&mut env, &ens, &ps, spec)?;
+            let (ep, t) = run_mppi_episode(&mut env, &ens, &ps, spec)?;
+            // The episode's CPU time less its environment steps' (timed apart below).
+            cpu += process_cpu_s() - c0;
+            let c1 = process_cpu_s();
+            env.reset(spec.seed, spec.goal);
+            for u in &ep.actions {
+                env.step(u)?;
+            }
+            cpu -= process_cpu_s() - c1;
             times.extend(t);
             k += 1;
         }
+        let n_steps = times.len();
         times.truncate(a.plan_steps);
         let mut sorted = times.clone();
         let med = median(&mut sorted);
@@ -133,6 +170,7 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
             steps: times.len(),
             median_ms: 1e3 * med,
             p90_ms: 1e3 * percentile(&sorted, 90.0),
+            cpu_mean_ms: 1e3 * cpu / n_steps as f64,
         });
     }
     let out = PddmBench {
@@ -150,19 +188,19 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
         out.task, out.ensemble, out.hidden, out.samples, out.horizon, out.rayon_num_threads
     );
     println!("fit (one iteration, {} epochs, candle):", s.epochs);
-    println!("  minutes  transitions  fit s   loss");
+    println!("  minutes  transitions  fit s  fit CPU s  loss");
     for f in &out.fit {
         println!(
-            "  {:7.1}  {:11}  {:6.2}  {:.4}",
-            f.minutes_of_data, f.transitions, f.fit_s, f.final_loss
+            "  {:7.1}  {:11}  {:5.2}  {:9.2}  {:.4}",
+            f.minutes_of_data, f.transitions, f.fit_s, f.fit_cpu_s, f.final_loss
         );
     }
     println!("planning step (closed loop):");
-    println!("  forward  steps  median ms  p90 ms");
+    println!("  forward  steps  median ms  p90 ms  CPU ms (mean)");
     for p in &out.plan {
         println!(
-            "  {:7}  {:5}  {:9.1}  {:6.1}",
-            p.forward, p.steps, p.median_ms, p.p90_ms
+            "  {:7}  {:5}  {:9.1}  {:6.1}  {:13.1}",
+            p.forward, p.steps, p.median_ms, p.p90_ms, p.cpu_mean_ms
         );
     }
     if let Some(path) = &a.json {
