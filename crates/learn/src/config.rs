@@ -145,6 +145,10 @@ pub struct Warmup {
     pub trust_region: bool,
     pub trust_k_std: f64,
     pub trust_growth: f64,
+    /// Widen the trust region so that it always contains u = 0 (a fingertip may stop).
+    /// The baseline's region does not: once the buffer's mean action is far from zero, a
+    /// finger is forced to keep moving one way and sweeps into the object's path.
+    pub trust_include_zero: bool,
 }
 
 impl Default for Warmup {
@@ -160,6 +164,7 @@ impl Default for Warmup {
             trust_region: true,
             trust_k_std: 0.9,
             trust_growth: 1.001,
+            trust_include_zero: false,
         }
     }
 }

@@ -153,8 +153,11 @@ impl VioRun {
         let k = w.trust_k_std * w.trust_growth.powi(self.iter as i32);
         let mut out = Bounds::symmetric(nu, b);
         for i in 0..nu {
-            let lo = (mean[i] - k * std[i]).max(-b);
-            let hi = (mean[i] + k * std[i]).min(b);
+            let (mut lo, mut hi) = (mean[i] - k * std[i], mean[i] + k * std[i]);
+            if w.trust_include_zero {
+                (lo, hi) = (lo.min(0.0), hi.max(0.0));
+            }
+            let (lo, hi) = (lo.max(-b), hi.min(b));
             if lo < hi {
                 out.lo[i] = lo;
                 out.hi[i] = hi;

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 
 use lcs::io::write_atomic;
-use learn::config::MpcSettings;
+use learn::config::{MpcSettings, TrainConfig};
 use learn::eval::evaluate_episodes;
 use learn::policy::Bounds;
 
@@ -30,9 +30,16 @@ pub struct EvalArgs {
     /// else the robot's bounds.
     #[arg(long)]
     pub bounds: Option<PathBuf>,
-    /// MPC solver.
-    #[arg(long, default_value = "native")]
-    pub solver: String,
+    /// The run's configuration, whose `[mpc]` section (horizon, ε, solver, warm start) the
+    /// policy uses; default: config.toml beside the model if present, else the defaults.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// MPC solver (`native` or `ipopt`), overriding the configuration's.
+    #[arg(long)]
+    pub solver: Option<String>,
+    /// MPC horizon H, overriding the configuration's.
+    #[arg(long)]
+    pub horizon: Option<usize>,
     /// Write the result here as JSON.
     #[arg(long)]
     pub json: Option<PathBuf>,
@@ -65,10 +72,27 @@ pub fn run(args: EvalArgs) -> Result<()> {
         }
         None => Bounds::symmetric(trifinger::NU, task.action_bound),
     };
-    let settings = MpcSettings {
-        solver: args.solver.clone(),
-        ..MpcSettings::default()
+    let config_path = args.config.clone().or_else(|| {
+        let p = args.model.with_file_name("config.toml");
+        p.is_file().then_some(p)
+    });
+    let mut settings = match &config_path {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            TrainConfig::from_toml_str(&text)
+                .with_context(|| format!("run configuration {}", p.display()))?
+                .mpc
+        }
+        None => MpcSettings::default(),
     };
+    if let Some(s) = &args.solver {
+        settings.solver = s.clone();
+    }
+    if let Some(h) = args.horizon {
+        anyhow::ensure!(h >= 1, "--horizon must be at least 1");
+        settings.horizon = h;
+    }
     let started = std::time::Instant::now();
     let (r, eps) = evaluate_episodes(
         &task,
@@ -95,6 +119,15 @@ pub fn run(args: EvalArgs) -> Result<()> {
     println!("mean pos err  {:.4} m", r.mean_pos_err);
     println!("mean yaw err  {:.4} rad", r.mean_yaw_err);
     println!("MPC failures  {}", r.mpc_failures);
+    println!(
+        "MPC           {} H={} ε={:e}{}",
+        settings.solver,
+        settings.horizon,
+        settings.epsilon,
+        config_path
+            .map(|p| format!(" (from {})", p.display()))
+            .unwrap_or_default()
+    );
     println!(
         "bounds        {}",
         bounds_path
