@@ -126,8 +126,8 @@ def faces(points):
 def resting_down(points, rest):
     """Outward normal n of the resting face and its (h, tipping angle), points relative to
     the COM. "stable": of the faces that tip only beyond MIN_TIPPING_ANGLE, the one with the
-    lowest centre of mass (the face nearest the COM can be a small facet, e.g. under the
-    clamp's screw; the mug also rests on its rim, with its COM 6 mm higher).
+    lowest centre of mass (the face nearest the COM can be a small facet: the clamp balanced on one
+    near its centre; the mug also rests on its rim, with its COM 6 mm higher).
     "end": the firmest face at either end of the longest principal axis (within 20 degrees)."""
     fs = faces(points)
     if rest == "stable":
