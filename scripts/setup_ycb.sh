@@ -7,7 +7,8 @@
 #  2. CoACD, numpy and scipy (its convex hull finds the resting face) from PyPI into
 #     third_party/ycb-py/ (pip --target, no venv needed);
 #  3. the convex decompositions third_party/ycb/<object>.json (scripts/ycb_decompose.py),
-#     redone only when missing or when ycb_decompose.py changed.
+#     redone only when missing or when ycb_decompose.py changed, and kept in
+#     ~/.cache/lcsrl/ycb-<hash of ycb_decompose.py> for the machine's other clones.
 # Run by scripts/setup.sh, and by the trifinger crate when an object task is first used.
 set -euo pipefail
 
@@ -35,6 +36,16 @@ up_to_date() {
 }
 if up_to_date; then exit 0; fi
 START=$(date +%s)
+# A copy made by an earlier set-up on this machine (another clone, e.g. CI's) with the same
+# ycb_decompose.py: the same objects, without the CoACD minutes (its result also differs in
+# the last digits from run to run, so sharing keeps a machine's clones identical).
+SHARED="${LCSRL_YCB_SHARED_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/lcsrl/ycb-$STAMP}"
+if [ -f "$SHARED/.stamp" ] && [ "$(cat "$SHARED/.stamp")" = "$STAMP" ]; then
+    for o in "${OBJECTS[@]}"; do cp "$SHARED/$o.json" "$OUT/$o.json"; done
+    cp "$SHARED/.stamp" "$OUT/.stamp"
+    echo "setup_ycb: convex decompositions copied from $SHARED"
+    exit 0
+fi
 PY="$(command -v python3 || true)"
 if [ -z "$PY" ]; then echo "setup_ycb: python3 with pip is required" >&2; exit 1; fi
 
@@ -75,4 +86,8 @@ rm -f "$OUT/.stamp"
 printf '%s\n' "${OBJECTS[@]}" | PYTHONPATH="$PYDIR" xargs -P 2 -I{} \
     "$PY" "$ROOT/scripts/ycb_decompose.py" "$MESHES" "$OUT" {}
 echo "$STAMP" > "$OUT/.stamp"
+if mkdir -p "$SHARED.partial" 2>/dev/null; then
+    cp "$OUT"/*.json "$OUT/.stamp" "$SHARED.partial/" && rm -rf "$SHARED" \
+        && mv "$SHARED.partial" "$SHARED" || rm -rf "$SHARED.partial"
+fi
 echo "setup_ycb: done in $(( $(date +%s) - START )) s"
