@@ -37,8 +37,7 @@ up_to_date() {
 if up_to_date; then exit 0; fi
 START=$(date +%s)
 # A copy made by an earlier set-up on this machine (another clone, e.g. CI's) with the same
-# ycb_decompose.py: the same objects, without the CoACD minutes (its result also differs in
-# the last digits from run to run, so sharing keeps a machine's clones identical).
+# ycb_decompose.py: the same objects (CoACD is seeded), without the CoACD minutes.
 SHARED="${LCSRL_YCB_SHARED_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/lcsrl/ycb-$STAMP}"
 if [ -f "$SHARED/.stamp" ] && [ "$(cat "$SHARED/.stamp")" = "$STAMP" ]; then
     for o in "${OBJECTS[@]}"; do cp "$SHARED/$o.json" "$OUT/$o.json"; done
