@@ -25,9 +25,9 @@ Output, per object: third_party/ycb/<name>.json with the convex parts' vertices 
 Convex decomposition: CoACD (Wei et al., SIGGRAPH 2022, PyPI `coacd`, a prebuilt wheel),
 maintained, and designed to cut along concave features of the surface (the mug's handle,
 the clamp's jaws). Measured against parry3d's VHACD (README "YCB objects"): VHACD runs in
-0.4-0.7 s per object but needs a new Rust dependency tree in the workspace (3 min to build
+0.44 s (fish can) and 0.66 s (mug) but needs a new Rust dependency tree (3 min to build
 here) and, at resolution 64, cut the nearly convex fish can into 14 parts (CoACD: 4); CoACD
-at the settings below takes 1-70 s per object, once per machine. Each part is simplified to at
+at the settings below takes 1-140 s per object, once per machine. Each part is simplified to at
 most MAX_HULL_VERTICES vertices (CoACD's max_ch_vertex) to keep MuJoCo's collisions cheap.
 
 Usage: ycb_decompose.py STL_DIR OUT_DIR [name ...]

@@ -16,9 +16,9 @@
 //! `scripts/ycb_decompose.py` into `third_party/ycb/<name>.json`.
 //!
 //! Convex decomposition: CoACD (PyPI `coacd`, Wei et al. 2022), at most 10 parts of at most
-//! 32 vertices each. Measured here (2 shared cores): CoACD 1–70 s per object at the settings
-//! of `ycb_decompose.py` (96 s for all six, two at a time); parry3d's VHACD (0.31) 0.4–0.7 s
-//! per object, but it is a new Rust dependency tree (3 min to build here, for every clean
+//! 32 vertices each. Measured here (2 shared cores): CoACD 1–140 s per object at the settings
+//! of `ycb_decompose.py` (80–150 s for all six, two at a time); parry3d's VHACD (0.31) 0.44 s
+//! (fish can) and 0.66 s (mug), but it is a new Rust dependency tree (3 min to build here, for every clean
 //! build of the workspace) and at resolution 64 it cut the nearly convex fish can into 14
 //! parts where CoACD, which cuts along the surface's concave features, makes 4. The
 //! decomposition runs once per machine, the build on every change: CoACD.
