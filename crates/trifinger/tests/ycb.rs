@@ -204,3 +204,35 @@ fn unknown_or_missing_objects_are_named_with_the_command_to_run() {
     let msg = Task::from_toml_str(&text).unwrap_err().to_string();
     assert!(msg.contains("pyramid") && msg.contains("fish_can"), "{msg}");
 }
+
+#[test]
+fn the_animation_draws_the_fish_cans_true_footprint() {
+    // One frame of the fish can at rest: the silhouette (fill and outline) covers its
+    // footprint, a disc 86 mm across (13 000 pixels at 1500 px/m), not more and not less.
+    use trifinger::render::{write_gif, Frame};
+    let task = Task::builtin("fish-can").unwrap();
+    let mut env = Env::new(&task).unwrap();
+    env.reset(2, None);
+    let frames = vec![Frame::from_env(&env)];
+    let goal = trifinger::Goal {
+        pos: [0.1, 0.1],
+        yaw: 0.0,
+    };
+    let path = std::env::temp_dir().join(format!("ycb-can-{}.gif", std::process::id()));
+    write_gif(&path, &task, &goal, &frames, 100).unwrap();
+    let mut opts = gif::DecodeOptions::new();
+    opts.set_color_output(gif::ColorOutput::RGBA);
+    let mut dec = opts.read_info(std::fs::File::open(&path).unwrap()).unwrap();
+    let f = dec.read_next_frame().unwrap().unwrap();
+    let blue = f
+        .buffer
+        .chunks(4)
+        .filter(|c| c[2] > 200 && c[0] < 160 && c[1] < 180)
+        .count() as f64;
+    std::fs::remove_file(&path).ok();
+    let d = ycb::read_cached("fish_can").unwrap().extent[0];
+    let px_per_m = 480.0 / 0.32;
+    let disc = std::f64::consts::PI * (d / 2.0 * px_per_m).powi(2);
+    eprintln!("fish can silhouette: {blue} pixels, disc of {d} m: {disc:.0} pixels");
+    assert!((blue / disc - 1.0).abs() < 0.1, "{blue} vs {disc}");
+}
