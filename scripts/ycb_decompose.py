@@ -12,8 +12,8 @@ Output, per object: third_party/ycb/<name>.json with the convex parts' vertices 
     p_obj is the centre of mass;
   * z = up when the object rests on its resting face (faces of the convex hull of all
     parts, scipy). "stable": of the faces that hold the COM until the object tilts by
-    MIN_TIPPING_ANGLE, the one with the lowest COM. "end": the firmest face at an end of the
-    longest axis (the sugar box stands upright: lying on its largest face its 176 x 95 mm
+    MIN_TIPPING_ANGLE, the one with the lowest COM. "end": the plane normal to the longest
+    principal axis at its firmer end, vertices within 3 mm flattened (the sugar box stands upright: lying on its largest face its 176 x 95 mm
     footprint covers a fingertip's start position (SPEC q0, fingertips 9.5 cm from the
     centre) at every yaw);
   * x = the long axis of the footprint seen from above (the principal axis of the hull's
@@ -67,8 +67,10 @@ SEED = 0
 FORMAT_VERSION = 1
 # A resting face must hold the COM until the object tilts this far (rad).
 MIN_TIPPING_ANGLE = 0.25
-# Vertices this close to the resting plane are moved onto it (m).
+# Vertices this close to the resting plane are moved onto it (m); 3 mm for an "end" face
+# normal to the long axis (the sugar box's scanned, simplified ends bulge that much).
 FLATTEN = 1e-3
+END_FLATTEN = 3e-3
 
 
 def read_stl(path):
@@ -114,13 +116,19 @@ def faces(points):
         if any(np.dot(n, m) > 1.0 - 1e-9 for m in seen):
             continue
         seen.append(n)
-        on = points[points @ n > h - 1e-3]  # within 1 mm of the plane: what it rocks on
-        a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-        a /= np.linalg.norm(a)
-        b = np.cross(n, a)
-        d = inner_distance(np.stack([on @ a, on @ b], axis=1)) if len(on) >= 3 else -1.0
-        out.append((n, h, float(np.arctan2(d, h))))
+        on = points[points @ n > h - FLATTEN]  # within 1 mm of the plane: what it rocks on
+        out.append((n, h, face_tipping_angle(on, n, h)))
     return out
+
+
+def face_tipping_angle(on, n, h):
+    """atan(d / h) for the face of points `on` in the plane {x: x.n = h}, d the distance from
+    the origin's projection to the boundary of their convex hull (negative outside)."""
+    a = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(n, a)
+    d = inner_distance(np.stack([on @ a, on @ b], axis=1)) if len(on) >= 3 else -1.0
+    return float(np.arctan2(d, h))
 
 
 def resting_down(points, rest):
@@ -128,16 +136,21 @@ def resting_down(points, rest):
     the COM. "stable": of the faces that tip only beyond MIN_TIPPING_ANGLE, the one with the
     lowest centre of mass (the face nearest the COM can be a small facet: the clamp balanced on one
     near its centre; the mug also rests on its rim, with its COM 6 mm higher).
-    "end": the firmest face at either end of the longest principal axis (within 20 degrees)."""
+    "end": the plane normal to the longest principal axis at its firmer end."""
     fs = faces(points)
     if rest == "stable":
         firm = [f for f in fs if f[2] >= MIN_TIPPING_ANGLE] or [max(fs, key=lambda f: f[2])]
         n, h, tip = min(firm, key=lambda f: f[1])
     else:
+        # The plane normal to the longest principal axis at its firmer end, so that the object
+        # stands straight (the sugar box's hull facets at its ends lean by up to 4 degrees).
         w, vecs = np.linalg.eigh(points.T @ points)
         ax = vecs[:, np.argmax(w)]
-        # Faces within 20 degrees of either end of the axis; of them the firmest.
-        ends = [f for f in fs if abs(np.dot(f[0], ax)) > np.cos(np.radians(20.0))]
+        ends = []
+        for n in (ax, -ax):
+            proj = points @ n
+            h = proj.max()
+            ends.append((n, h, face_tipping_angle(points[proj > h - END_FLATTEN], n, h)))
         n, h, tip = max(ends, key=lambda f: f[2])
     return n, h, tip
 
@@ -191,8 +204,9 @@ def decompose(name, stl_dir, out_dir):
     # end rocked by 0.03 rad on MuJoCo's table), so vertices within FLATTEN of the resting
     # plane z = -h move onto it; then the origin is put back on the centre of mass.
     local = [(np.asarray(v) - com) @ rot.T for v, _ in parts]
+    flatten = END_FLATTEN if rest == "end" else FLATTEN
     for p in local:
-        p[p[:, 2] < -h + FLATTEN, 2] = -h
+        p[p[:, 2] < -h + flatten, 2] = -h
     vols, cens = zip(*(hull_volume_centroid(p, ConvexHull(p).simplices) for p in local))
     vols, cens = np.array(vols), np.array(cens)
     shift = (vols[:, None] * cens).sum(axis=0) / vols.sum()
