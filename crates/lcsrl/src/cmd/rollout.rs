@@ -49,7 +49,7 @@ impl Scripted {
 
 #[derive(Args, Debug)]
 pub struct RolloutArgs {
-    /// Built-in task name (cube, cube-real).
+    /// Built-in task name (`lcsrl task list`: cube, cube-real, cube-jp and the YCB objects).
     #[arg(long, default_value = "cube")]
     pub task: String,
     /// A task TOML file instead of a built-in task (see crates/trifinger/tasks/).

@@ -21,7 +21,7 @@ use crate::plot::{success_curves, Curve};
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Task: a built-in name (cube, cube-real) or a task TOML file [config: task].
+    /// Task: a built-in name (`lcsrl task list`) or a task TOML file [config: task].
     #[arg(long)]
     pub task: Option<String>,
     /// Training method [config: method].
