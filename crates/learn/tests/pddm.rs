@@ -224,3 +224,21 @@ fn bad_settings_and_checkpoints_are_named() {
         .to_string();
     assert!(e.contains("not pddm"), "{e}");
 }
+
+#[test]
+fn the_planner_scores_by_the_tasks_reward() {
+    use learn::pddm::TaskObjective;
+    let task = trifinger::Task::builtin("cube").unwrap();
+    let mut env = trifinger::Env::new(&task).unwrap();
+    let x0 = env.reset(9, None);
+    let obj = TaskObjective {
+        weights: task.cost.clone(),
+        goal: env.goal(),
+    };
+    let u = [0.01, -0.005, 0.0, 0.015, -0.01, 0.002];
+    let step = env.step(&u).unwrap();
+    // eq. 14 before the last step: r = −C(x, u).
+    assert!((obj.reward(&x0, &u) - step.reward).abs() < 1e-12);
+    let cf = trifinger::final_cost(&task.cost, &step.state, &env.goal());
+    assert_eq!(obj.terminal(&step.state), -cf);
+}
