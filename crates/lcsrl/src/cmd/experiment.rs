@@ -71,7 +71,8 @@ pub struct PaperArgs {
     pub jobs: Option<usize>,
     /// Configurations per method: the first of <method>-<task>.toml, <method>.toml,
     /// <base>-<task>.toml, <base>.toml found here (e.g. configs/ holds lcs-rl-cube.toml);
-    /// otherwise the built-in one (configs/paper/<base>.toml, written to DIR/configs/).
+    /// otherwise the built-in one (configs/paper/<base>.toml, configs/pddm-30min.toml; written
+    /// to DIR/configs/<base>.toml).
     #[arg(long)]
     pub config_dir: Option<PathBuf>,
 }
@@ -81,7 +82,8 @@ pub const CUBE: &str = "cube";
 pub const OBJECTS: [&str; 6] = ["sugar-box", "fish-can", "mug", "wrench", "clamp", "banana"];
 
 /// The built-in configurations (the paper's schedules: 30 minutes of data).
-const BUILTIN_CONFIGS: [(&str, &str); 3] = [
+const BUILTIN_CONFIGS: [(&str, &str); 4] = [
+    ("pddm", include_str!("../../../../configs/pddm-30min.toml")),
     ("vio", include_str!("../../../../configs/paper/vio.toml")),
     (
         "lcs-rl",
