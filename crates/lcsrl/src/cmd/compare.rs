@@ -2,7 +2,7 @@
 //! t-interval over seeds), in one PNG, and a table of peak and final success per method.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::Args;
@@ -54,21 +54,8 @@ struct Run {
     points: Vec<(f64, f64)>,
 }
 
-fn read_run(dir: &PathBuf) -> Result<Run> {
-    let cfg_text = std::fs::read_to_string(dir.join("config.toml"))
-        .with_context(|| format!("{}: no config.toml (is it a run folder?)", dir.display()))?;
-    let cfg: toml::Value = toml::from_str(&cfg_text)
-        .with_context(|| format!("{}: malformed config.toml", dir.display()))?;
-    let method = cfg
-        .get("method")
-        .and_then(|v| v.as_str())
-        .unwrap_or("?")
-        .to_string();
-    let task = cfg
-        .get("task")
-        .and_then(|v| v.as_str())
-        .unwrap_or("?")
-        .to_string();
+/// (minutes of data, success rate) of every evaluated iteration in a run's metrics.jsonl.
+pub fn read_points(dir: &Path) -> Result<Vec<(f64, f64)>> {
     let text = std::fs::read_to_string(dir.join("metrics.jsonl"))
         .with_context(|| format!("{}: no metrics.jsonl", dir.display()))?;
     let mut points = Vec::new();
@@ -84,6 +71,25 @@ fn read_run(dir: &PathBuf) -> Result<Run> {
             points.push((m, s));
         }
     }
+    Ok(points)
+}
+
+fn read_run(dir: &Path) -> Result<Run> {
+    let cfg_text = std::fs::read_to_string(dir.join("config.toml"))
+        .with_context(|| format!("{}: no config.toml (is it a run folder?)", dir.display()))?;
+    let cfg: toml::Value = toml::from_str(&cfg_text)
+        .with_context(|| format!("{}: malformed config.toml", dir.display()))?;
+    let method = cfg
+        .get("method")
+        .and_then(|v| v.as_str())
+        .unwrap_or("?")
+        .to_string();
+    let task = cfg
+        .get("task")
+        .and_then(|v| v.as_str())
+        .unwrap_or("?")
+        .to_string();
+    let points = read_points(dir)?;
     if points.is_empty() {
         bail!(
             "{}: no evaluated iterations in metrics.jsonl",

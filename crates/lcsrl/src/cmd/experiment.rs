@@ -35,7 +35,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use learn::config::{Method, TrainConfig};
 use learn::rl::Run;
 
-use crate::cmd::compare::mean_ci;
+use crate::cmd::compare::{mean_ci, read_points};
 use crate::plot::{success_curves, Curve};
 
 #[derive(Subcommand, Debug)]
@@ -765,25 +765,6 @@ struct Group {
     curve_mean_ci95: f64,
     #[serde(skip)]
     curve: Vec<(f64, f64, f64, f64)>,
-}
-
-fn read_points(dir: &Path) -> Result<Vec<(f64, f64)>> {
-    let text = std::fs::read_to_string(dir.join("metrics.jsonl"))
-        .with_context(|| format!("{}: no metrics.jsonl", dir.display()))?;
-    let mut points = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let v: serde_json::Value = serde_json::from_str(line).with_context(|| {
-            format!(
-                "{}: metrics.jsonl line {} is malformed",
-                dir.display(),
-                i + 1
-            )
-        })?;
-        if let (Some(m), Some(s)) = (v["minutes_of_data"].as_f64(), v["success_rate"].as_f64()) {
-            points.push((m, s));
-        }
-    }
-    Ok(points)
 }
 
 fn sorted_subdirs(d: &Path) -> Vec<PathBuf> {
