@@ -14,8 +14,7 @@ use clap::Args;
 use serde::Serialize;
 
 use learn::collect::{collect, Behaviour, EpisodeSpec};
-use learn::pddm::ensemble::Sample;
-use learn::pddm::run::{median, run_mppi_episode};
+use learn::pddm::run::{median, run_mppi_episode, samples_of};
 use learn::pddm::{Ensemble, PddmSettings};
 use trifinger::Env;
 
@@ -110,16 +109,7 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
     for &m in &a.minutes {
         anyhow::ensure!(m > 0.0, "--minutes: amounts must be positive (got {m})");
         let n_ep = ((m * 600.0) / task.episode_len as f64).ceil() as usize;
-        let samples: Vec<Sample<'_>> = eps[..n_ep]
-            .iter()
-            .flat_map(|e| {
-                (0..e.len()).map(move |t| Sample {
-                    x: &e.states[t],
-                    u: &e.actions[t],
-                    x_next: &e.states[t + 1],
-                })
-            })
-            .collect();
+        let samples = samples_of(&eps[..n_ep]);
         let mut e = Ensemble::new(trifinger::NX, trifinger::NU, &s.hidden, s.ensemble, a.seed);
         let (t0, c0) = (Instant::now(), process_cpu_s());
         let loss = e.fit(&samples, s.fit(), a.seed)?;

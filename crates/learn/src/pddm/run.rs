@@ -20,6 +20,20 @@ use crate::seeds::{self, Purpose};
 use crate::vio::{minutes_of_data, IterMetrics};
 use crate::LearnError;
 
+/// Every transition (x_t, u_t, x_{t+1}) of these episodes, in order.
+pub fn samples_of(episodes: &[Episode]) -> Vec<Sample<'_>> {
+    episodes
+        .iter()
+        .flat_map(|e| {
+            (0..e.len()).map(move |t| Sample {
+                x: &e.states[t],
+                u: &e.actions[t],
+                x_next: &e.states[t + 1],
+            })
+        })
+        .collect()
+}
+
 /// The ensemble as the planner's batched dynamics.
 pub struct EnsembleDynamics<'a> {
     pub ensemble: &'a Ensemble,
@@ -253,18 +267,7 @@ impl PddmRun {
 
         // Fit every member on all data.
         let t_fit = Instant::now();
-        let samples: Vec<Sample<'_>> = self
-            .data
-            .episodes
-            .iter()
-            .flat_map(|e| {
-                (0..e.len()).map(move |t| Sample {
-                    x: &e.states[t],
-                    u: &e.actions[t],
-                    x_next: &e.states[t + 1],
-                })
-            })
-            .collect();
+        let samples = samples_of(&self.data.episodes);
         let mut ensemble = self.ensemble.clone();
         let train_loss = ensemble.fit(
             &samples,
