@@ -197,3 +197,53 @@ fn malformed_config_names_the_key() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("pyramid"));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn a_pddm_run_trains_and_its_ensemble_evaluates_to_the_runs_own_figures() {
+    let d = tmpdir("pddm-eval");
+    std::fs::create_dir_all(&d).unwrap();
+    let cfg = d.join("pddm.toml");
+    std::fs::write(
+        &cfg,
+        "task = \"cube\"\nmethod = \"pddm\"\n[warmup]\nrandom_rollouts = 2\niterations = 1\nrollouts_per_iter = 2\n[eval]\nn_goals = 4\nseed = 77\n[pddm]\nepochs = 2\nsamples = 40\nhidden = [16, 16]\n",
+    )
+    .unwrap();
+    let out = d.join("run");
+    let o = train(&cfg, &out, 5, &[]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let last = metrics(&out).pop().unwrap();
+    // `lcsrl eval` on the run's ensemble (its config.toml beside it) and the run's goal set
+    // repeats the run's last evaluation exactly.
+    let j = d.join("eval.json");
+    let o = Command::new(BIN)
+        .args([
+            "eval", "--task", "cube", "--goals", "4", "--seed", "77", "--model",
+        ])
+        .arg(out.join("ensemble.safetensors"))
+        .arg("--json")
+        .arg(&j)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    for key in ["success_rate", "mean_pos_err", "mean_yaw_err"] {
+        assert_eq!(
+            r[key], last[key],
+            "{key}: eval {} vs run {}",
+            r[key], last[key]
+        );
+    }
+    // LCS-only options are refused for an ensemble.
+    let o = Command::new(BIN)
+        .args(["eval", "--goals", "1", "--solver", "ipopt", "--model"])
+        .arg(out.join("ensemble.safetensors"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("apply to LCS models"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    std::fs::remove_dir_all(&d).ok();
+}

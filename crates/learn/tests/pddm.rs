@@ -242,3 +242,57 @@ fn the_planner_scores_by_the_tasks_reward() {
     let cf = trifinger::final_cost(&task.cost, &step.state, &env.goal());
     assert_eq!(obj.terminal(&step.state), -cf);
 }
+
+#[test]
+fn the_ensemble_file_round_trips_and_bad_files_are_named() {
+    let dir = std::env::temp_dir().join(format!("lcsrl-ens-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A fitted ensemble (non-trivial normalisation), saved and read back exactly.
+    let mut e = Ensemble::new(2, 2, &[7, 5], 2, 11);
+    let data: Vec<(Vec<f64>, Vec<f64>, Vec<f64>)> = (0..40)
+        .map(|k| {
+            let x = vec![k as f64 * 0.1, 1.0 - k as f64 * 0.05];
+            let u = vec![(k % 3) as f64, -0.5];
+            let xn = smooth_step(&x, &u);
+            (x, u, xn)
+        })
+        .collect();
+    let samples: Vec<Sample> = data
+        .iter()
+        .map(|(x, u, xn)| Sample { x, u, x_next: xn })
+        .collect();
+    e.fit(
+        &samples,
+        FitSettings {
+            lr: 1e-3,
+            batch: 16,
+            epochs: 2,
+        },
+        3,
+    )
+    .unwrap();
+    let path = dir.join("ensemble.safetensors");
+    e.save_safetensors(&path).unwrap();
+    let back = Ensemble::load_safetensors(&path).unwrap();
+    assert_eq!(back, e);
+    // Missing, garbage and wrong-shaped files name the problem.
+    let err = Ensemble::load_safetensors(&dir.join("none.safetensors"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("no such file"), "{err}");
+    let junk = dir.join("junk.safetensors");
+    std::fs::write(&junk, b"not tensors").unwrap();
+    let err = Ensemble::load_safetensors(&junk).unwrap_err().to_string();
+    assert!(err.contains("not a safetensors file"), "{err}");
+    let mut wrong = e.clone();
+    wrong.norm.u.mean.push(0.0);
+    wrong.norm.u.std.push(1.0);
+    wrong
+        .save_safetensors(&dir.join("wrong.safetensors"))
+        .unwrap();
+    let err = Ensemble::load_safetensors(&dir.join("wrong.safetensors"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("member 0 maps"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

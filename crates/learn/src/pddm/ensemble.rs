@@ -270,6 +270,16 @@ impl Ensemble {
         if n.x.mean.len() != self.nx || n.u.mean.len() != self.nu || n.dx.mean.len() != self.nx {
             return Err("normaliser dimensions differ from the ensemble's".into());
         }
+        for (name, st) in [("x", &n.x), ("u", &n.u), ("dx", &n.dx)] {
+            if st.std.len() != st.mean.len()
+                || st.std.iter().any(|v| !(v.is_finite() && *v > 0.0))
+                || st.mean.iter().any(|v| !v.is_finite())
+            {
+                return Err(format!(
+                    "normaliser {name}: mean and std need equal lengths, finite, std > 0"
+                ));
+            }
+        }
         Ok(())
     }
 
@@ -461,5 +471,80 @@ impl Ensemble {
         candle_core::safetensors::save(&map, &tmp).map_err(nn_err)?;
         std::fs::rename(&tmp, path)
             .map_err(|e| LearnError::Checkpoint(format!("writing {}: {e}", path.display())))
+    }
+
+    /// Reads an ensemble written by [`Ensemble::save_safetensors`] (members and layers are
+    /// found by name, sizes from the tensors' shapes) and checks its shapes.
+    pub fn load_safetensors(path: &std::path::Path) -> Result<Self, LearnError> {
+        let bad = |why: String| LearnError::Checkpoint(format!("{}: {why}", path.display()));
+        if !path.is_file() {
+            return Err(bad("no such file".into()));
+        }
+        let map = candle_core::safetensors::load(path, &Device::Cpu)
+            .map_err(|e| bad(format!("not a safetensors file ({e})")))?;
+        let vec_f32 = |t: &Tensor| {
+            t.flatten_all()
+                .and_then(|t| t.to_dtype(DType::F32)?.to_vec1())
+        };
+        let vec_f64 = |t: &Tensor| {
+            t.flatten_all()
+                .and_then(|t| t.to_dtype(DType::F64)?.to_vec1())
+        };
+        let mut members = Vec::new();
+        while map.contains_key(&format!("m{}.w0", members.len())) {
+            let i = members.len();
+            let (mut sizes, mut weights, mut biases) = (Vec::new(), Vec::new(), Vec::new());
+            while let Some(w) = map.get(&format!("m{i}.w{}", weights.len())) {
+                let l = weights.len();
+                let b = map
+                    .get(&format!("m{i}.b{l}"))
+                    .ok_or_else(|| bad(format!("m{i}.w{l} has no bias m{i}.b{l}")))?;
+                let &[n_in, n_out] = w.dims() else {
+                    return Err(bad(format!("m{i}.w{l} is not a matrix: {:?}", w.dims())));
+                };
+                if l == 0 {
+                    sizes.push(n_in);
+                } else if sizes[l] != n_in {
+                    return Err(bad(format!(
+                        "m{i}.w{l} takes {n_in} inputs, layer {} gives {}",
+                        l - 1,
+                        sizes[l]
+                    )));
+                }
+                sizes.push(n_out);
+                weights.push(vec_f32(w).map_err(nn_err)?);
+                biases.push(vec_f32(b).map_err(nn_err)?);
+            }
+            members.push(Mlp {
+                sizes,
+                weights,
+                biases,
+            });
+        }
+        let stats = |name: &str| -> Result<Stats, LearnError> {
+            let get = |what: &str| {
+                let key = format!("norm.{name}.{what}");
+                map.get(&key)
+                    .ok_or_else(|| bad(format!("missing tensor {key}")))
+                    .and_then(|t| vec_f64(t).map_err(nn_err))
+            };
+            Ok(Stats {
+                mean: get("mean")?,
+                std: get("std")?,
+            })
+        };
+        let norm = Normaliser {
+            x: stats("x")?,
+            u: stats("u")?,
+            dx: stats("dx")?,
+        };
+        let e = Self {
+            nx: norm.x.mean.len(),
+            nu: norm.u.mean.len(),
+            members,
+            norm,
+        };
+        e.validate().map_err(bad)?;
+        Ok(e)
     }
 }
