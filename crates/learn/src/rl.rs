@@ -532,12 +532,6 @@ impl Run {
         }
     }
 
-    /// The current LCS. Panics for `pddm`, which has none: use [`Run::lcs_params`].
-    pub fn params(&mut self) -> &LcsParams {
-        self.lcs_params()
-            .expect("method pddm learns no LCS (use Run::lcs_params)")
-    }
-
     /// The current LCS, `None` for `pddm`.
     pub fn lcs_params(&mut self) -> Option<&LcsParams> {
         match self {

@@ -171,14 +171,12 @@ pub fn run(args: CompareArgs) -> Result<()> {
     println!("|---|---|---|---|---|---|");
     for s in &table {
         println!(
-            "| {} | {} | {} | {:.1} ± {:.1} | {:.1} ± {:.1} | {:.1} |",
+            "| {} | {} | {} | {} | {} | {:.1} |",
             s.method,
             s.task,
             s.seeds,
-            100.0 * s.peak_mean,
-            100.0 * s.peak_ci95,
-            100.0 * s.final_mean,
-            100.0 * s.final_ci95,
+            pct_pm(s.peak_mean, s.peak_ci95, s.seeds),
+            pct_pm(s.final_mean, s.final_ci95, s.seeds),
             s.final_minutes
         );
     }
@@ -187,6 +185,15 @@ pub fn run(args: CompareArgs) -> Result<()> {
         lcs::io::write_atomic(j, serde_json::to_string_pretty(&table)?.as_bytes())?;
     }
     Ok(())
+}
+
+/// "mean ± half-width" in percent; one seed has no interval, so only its value.
+fn pct_pm(mean: f64, half: f64, seeds: usize) -> String {
+    if seeds < 2 {
+        format!("{:.1}", 100.0 * mean)
+    } else {
+        format!("{:.1} ± {:.1}", 100.0 * mean, 100.0 * half)
+    }
 }
 
 #[cfg(test)]
@@ -200,5 +207,7 @@ mod tests {
         assert!((m - 0.7).abs() < 1e-12);
         assert!((h - 0.49687).abs() < 1e-4, "{h}");
         assert_eq!(mean_ci(&[0.3]).1, 0.0);
+        assert_eq!(pct_pm(0.3, 0.0, 1), "30.0");
+        assert_eq!(pct_pm(0.7, 0.49687, 3), "70.0 ± 49.7");
     }
 }
