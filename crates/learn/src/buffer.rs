@@ -21,9 +21,28 @@ pub struct Episode {
     /// The Gaussian policy's sampled (unclipped) actions, when it acted (eq. 6).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sampled: Option<Vec<Vec<f64>>>,
+    /// MuJoCo became unstable (a bad acceleration) during the step after the last recorded
+    /// one: the episode stops there, is not a success, and its final errors are the last
+    /// recorded state's. Training drops such episodes ([`crate::collect::drop_sim_failures`]);
+    /// evaluation counts them as failures.
+    #[serde(default, skip_serializing_if = "is_false")]
+    pub sim_failed: bool,
+}
+
+fn is_false(b: &bool) -> bool {
+    !*b
 }
 
 impl Episode {
+    /// Ends the episode at a simulation failure, `x` being the last recorded state.
+    pub fn stop_at_sim_failure(&mut self, x: &[f64; trifinger::NX], goal: &trifinger::Goal) {
+        let (pos_err, yaw_err) = trifinger::cost::goal_errors(x, goal);
+        self.sim_failed = true;
+        self.success = false;
+        self.final_pos_err = pos_err;
+        self.final_yaw_err = yaw_err;
+    }
+
     pub fn len(&self) -> usize {
         self.actions.len()
     }

@@ -70,6 +70,7 @@ pub fn run_episode(
         final_yaw_err: f64::NAN,
         mpc_failures: 0,
         sampled: matches!(behaviour, Behaviour::Gaussian { .. }).then(Vec::new),
+        sim_failed: false,
     };
     let b = task.action_bound;
     for _ in 0..task.episode_len {
@@ -105,7 +106,17 @@ pub fn run_episode(
         for ui in &mut u {
             *ui = ui.clamp(-b, b);
         }
-        let step = env.step(&u)?;
+        let step = match env.step(&u) {
+            Ok(step) => step,
+            Err(trifinger::TaskError::Simulation(_)) => {
+                if let Some(s) = ep.sampled.as_mut() {
+                    s.pop();
+                }
+                ep.stop_at_sim_failure(&x, &goal);
+                break;
+            }
+            Err(e) => return Err(e.into()),
+        };
         ep.actions.push(u);
         ep.rewards.push(step.reward);
         ep.states.push(step.state.to_vec());
@@ -119,6 +130,15 @@ pub fn run_episode(
     }
     ep.mpc_failures = policy.as_deref().map(|p| p.failures).unwrap_or(0) - failures_before;
     Ok(ep)
+}
+
+/// The episodes whose simulation stayed stable, and how many did not (training data holds
+/// complete episodes only).
+pub fn drop_sim_failures(episodes: Vec<Episode>) -> (Vec<Episode>, usize) {
+    let n = episodes.len();
+    let kept: Vec<Episode> = episodes.into_iter().filter(|e| !e.sim_failed).collect();
+    let dropped = n - kept.len();
+    (kept, dropped)
 }
 
 /// Runs every episode of `specs` in parallel; results in the order of `specs`.

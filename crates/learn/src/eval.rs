@@ -21,6 +21,14 @@ pub struct EvalResult {
     pub mean_yaw_err: f64,
     pub n_goals: usize,
     pub mpc_failures: usize,
+    /// Episodes in which MuJoCo became unstable (counted as failures, errors at their last
+    /// recorded state); absent when none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sim_failures: usize,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// The Wilson score interval for k successes in n trials at z = 1.96.
@@ -121,6 +129,7 @@ pub fn summarise(eps: &[crate::buffer::Episode]) -> EvalResult {
         mean_yaw_err: mean(&|e| e.final_yaw_err),
         n_goals: n,
         mpc_failures: eps.iter().map(|e| e.mpc_failures).sum(),
+        sim_failures: eps.iter().filter(|e| e.sim_failed).count(),
     }
 }
 

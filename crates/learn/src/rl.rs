@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use lcs::LcsParams;
 use trifinger::Task;
 
-use crate::collect::{collect, Behaviour, EpisodeSpec};
+use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
 use crate::config::{Method, TrainConfig};
 use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
@@ -248,7 +248,7 @@ impl RlRun {
             bounds: &bounds,
             log_std: &log_std,
         };
-        let episodes = collect(task, behaviour, &specs)?;
+        let (episodes, mut sim_failures) = drop_sim_failures(collect(task, behaviour, &specs)?);
         let mut mpc_failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
         let rollout_success =
             episodes.iter().filter(|e| e.success).count() as f64 / episodes.len().max(1) as f64;
@@ -393,6 +393,7 @@ impl RlRun {
         let eval = scheduled_evaluation(task, &lcs_new, &self.cfg, &bounds, self.iter, last)?;
         if let Some(e) = &eval {
             mpc_failures += e.mpc_failures;
+            sim_failures += e.sim_failures;
         }
         self.wall_s += started.elapsed().as_secs_f64();
         let mean = |v: &[f64]| {
@@ -414,6 +415,7 @@ impl RlRun {
             mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
             train_loss,
             mpc_failures,
+            sim_failures,
             rollout_success,
             wall_s: self.wall_s,
             ppo_loss: Some(tail(&ppo_losses)),

@@ -20,12 +20,16 @@ use lcs::LcsParams;
 use trifinger::Task;
 
 use crate::buffer::Buffer;
-use crate::collect::{collect, Behaviour, EpisodeSpec};
+use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
 use crate::config::TrainConfig;
 use crate::eval::scheduled_evaluation;
 use crate::policy::Bounds;
 use crate::seeds::{self, Purpose};
 use crate::LearnError;
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
 
 /// One line of `metrics.jsonl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -42,6 +46,10 @@ pub struct IterMetrics {
     pub train_loss: f64,
     /// Failed MPC solves during this iteration's collection and evaluation.
     pub mpc_failures: usize,
+    /// Episodes in which MuJoCo became unstable during this iteration's collection (dropped
+    /// from the data) and evaluation (counted as failures); absent when none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sim_failures: usize,
     /// Success of this iteration's training rollouts (with exploration noise).
     pub rollout_success: f64,
     /// Wall time since the run started (summed over resumed sessions), seconds.
@@ -196,7 +204,7 @@ impl VioRun {
                 explore_std: w.explore_std,
             }
         };
-        let episodes = collect(task, behaviour, &specs)?;
+        let (episodes, mut sim_failures) = drop_sim_failures(collect(task, behaviour, &specs)?);
         let mut mpc_failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
         let rollout_success = if episodes.is_empty() {
             f64::NAN
@@ -234,6 +242,7 @@ impl VioRun {
         )?;
         if let Some(e) = &eval {
             mpc_failures += e.mpc_failures;
+            sim_failures += e.sim_failures;
         }
         self.wall_s += started.elapsed().as_secs_f64();
         let m = IterMetrics {
@@ -246,6 +255,7 @@ impl VioRun {
             mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
             train_loss,
             mpc_failures,
+            sim_failures,
             rollout_success,
             wall_s: self.wall_s,
             ppo_loss: None,

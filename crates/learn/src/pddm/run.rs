@@ -13,7 +13,7 @@ use super::ensemble::{Ensemble, Sample};
 use super::mppi::{BatchDynamics, Mppi, Objective};
 use super::PddmSettings;
 use crate::buffer::{Buffer, Episode};
-use crate::collect::{collect, Behaviour, EpisodeSpec};
+use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
 use crate::config::{Method, TrainConfig};
 use crate::eval::{eval_specs, summarise, EvalResult};
 use crate::seeds::{self, Purpose};
@@ -107,13 +107,21 @@ pub fn run_mppi_episode(
         final_yaw_err: f64::NAN,
         mpc_failures: 0,
         sampled: None,
+        sim_failed: false,
     };
     let mut times = Vec::with_capacity(task.episode_len);
     for _ in 0..task.episode_len {
         let t0 = Instant::now();
         let u = planner.act(&dynamics, &objective, &x, &mut rng);
         times.push(t0.elapsed().as_secs_f64());
-        let step = env.step(&u)?;
+        let step = match env.step(&u) {
+            Ok(step) => step,
+            Err(trifinger::TaskError::Simulation(_)) => {
+                ep.stop_at_sim_failure(&x, &goal);
+                break;
+            }
+            Err(e) => return Err(e.into()),
+        };
         ep.actions.push(u);
         ep.rewards.push(step.reward);
         ep.states.push(step.state.to_vec());
@@ -248,14 +256,14 @@ impl PddmRun {
                 goal: None,
             })
             .collect();
-        let episodes = if i == 0 {
+        let (episodes, mut sim_failures) = drop_sim_failures(if i == 0 {
             self.last_plan_s = None;
             collect(task, Behaviour::Random, &specs)?
         } else {
             let (eps, mut times) = collect_mppi(task, &self.ensemble, &p, &specs)?;
             self.last_plan_s = Some(median(&mut times));
             eps
-        };
+        });
         let mut failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
         let rollout_success = if episodes.is_empty() {
             f64::NAN
@@ -293,6 +301,7 @@ impl PddmRun {
         };
         if let Some(e) = &eval {
             failures += e.mpc_failures;
+            sim_failures += e.sim_failures;
         }
         self.wall_s += started.elapsed().as_secs_f64();
         let m = IterMetrics {
@@ -305,6 +314,7 @@ impl PddmRun {
             mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
             train_loss,
             mpc_failures: failures,
+            sim_failures,
             rollout_success,
             wall_s: self.wall_s,
             ppo_loss: None,
