@@ -51,6 +51,20 @@ fn metrics(out: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
+/// `lcsrl eval` of a model file on `goals` cube goals of goal seed `seed`; its JSON output.
+fn eval_json(model: &Path, goals: usize, seed: u64, json: &Path) -> serde_json::Value {
+    let o = Command::new(BIN)
+        .args(["eval", "--task", "cube", "--goals", &goals.to_string()])
+        .args(["--seed", &seed.to_string(), "--model"])
+        .arg(model)
+        .arg("--json")
+        .arg(json)
+        .output()
+        .expect("lcsrl runs");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&std::fs::read_to_string(json).unwrap()).unwrap()
+}
+
 #[test]
 fn same_seed_same_metrics_and_outputs_exist() {
     let d = tmpdir("det");
@@ -91,18 +105,7 @@ fn same_seed_same_metrics_and_outputs_exist() {
     assert!(train(&cfg, &c, 12, &[]).status.success());
     assert_ne!(metrics(&c), ma);
     // The model evaluates from the command line.
-    let j = d.join("eval.json");
-    let o = Command::new(BIN)
-        .args([
-            "eval", "--task", "cube", "--goals", "6", "--seed", "3", "--model",
-        ])
-        .arg(a.join("model.json"))
-        .arg("--json")
-        .arg(&j)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    let r = eval_json(&a.join("model.json"), 6, 3, &d.join("eval.json"));
     for key in [
         "success_rate",
         "ci95",
@@ -214,18 +217,8 @@ fn a_pddm_run_trains_and_its_ensemble_evaluates_to_the_runs_own_figures() {
     let last = metrics(&out).pop().unwrap();
     // `lcsrl eval` on the run's ensemble (its config.toml beside it) and the run's goal set
     // repeats the run's last evaluation exactly.
-    let j = d.join("eval.json");
-    let o = Command::new(BIN)
-        .args([
-            "eval", "--task", "cube", "--goals", "4", "--seed", "77", "--model",
-        ])
-        .arg(out.join("ensemble.safetensors"))
-        .arg("--json")
-        .arg(&j)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+    let ensemble = out.join("ensemble.safetensors");
+    let r = eval_json(&ensemble, 4, 77, &d.join("eval.json"));
     for key in ["success_rate", "mean_pos_err", "mean_yaw_err"] {
         assert_eq!(
             r[key], last[key],
@@ -236,7 +229,7 @@ fn a_pddm_run_trains_and_its_ensemble_evaluates_to_the_runs_own_figures() {
     // LCS-only options are refused for an ensemble.
     let o = Command::new(BIN)
         .args(["eval", "--goals", "1", "--solver", "ipopt", "--model"])
-        .arg(out.join("ensemble.safetensors"))
+        .arg(&ensemble)
         .output()
         .unwrap();
     assert!(!o.status.success());

@@ -1,7 +1,7 @@
 //! `lcsrl eval`: the LCS-MPC policy of a learned model, or PDDM's MPPI planner through a
 //! learned ensemble (`ensemble.safetensors`), on N seeded goals.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
@@ -58,10 +58,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         return run_pddm(&args, &task);
     }
     let params = lcs::LcsParams::load(&args.model)?;
-    let bounds_path = args.bounds.clone().or_else(|| {
-        let p = args.model.with_file_name("policy.json");
-        p.is_file().then_some(p)
-    });
+    let bounds_path = given_or_beside_model(&args.bounds, &args.model, "policy.json");
     let bounds = match &bounds_path {
         Some(p) => {
             let text =
@@ -119,12 +116,17 @@ pub fn run(args: EvalArgs) -> Result<()> {
     write_outputs(&args, &r, &eps)
 }
 
+/// The file given on the command line, else the run folder's `name` beside the model if it exists.
+fn given_or_beside_model(given: &Option<PathBuf>, model: &Path, name: &str) -> Option<PathBuf> {
+    given.clone().or_else(|| {
+        let p = model.with_file_name(name);
+        p.is_file().then_some(p)
+    })
+}
+
 /// The run's configuration: `--config`, else config.toml beside the model, else none.
 fn run_config(args: &EvalArgs) -> Result<(Option<PathBuf>, Option<TrainConfig>)> {
-    let path = args.config.clone().or_else(|| {
-        let p = args.model.with_file_name("config.toml");
-        p.is_file().then_some(p)
-    });
+    let path = given_or_beside_model(&args.config, &args.model, "config.toml");
     let cfg = match &path {
         Some(p) => {
             let text =
