@@ -1,6 +1,9 @@
 //! Linear complementarity systems: the model (paper eq. 1), exact LCP solves for
 //! prediction, and learning from transitions by the violation-based loss (paper eq. 2).
 
+// Index loops over small vectors and matrices read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod bench;
 pub mod data;
 pub mod io;

@@ -146,9 +146,11 @@ fn mppi_with_the_true_dynamics_reaches_the_goal() {
 }
 
 fn tiny() -> TrainConfig {
-    let mut c = TrainConfig::default();
-    c.method = Method::Pddm;
-    c.seed = 3;
+    let mut c = TrainConfig {
+        method: Method::Pddm,
+        seed: 3,
+        ..TrainConfig::default()
+    };
     c.warmup.random_rollouts = 2;
     c.warmup.rollouts_per_iter = 2;
     c.warmup.iterations = 2;

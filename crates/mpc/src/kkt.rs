@@ -495,7 +495,7 @@ mod tests {
             |k: usize| (k - 1) * ns + nu + 2 * nl,
         );
         let l = &p.lcs;
-        let mut put_j = |kmat: &mut DMatrix<f64>, r: usize, c: usize, v: f64| {
+        let put_j = |kmat: &mut DMatrix<f64>, r: usize, c: usize, v: f64| {
             kmat[(n + r, c)] += v;
             kmat[(c, n + r)] += v;
         };

@@ -14,6 +14,9 @@
 //! assert_eq!(r.state.len(), trifinger::NX);
 //! ```
 
+// Index loops over small vectors and matrices read like the equations they implement.
+#![allow(clippy::needless_range_loop)]
+
 pub mod cost;
 pub mod env;
 pub mod model;

@@ -20,14 +20,14 @@ pub enum PolicyKind {
 
 /// A scripted policy of either kind.
 pub enum Scripted {
-    Random(RandomPolicy),
+    Random(Box<RandomPolicy>),
     Push(PushPolicy),
 }
 
 impl Scripted {
     pub fn new(kind: PolicyKind, task: &Task, seed: u64) -> Scripted {
         match kind {
-            PolicyKind::Random => Scripted::Random(RandomPolicy::new(task, seed)),
+            PolicyKind::Random => Scripted::Random(Box::new(RandomPolicy::new(task, seed))),
             PolicyKind::Push => Scripted::Push(PushPolicy::new(task)),
         }
     }

@@ -56,6 +56,13 @@ impl Stats {
             .collect();
         Self { mean, std }
     }
+
+    /// (v − mean)/std, component by component, as network input.
+    pub fn standardise<'a>(&'a self, v: &'a [f64]) -> impl Iterator<Item = f32> + 'a {
+        v.iter()
+            .zip(self.mean.iter().zip(&self.std))
+            .map(|(v, (m, sd))| ((v - m) / sd) as f32)
+    }
 }
 
 /// The normalisation of inputs and outputs, recomputed from all data at every fit.
@@ -155,7 +162,7 @@ impl Mlp {
             .collect()
     }
 
-    fn from_vars(&mut self, vars: &[(Var, Var)]) -> Result<(), LearnError> {
+    fn set_from_vars(&mut self, vars: &[(Var, Var)]) -> Result<(), LearnError> {
         for (l, (w, b)) in vars.iter().enumerate() {
             self.weights[l] = w.flatten_all().and_then(|t| t.to_vec1()).map_err(nn_err)?;
             self.biases[l] = b.flatten_all().and_then(|t| t.to_vec1()).map_err(nn_err)?;
@@ -286,12 +293,8 @@ impl Ensemble {
     /// The normalised network input [(x − μx)/σx, (u − μu)/σu] of one row.
     fn push_input(&self, x: &[f64], u: &[f64], out: &mut Vec<f32>) {
         let n = &self.norm;
-        for i in 0..self.nx {
-            out.push(((x[i] - n.x.mean[i]) / n.x.std[i]) as f32);
-        }
-        for i in 0..self.nu {
-            out.push(((u[i] - n.u.mean[i]) / n.u.std[i]) as f32);
-        }
+        out.extend(n.x.standardise(&x[..self.nx]));
+        out.extend(n.u.standardise(&u[..self.nu]));
     }
 
     /// Fits every member on all `data` (continuing from the current weights, a fresh Adam per
@@ -344,9 +347,7 @@ impl Ensemble {
         }
         let tgt: Vec<f32> = dxs
             .iter()
-            .flat_map(|dx| {
-                (0..nx).map(|i| ((dx[i] - self.norm.dx.mean[i]) / self.norm.dx.std[i]) as f32)
-            })
+            .flat_map(|dx| self.norm.dx.standardise(&dx[..nx]))
             .collect();
         let inp = Tensor::from_vec(inp, (n, nx + nu), &dev).map_err(nn_err)?;
         let tgt = Tensor::from_vec(tgt, (n, nx), &dev).map_err(nn_err)?;
@@ -390,7 +391,7 @@ impl Ensemble {
                 }
                 last = sum / cnt as f64;
             }
-            member.from_vars(&vars)?;
+            member.set_from_vars(&vars)?;
             losses.push(last);
         }
         Ok(losses.iter().sum::<f64>() / losses.len() as f64)
