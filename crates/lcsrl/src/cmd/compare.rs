@@ -84,11 +84,12 @@ fn read_run(dir: &Path) -> Result<Run> {
         .and_then(|v| v.as_str())
         .unwrap_or("?")
         .to_string();
-    let task = cfg
-        .get("task")
-        .and_then(|v| v.as_str())
-        .unwrap_or("?")
-        .to_string();
+    // A task given as a file (`--task my-task.toml`) is labelled by the file's stem.
+    let task = cfg.get("task").and_then(|v| v.as_str()).unwrap_or("?");
+    let task = match Path::new(task).file_stem() {
+        Some(stem) if task.ends_with(".toml") => stem.to_string_lossy().into_owned(),
+        _ => task.to_string(),
+    };
     let points = read_points(dir)?;
     if points.is_empty() {
         bail!(
@@ -209,5 +210,27 @@ mod tests {
         assert_eq!(mean_ci(&[0.3]).1, 0.0);
         assert_eq!(pct_pm(0.3, 0.0, 1), "30.0");
         assert_eq!(pct_pm(0.7, 0.49687, 3), "70.0 ± 49.7");
+    }
+
+    #[test]
+    fn a_task_file_is_labelled_by_its_stem_a_builtin_by_its_name() {
+        let d = std::env::temp_dir().join(format!("lcsrl-compare-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(
+            d.join("metrics.jsonl"),
+            "{\"minutes_of_data\": 1.0, \"success_rate\": 0.5}\n",
+        )
+        .unwrap();
+        for (task, label) in [
+            ("/x/cube-real-kp3000.toml", "cube-real-kp3000"),
+            ("mug", "mug"),
+        ] {
+            let cfg = format!("task = \"{task}\"\nmethod = \"vio\"\n");
+            std::fs::write(d.join("config.toml"), cfg).unwrap();
+            let r = read_run(&d).unwrap();
+            assert_eq!((r.task.as_str(), r.method.as_str()), (label, "vio"));
+            assert_eq!(r.points, vec![(1.0, 0.5)]);
+        }
+        std::fs::remove_dir_all(&d).ok();
     }
 }
