@@ -57,7 +57,8 @@ pub struct PaperArgs {
     /// The experiment folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// Tasks (comma-separated) [default: cube and the six YCB objects].
+    /// Tasks (comma-separated): built-in names or task files, a file running in DIR/<its stem>/
+    /// [default: cube and the six YCB objects].
     #[arg(long, value_delimiter = ',')]
     pub tasks: Option<Vec<String>>,
     /// Methods (comma-separated): vio, lcs-rl, ppo, pddm, lcs-rl-from-cube, vio-from-cube
@@ -140,12 +141,26 @@ struct Cell {
     parent: Option<usize>,
 }
 
+/// A task's name in the grid's folders and report: a built-in task's name, or a task file's
+/// stem (`--tasks my/cube-heavy.toml` runs in DIR/cube-heavy/).
+fn task_label(task: &str) -> &str {
+    match Path::new(task).file_stem().and_then(|s| s.to_str()) {
+        Some(stem) if task.ends_with(".toml") => stem,
+        _ => task,
+    }
+}
+
 impl Cell {
     fn name(&self) -> String {
-        format!("{}/{}/seed{}", self.task, self.method.label(), self.seed)
+        format!(
+            "{}/{}/seed{}",
+            task_label(&self.task),
+            self.method.label(),
+            self.seed
+        )
     }
     fn dir(&self, root: &Path) -> PathBuf {
-        root.join(&self.task)
+        root.join(task_label(&self.task))
             .join(self.method.label())
             .join(format!("seed{}", self.seed))
     }
@@ -214,6 +229,14 @@ fn build_grid(args: &PaperArgs) -> Result<Vec<Cell>> {
             .map(String::from)
             .collect(),
     };
+    for (i, a) in tasks.iter().enumerate() {
+        if let Some(b) = tasks[..i].iter().find(|b| task_label(b) == task_label(a)) {
+            bail!(
+                "tasks {b:?} and {a:?} would share the folder {:?}",
+                task_label(a)
+            );
+        }
+    }
     let explicit: Option<Vec<GridMethod>> = match &args.methods {
         Some(ms) => Some(
             ms.iter()
@@ -284,7 +307,7 @@ fn build_grid(args: &PaperArgs) -> Result<Vec<Cell>> {
                 task: t.clone(),
                 method: m.clone(),
                 seed,
-                config: find_config(&args.out, args.config_dir.as_deref(), m, t)?,
+                config: find_config(&args.out, args.config_dir.as_deref(), m, task_label(t))?,
                 parent,
             });
         }
@@ -1197,6 +1220,19 @@ mod tests {
             .as_ref()
             .unwrap()
             .ends_with("configs/lcs-rl.toml"));
+    }
+
+    #[test]
+    fn a_task_file_runs_in_a_folder_named_by_its_stem() {
+        let cells = build_grid(&args("configs/cube-real-kp3000.toml,mug", Some("vio"), 1)).unwrap();
+        let names: Vec<String> = cells.iter().map(|c| c.name()).collect();
+        assert_eq!(names, ["cube-real-kp3000/vio/seed1", "mug/vio/seed1"]);
+        assert_eq!(cells[0].task, "configs/cube-real-kp3000.toml"); // what lcsrl train gets
+        assert!(cells[0]
+            .dir(Path::new("/g"))
+            .ends_with("cube-real-kp3000/vio/seed1"));
+        let clash = build_grid(&args("a/mug.toml,mug", Some("vio"), 1)).unwrap_err();
+        assert!(clash.to_string().contains("share the folder"), "{clash}");
     }
 
     #[test]
