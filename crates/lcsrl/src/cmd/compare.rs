@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 
+use crate::cmd::train::task_label;
 use crate::plot::{success_curves, Curve};
 
 #[derive(Args, Debug)]
@@ -84,12 +85,8 @@ fn read_run(dir: &Path) -> Result<Run> {
         .and_then(|v| v.as_str())
         .unwrap_or("?")
         .to_string();
-    // A task given as a file (`--task my-task.toml`) is labelled by the file's stem.
     let task = cfg.get("task").and_then(|v| v.as_str()).unwrap_or("?");
-    let task = match Path::new(task).file_stem() {
-        Some(stem) if task.ends_with(".toml") => stem.to_string_lossy().into_owned(),
-        _ => task.to_string(),
-    };
+    let task = task_label(task).to_string();
     let points = read_points(dir)?;
     if points.is_empty() {
         bail!(

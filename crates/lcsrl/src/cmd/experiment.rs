@@ -36,6 +36,7 @@ use learn::config::{Method, TrainConfig};
 use learn::rl::Run;
 
 use crate::cmd::compare::{mean_ci, read_points};
+use crate::cmd::train::task_label;
 use crate::plot::{success_curves, Curve};
 
 #[derive(Subcommand, Debug)]
@@ -139,15 +140,6 @@ struct Cell {
     config: Option<PathBuf>,
     /// The cube cell whose final model this one starts from (transfer).
     parent: Option<usize>,
-}
-
-/// A task's name in the grid's folders and report: a built-in task's name, or a task file's
-/// stem (`--tasks my/cube-heavy.toml` runs in DIR/cube-heavy/).
-fn task_label(task: &str) -> &str {
-    match Path::new(task).file_stem().and_then(|s| s.to_str()) {
-        Some(stem) if task.ends_with(".toml") => stem,
-        _ => task,
-    }
 }
 
 impl Cell {

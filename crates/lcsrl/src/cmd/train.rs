@@ -80,6 +80,15 @@ pub fn load_task(name: &str) -> Result<trifinger::Task> {
     }
 }
 
+/// A task's name in run folders, pictures and tables: a built-in task's name, or a task file's
+/// stem (`--task my/cube-heavy.toml` is `cube-heavy`; the grid runs it in DIR/cube-heavy/).
+pub fn task_label(task: &str) -> &str {
+    match Path::new(task).file_stem().and_then(|s| s.to_str()) {
+        Some(stem) if task.ends_with(".toml") => stem,
+        _ => task,
+    }
+}
+
 pub fn run(args: TrainArgs) -> Result<()> {
     let out = &args.out;
     let ckpt = checkpoint_path(out);
