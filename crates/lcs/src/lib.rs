@@ -14,7 +14,7 @@ pub mod violation;
 
 pub use data::{Dataset, Transition};
 pub use lcp::{lcp_residual, lemke, solve_lcp, LcpSolution, LemkeOptions};
-pub use model::{Lcs, LcsDims, LcsGrad, LcsParams};
+pub use model::{Lcs, LcsDims, LcsGrad, LcsParams, BLOCKS};
 pub use trainer::{train, Adam, TrainReport};
 pub use violation::{
     inner_qp, inner_solution, lcs_violation_loss_and_grad, violation_loss, violation_loss_and_grad,

@@ -219,6 +219,15 @@ impl LcsParams {
             + if self.learn_c { nl } else { 0 }
     }
 
+    /// Each block's name ([`BLOCKS`]) and length, in Θ's order ([`LcsParams::theta`]); c only
+    /// when it is learned.
+    pub fn block_lens(&self) -> Vec<(&'static str, usize)> {
+        let LcsDims { nx, nu, nl } = self.dims();
+        let lens = [nx * nx, nx * nu, nx * nl, nx, nl * nx, nl * nu, nl * nl, nl * nl, nl];
+        let n = if self.learn_c { 9 } else { 8 };
+        BLOCKS.iter().copied().zip(lens).take(n).collect()
+    }
+
     /// F = G Gᵀ + s·I + H − Hᵀ.
     pub fn f(&self) -> DMatrix<f64> {
         let nl = self.g.nrows();
@@ -503,6 +512,19 @@ mod tests {
         let p = LcsParams::zeros(dims(), 0.1, false);
         assert_eq!(p.n_params(), 314);
         assert_eq!(LcsParams::zeros(dims(), 0.1, true).n_params(), 319);
+    }
+
+    #[test]
+    fn block_lens_tile_theta() {
+        for learn_c in [false, true] {
+            let p = LcsParams::random(dims(), 0.1, learn_c, 1.0, 4);
+            let lens = p.block_lens();
+            assert_eq!(lens.iter().map(|(_, n)| n).sum::<usize>(), p.n_params());
+            // B starts right after A (9×9) and is row-major: Θ[81 + 1] = B[0, 1].
+            assert_eq!(lens[0], ("A", 81));
+            assert_eq!(p.theta()[lens[0].1 + 1], p.b[(0, 1)]);
+            assert_eq!(lens.last().unwrap().0, if learn_c { "c" } else { "H" });
+        }
     }
 
     #[test]

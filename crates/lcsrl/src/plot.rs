@@ -107,3 +107,76 @@ pub fn success_curves(path: &Path, title: &str, curves: &[Curve]) -> Result<()> 
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
     Ok(())
 }
+
+/// Any metric (`y_desc`, unscaled) against minutes of data, one line per curve; the y range
+/// is the data's, symmetric-log scaled when `symlog` (for KL-like values over many decades).
+pub fn metric_curves(
+    path: &Path,
+    title: &str,
+    y_desc: &str,
+    curves: &[Curve],
+    symlog: bool,
+) -> Result<()> {
+    register_font()?;
+    let tr = |y: f64| if symlog { y.signum() * (1.0 + y.abs()).log10() } else { y };
+    let ys = curves.iter().flat_map(|c| c.points.iter().map(|p| tr(p.1)));
+    let (mut lo, mut hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
+        (a.min(y), b.max(y))
+    });
+    if !(lo.is_finite() && hi.is_finite()) {
+        return Err(anyhow!("{y_desc}: no finite values to draw"));
+    }
+    if hi - lo < 1e-12 {
+        (lo, hi) = (lo - 0.5, hi + 0.5);
+    }
+    let pad = 0.05 * (hi - lo);
+    let x_max = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.0))
+        .fold(1.0_f64, f64::max)
+        * 1.02;
+    let tmp = path.with_extension("tmp.png");
+    {
+        let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(14)
+            .x_label_area_size(44)
+            .y_label_area_size(70)
+            .build_cartesian_2d(0.0..x_max, (lo - pad)..(hi + pad))?;
+        let y_label = if symlog {
+            format!("sign·log10(1 + |{y_desc}|)")
+        } else {
+            y_desc.to_string()
+        };
+        chart
+            .configure_mesh()
+            .x_desc("minutes of data")
+            .y_desc(y_label)
+            .label_style(("sans-serif", 15))
+            .draw()?;
+        for (i, c) in curves.iter().enumerate() {
+            let col = COLOURS[i % COLOURS.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    c.points.iter().map(|&(x, y)| (x, tr(y))),
+                    col.stroke_width(2),
+                ))?
+                .label(c.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
+                });
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 15))
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()?;
+        root.present()?;
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}

@@ -45,7 +45,9 @@ fn metrics(out: &Path) -> Vec<serde_json::Value> {
         .lines()
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
-            v.as_object_mut().unwrap().remove("wall_s");
+            let o = v.as_object_mut().unwrap();
+            o.remove("wall_s");
+            o.remove("iter_wall_s");
             v
         })
         .collect()

@@ -21,6 +21,11 @@ pub struct Episode {
     /// The Gaussian policy's sampled (unclipped) actions, when it acted (eq. 6).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sampled: Option<Vec<Vec<f64>>>,
+    /// The Gaussian policy's MPC solution at every step (`None` where the solve failed and
+    /// the fallback acted): μ_Θ(x_t) = its first input, and the warm start of PPO's re-solves.
+    /// Not serialised (rollouts of the main phase are not kept between iterations).
+    #[serde(skip)]
+    pub plans: Option<Vec<Option<mpc::MpcSolution>>>,
     /// MuJoCo became unstable (a bad acceleration) during the step after the last recorded
     /// one: the episode stops there, is not a success, and its final errors are the last
     /// recorded state's. Training drops such episodes ([`crate::collect::drop_sim_failures`]);

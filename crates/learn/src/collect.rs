@@ -70,6 +70,7 @@ pub fn run_episode(
         final_yaw_err: f64::NAN,
         mpc_failures: 0,
         sampled: matches!(behaviour, Behaviour::Gaussian { .. }).then(Vec::new),
+        plans: matches!(behaviour, Behaviour::Gaussian { .. }).then(Vec::new),
         sim_failed: false,
     };
     let b = task.action_bound;
@@ -95,10 +96,13 @@ pub fn run_episode(
                 let p = policy
                     .as_deref_mut()
                     .expect("a Gaussian behaviour has a policy");
-                let mu = p.act(&x, &goal);
+                let (mu, plan) = p.act_with_plan(&x, &goal);
                 let u = crate::gaussian::sample(&mu, log_std, &mut rng);
                 if let Some(s) = ep.sampled.as_mut() {
                     s.push(u.clone());
+                }
+                if let Some(s) = ep.plans.as_mut() {
+                    s.push(plan);
                 }
                 u
             }
@@ -110,6 +114,9 @@ pub fn run_episode(
             Ok(step) => step,
             Err(trifinger::TaskError::Simulation(_)) => {
                 if let Some(s) = ep.sampled.as_mut() {
+                    s.pop();
+                }
+                if let Some(s) = ep.plans.as_mut() {
                     s.pop();
                 }
                 ep.stop_at_sim_failure(&x, &goal);

@@ -123,8 +123,17 @@ impl MpcPolicy {
     /// The action μ_Θ(x). A failed solve is counted and replaced by the previous plan's next
     /// action (or zero when there is none), never by an unconverged iterate.
     pub fn act(&mut self, x: &[f64], goal: &trifinger::Goal) -> Vec<f64> {
+        self.act_with_plan(x, goal).0
+    }
+
+    /// [`MpcPolicy::act`] and the converged solution it came from (`None` for a fallback).
+    pub fn act_with_plan(
+        &mut self,
+        x: &[f64],
+        goal: &trifinger::Goal,
+    ) -> (Vec<f64>, Option<MpcSolution>) {
         match self.solve(x, goal) {
-            Ok(sol) => sol.u[0].as_slice().to_vec(),
+            Ok(sol) => (sol.u[0].as_slice().to_vec(), Some(sol)),
             Err(_) => {
                 self.failures += 1;
                 let fallback = match self.warm.take() {
@@ -136,7 +145,7 @@ impl MpcPolicy {
                     }
                     _ => vec![0.0; self.problem.nu()],
                 };
-                fallback
+                (fallback, None)
             }
         }
     }

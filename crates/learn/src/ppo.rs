@@ -63,6 +63,28 @@ pub struct PpoSettings {
     /// bounds, where dμ/dΘ = 0, and success drifted 62% → 55% by 9 min; with the robot's
     /// bounds it rose 62% → 74%.)
     pub keep_warmup_bounds: bool,
+    /// `lcs-rl`: widen the MPC's bounds from the warm-up's last trust region to the robot's
+    /// linearly over this many main-phase iterations (0: the robot's at once). Iteration k
+    /// (from 0) plans with the fraction min(1, (k + 1)/n) of the way.
+    pub bounds_widen_iters: usize,
+    /// How μ_Θ(x_t) is re-solved for PPO's ratio and gradient (see [`Resolve`]).
+    pub resolve: Resolve,
+    /// The barrier parameter at which the native solver re-enters a `resolve = "rollout"`
+    /// warm start (0: the MPC's own `mpc.native_mu_warm`).
+    pub resolve_mu_warm: f64,
+}
+
+/// How PPO re-solves the MPC of a sample.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Resolve {
+    /// A cold solve at every evaluation; π_old's mean is the cold solve at Θ_k. The
+    /// rollout's own μ (warm-started along its episode) can be another local optimum.
+    Cold,
+    /// Warm-started from the rollout's own solution at that step; π_old's mean is the
+    /// rollout's μ, the one the action was sampled around. The re-solve follows that
+    /// solution's branch as Θ changes, so ratio and gradient belong to the policy that acted.
+    Rollout,
 }
 
 impl Default for PpoSettings {
@@ -90,6 +112,9 @@ impl Default for PpoSettings {
             value_epochs: 20,
             value_minibatch: 50,
             keep_warmup_bounds: false,
+            bounds_widen_iters: 0,
+            resolve: Resolve::Cold,
+            resolve_mu_warm: 0.0,
         }
     }
 }
@@ -141,6 +166,15 @@ impl PpoSettings {
                 return bad(k, "must be in [0, 1]");
             }
         }
+        if self.keep_warmup_bounds && self.bounds_widen_iters > 0 {
+            return bad(
+                "bounds_widen_iters",
+                "widens the trust region to the robot's bounds: it contradicts keep_warmup_bounds = true",
+            );
+        }
+        if !(self.resolve_mu_warm >= 0.0 && self.resolve_mu_warm.is_finite()) {
+            return bad("resolve_mu_warm", "must be non-negative (0: mpc.native_mu_warm)");
+        }
         if !(self.target_kl >= 0.0 && self.target_kl.is_finite()) {
             return bad("target_kl", "must be non-negative (0: off)");
         }
@@ -175,14 +209,17 @@ pub fn normalise(v: &mut [f64]) {
     }
 }
 
-/// One PPO sample: state, goal [x, y, yaw], the sampled (unclipped) action, log π_old, A_t.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// One PPO sample: state, goal [x, y, yaw], the sampled (unclipped) action, log π_old, A_t;
+/// the rollout's μ and, for `resolve = "rollout"`, its solution (the re-solves' warm start).
+#[derive(Clone, Debug, PartialEq)]
 pub struct Sample {
     pub x: Vec<f64>,
     pub goal: [f64; 3],
     pub u: Vec<f64>,
     pub logp_old: f64,
     pub adv: f64,
+    pub mu_rollout: Vec<f64>,
+    pub warm: Option<MpcSolution>,
 }
 
 /// How μ_Θ(x) is computed: the MPC's cost weights, horizon, ε, input bounds and solver.
@@ -211,16 +248,18 @@ impl MpcContext<'_> {
         )?)
     }
 
-    /// μ_Θ(x) by a cold solve, with the problem and solution for the VJP.
+    /// μ_Θ(x) by a solve from `warm` (cold when `None`), with the problem and solution for
+    /// the VJP.
     pub fn solve(
         &self,
         solver: &mut dyn MpcSolver,
         lcs: &Lcs,
         x: &[f64],
         goal: &[f64; 3],
+        warm: Option<&MpcSolution>,
     ) -> Result<(MpcProblem, MpcSolution), LearnError> {
         let p = self.problem(lcs, x, goal)?;
-        let sol = solver.solve(&p, None)?;
+        let sol = solver.solve(&p, warm)?;
         Ok((p, sol))
     }
 
@@ -231,7 +270,7 @@ impl MpcContext<'_> {
             .map_init(
                 || (self.make_solver)(),
                 |solver, (x, g)| {
-                    self.solve(solver.as_mut(), lcs, x, g)
+                    self.solve(solver.as_mut(), lcs, x, g, None)
                         .ok()
                         .map(|(_, s)| s.u[0].as_slice().to_vec())
                 },
@@ -255,6 +294,12 @@ pub struct PpoLoss {
     pub approx_kl: f64,
     /// Samples whose MPC solve or sensitivity failed (they contribute nothing).
     pub failures: usize,
+    /// Of the solved samples' first-action components, the fraction at an input bound
+    /// (pinned: dμ/dΘ = 0 there).
+    pub pinned_fraction: f64,
+    /// Mean over solved samples of the RMS of (μ_Θ(x) − μ_rollout) / σ per component: how far
+    /// the re-solved mean is from the one the action was sampled around.
+    pub mu_gap: f64,
 }
 
 struct PerSample {
@@ -263,7 +308,12 @@ struct PerSample {
     d_log_std: Vec<f64>,
     clipped: bool,
     kl: f64,
+    pinned: f64,
+    gap: f64,
 }
+
+/// An input component within this distance (m) of its bound counts as pinned.
+const PINNED_TOL: f64 = 1e-5;
 
 /// L_PPO and (if `with_grad`) its gradient, re-solving the MPC of every sample at `params`.
 pub fn ppo_loss(
@@ -281,8 +331,24 @@ pub fn ppo_loss(
         .map_init(
             || (ctx.make_solver)(),
             |solver, s| -> Option<PerSample> {
-                let (p, sol) = ctx.solve(solver.as_mut(), &lcs, &s.x, &s.goal).ok()?;
+                let (p, sol) = ctx
+                    .solve(solver.as_mut(), &lcs, &s.x, &s.goal, s.warm.as_ref())
+                    .ok()?;
                 let mu = sol.u[0].as_slice();
+                let (lo, hi) = (&ctx.bounds.lo, &ctx.bounds.hi);
+                let pinned = (0..nu)
+                    .filter(|&i| mu[i] <= lo[i] + PINNED_TOL || mu[i] >= hi[i] - PINNED_TOL)
+                    .count() as f64
+                    / nu as f64;
+                let gap = if s.mu_rollout.len() == nu {
+                    ((0..nu)
+                        .map(|i| ((mu[i] - s.mu_rollout[i]) / log_std[i].exp()).powi(2))
+                        .sum::<f64>()
+                        / nu as f64)
+                        .sqrt()
+                } else {
+                    0.0
+                };
                 // h = π_θ(u|x) / π_θold(u|x) (eq. 4, 6)
                 // (log h clamped to ±50: a μ that jumps to another contact mode can make
                 // log h ~ 100, and an infinite h would turn the clipped gradient into NaN.)
@@ -313,6 +379,8 @@ pub fn ppo_loss(
                     d_log_std,
                     clipped: (h - 1.0).abs() > clip,
                     kl: (h - 1.0) - h.ln(),
+                    pinned,
+                    gap,
                 })
             },
         )
@@ -330,12 +398,17 @@ pub fn ppo_loss(
         clip_fraction: 0.0,
         approx_kl: 0.0,
         failures: 0,
+        pinned_fraction: 0.0,
+        mu_gap: 0.0,
     };
+    let solved = per.iter().filter(|r| r.is_some()).count().max(1) as f64;
     for r in per {
         let Some(r) = r else {
             out.failures += 1;
             continue;
         };
+        out.pinned_fraction += r.pinned / solved;
+        out.mu_gap += r.gap / solved;
         out.loss += r.loss / n;
         if let Some(g) = r.d_theta {
             for (o, gi) in out.d_theta.iter_mut().zip(&g) {

@@ -16,6 +16,7 @@
 //! state between iterations is [`RlRun`]'s fields (Adam moments and value weights included),
 //! so a resumed run continues with the same numbers as one never interrupted.
 
+use std::collections::BTreeMap;
 use std::time::Instant;
 
 use rand::seq::SliceRandom;
@@ -29,7 +30,7 @@ use crate::config::{Method, TrainConfig};
 use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
 use crate::policy::{mpc_weights, solver_for, Bounds};
-use crate::ppo::{self, MpcContext, Sample};
+use crate::ppo::{self, MpcContext, Resolve, Sample};
 use crate::seeds::{self, Purpose};
 use crate::value::{value_features, AdamState, ValueNet};
 use crate::vio::{minutes_of_data, IterMetrics, VioRun};
@@ -55,7 +56,8 @@ pub struct RlRun {
     pub theta_adam: AdamState,
     pub log_std_adam: AdamState,
     pub value: ValueNet,
-    /// The MPC's input bounds in the main phase (set at its first iteration).
+    /// The MPC's input bounds at the start of the main phase (set at its first iteration):
+    /// the robot's, or the warm-up's trust region (`keep_warmup_bounds`, `bounds_widen_iters`).
     pub main_bounds: Option<Bounds>,
     pub env_steps: usize,
     pub episode_len: usize,
@@ -171,12 +173,34 @@ impl RlRun {
     /// The MPC's input bounds: Algorithm 1's during the warm-up; in the main phase the
     /// warm-up's last ones (`ppo.keep_warmup_bounds`) or the robot's.
     pub fn bounds(&self, task: &Task) -> Bounds {
-        if let Some(b) = &self.main_bounds {
-            return b.clone();
+        if self.main_bounds.is_some() {
+            return self.main_phase_bounds(task, self.main_iter);
         }
+        let widen = self.cfg.ppo.bounds_widen_iters > 0;
         match &self.warmup {
-            Some(v) if self.cfg.ppo.keep_warmup_bounds || self.in_warmup() => v.bounds(task),
+            Some(v) if self.cfg.ppo.keep_warmup_bounds || widen || self.in_warmup() => {
+                v.bounds(task)
+            }
             _ => Bounds::symmetric(trifinger::NU, task.action_bound),
+        }
+    }
+
+    /// The bounds after `k` main-phase iterations of widening: the start's moved the fraction
+    /// min(1, k / bounds_widen_iters) of the way to the robot's ±action_bound.
+    fn main_phase_bounds(&self, task: &Task, k: usize) -> Bounds {
+        let start = self
+            .main_bounds
+            .clone()
+            .expect("set on entering the main phase");
+        let n = self.cfg.ppo.bounds_widen_iters;
+        if n == 0 {
+            return start;
+        }
+        let a = (k as f64 / n as f64).min(1.0);
+        let b = task.action_bound;
+        Bounds {
+            lo: start.lo.iter().map(|l| l + a * (-b - l)).collect(),
+            hi: start.hi.iter().map(|h| h + a * (b - h)).collect(),
         }
     }
 
@@ -227,10 +251,7 @@ impl RlRun {
         let started = Instant::now();
         let i = self.iter;
         let s = self.cfg.ppo.clone();
-        let bounds = self
-            .main_bounds
-            .clone()
-            .expect("set on entering the main phase");
+        let bounds = self.main_phase_bounds(task, self.main_iter + 1);
         let mut params = self.params().clone();
         let log_std = self.current_log_std();
 
@@ -250,12 +271,22 @@ impl RlRun {
         };
         let (episodes, mut sim_failures) = drop_sim_failures(collect(task, behaviour, &specs)?);
         let mut mpc_failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
+        let episode_return = episodes
+            .iter()
+            .map(|e| e.rewards.iter().sum::<f64>())
+            .sum::<f64>()
+            / episodes.len().max(1) as f64;
         let rollout_success =
             episodes.iter().filter(|e| e.success).count() as f64 / episodes.len().max(1) as f64;
         self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
 
-        // μ_old = μ_Θk(x_t), re-solved the same way as in the policy-improvement steps.
-        let settings = self.cfg.mpc.clone();
+        // μ_old: the rollout's own μ_Θk(x_t) (`resolve = "rollout"`), or a cold re-solve at Θ_k
+        // (`"cold"`), the same way as in the policy-improvement steps.
+        let warm_resolve = s.resolve == Resolve::Rollout;
+        let mut settings = self.cfg.mpc.clone();
+        if warm_resolve && s.resolve_mu_warm > 0.0 {
+            settings.native_mu_warm = s.resolve_mu_warm;
+        }
         solver_for(&settings)?; // an unknown name fails here, not in a worker
         let make = move || solver_for(&settings).expect("checked above");
         let ctx = MpcContext {
@@ -269,12 +300,17 @@ impl RlRun {
             .iter()
             .flat_map(|e| (0..e.len()).map(|t| (e.states[t].clone(), e.goal)))
             .collect();
-        let mu_old = ctx.means(&lcs_now, &points);
+        let mu_old = if warm_resolve {
+            Vec::new()
+        } else {
+            ctx.means(&lcs_now, &points)
+        };
 
         // Algorithm 2 line 3: A_t by GAE (eq. 5), R_t = A_t + V(x_t).
         let mut samples: Vec<Sample> = Vec::new();
         let mut feats = Vec::new();
         let mut returns = Vec::new();
+        let mut values_old = Vec::new();
         let mut k = 0;
         for e in &episodes {
             let t_len = e.len();
@@ -285,19 +321,32 @@ impl RlRun {
             v[t_len] = 0.0; // the episode's end is terminal
             let adv = ppo::gae(&e.rewards, &v, s.gamma, s.gae_lambda);
             let sampled = e.sampled.as_ref().expect("Gaussian rollouts record u");
+            let plans = e.plans.as_ref().expect("Gaussian rollouts record their plans");
             for t in 0..t_len {
                 feats.push(f[t].clone());
                 returns.push(adv[t] + v[t]);
-                if let Some(mu) = &mu_old[k] {
+                values_old.push(v[t]);
+                let mu_rollout = plans[t].as_ref().map(|p| p.u[0].as_slice().to_vec());
+                let mu = if warm_resolve {
+                    // A step whose solve failed (counted in the rollout) acted by the
+                    // fallback, not by π_θ: it is no PPO sample.
+                    mu_rollout.clone()
+                } else {
+                    if mu_old[k].is_none() {
+                        mpc_failures += 1;
+                    }
+                    mu_old[k].clone()
+                };
+                if let Some(mu) = mu {
                     samples.push(Sample {
                         x: e.states[t].clone(),
                         goal: e.goal,
                         u: sampled[t].clone(),
-                        logp_old: gaussian::log_density(&sampled[t], mu, &log_std),
+                        logp_old: gaussian::log_density(&sampled[t], &mu, &log_std),
                         adv: adv[t],
+                        mu_rollout: mu_rollout.unwrap_or(mu),
+                        warm: if warm_resolve { plans[t].clone() } else { None },
                     });
-                } else {
-                    mpc_failures += 1;
                 }
                 k += 1;
             }
@@ -320,6 +369,14 @@ impl RlRun {
             })
             .collect();
         let vio_data = lcs::Dataset::new(trifinger::NX, trifinger::NU, &transitions)?;
+
+        // Diagnostics at Θ_k: the batch's surrogate and KL (0 and 0 when π_old is the policy
+        // that acted), pinned first actions, the re-solve's distance from the rollout's μ.
+        let all: Vec<&Sample> = samples.iter().collect();
+        let before = ppo::ppo_loss(&ctx, &params, &log_std, &all, s.clip, false)?;
+        let blocks = params.block_lens();
+        let mut grad_norms = vec![0.0; blocks.len()];
+        let mut n_grads = 0usize;
 
         // Algorithm 2 lines 4–7: N̄_p policy-improvement steps on L_c (eq. 7).
         let mut theta = params.theta();
@@ -344,6 +401,12 @@ impl RlRun {
                 clip_fracs.push(r.clip_fraction);
                 kls.push(r.approx_kl);
                 ppo_losses.push(r.loss);
+                let mut at = 0;
+                for (gn, (_, len)) in grad_norms.iter_mut().zip(&blocks) {
+                    *gn += r.d_theta[at..at + len].iter().map(|g| g * g).sum::<f64>().sqrt();
+                    at += len;
+                }
+                n_grads += 1;
                 let mut g_theta: Vec<f64> = r.d_theta.iter().map(|g| s.beta * g).collect();
                 if s.beta < 1.0 {
                     let (_, g_vio) =
@@ -371,6 +434,13 @@ impl RlRun {
                 }
             }
         }
+        // The same batch after the update: has the surrogate improved, and how far did π move?
+        let after_ls = match s.sigma_mode {
+            SigmaMode::Schedule => log_std.clone(),
+            SigmaMode::Learned => ls.clone(),
+        };
+        let after = ppo::ppo_loss(&ctx, &params, &after_ls, &all, s.clip, false)?;
+        let explained_variance = explained_variance(&returns, &values_old);
         self.theta = theta;
         self.params = Some(params);
         self.log_std = ls;
@@ -405,6 +475,28 @@ impl RlRun {
         };
         let n_last = samples.len().div_ceil(s.minibatch).min(clip_fracs.len());
         let tail = |v: &[f64]| mean(&v[v.len() - n_last..]);
+        let mut diagnostics = BTreeMap::new();
+        let mut put = |k: &str, v: f64| {
+            // Only finite values: JSON has no NaN (an empty batch leaves a key out).
+            if v.is_finite() {
+                diagnostics.insert(k.to_string(), v);
+            }
+        };
+        put("episode_return", episode_return);
+        put("ppo_samples", samples.len() as f64);
+        put("surrogate_before", before.loss);
+        put("surrogate_after", after.loss);
+        put("kl_before", before.approx_kl);
+        put("kl_after", after.approx_kl);
+        put("clip_fraction_after", after.clip_fraction);
+        put("mu_gap_before", before.mu_gap);
+        put("mu_gap_after", after.mu_gap);
+        put("pinned_fraction", before.pinned_fraction);
+        put("ppo_solve_failures", (before.failures + after.failures) as f64);
+        put("explained_variance", explained_variance);
+        for ((name, _), gn) in blocks.iter().zip(&grad_norms) {
+            put(&format!("grad_norm_{name}"), gn / n_grads.max(1) as f64);
+        }
         let m = IterMetrics {
             iter: i,
             env_steps: self.env_steps,
@@ -423,6 +515,8 @@ impl RlRun {
             approx_kl: Some(tail(&kls)),
             value_loss: Some(value_loss),
             sigma: Some(mean(&log_std.iter().map(|l| l.exp()).collect::<Vec<_>>())),
+            iter_wall_s: started.elapsed().as_secs_f64(),
+            diagnostics,
         };
         self.metrics.push(m.clone());
         Ok(m)
@@ -453,6 +547,52 @@ impl RlRun {
         }
         Ok(run)
     }
+}
+
+/// The keys of [`IterMetrics::diagnostics`] written by a main-phase iteration: the mean
+/// episode return of its rollouts; the clipped surrogate (eq. 4), approximate KL and clip
+/// fraction on its whole batch before and after its update (`mu_gap_*`: RMS distance of the
+/// re-solved μ from the rollout's, in σ); the fraction of first-action components pinned at
+/// a bound; failed PPO re-solves; the value function's explained variance before its fit; the
+/// mean gradient norm of L_PPO per block of Θ over the minibatches (`grad_norm_A` ...).
+pub const DIAGNOSTICS: [&str; 21] = [
+    "episode_return",
+    "ppo_samples",
+    "surrogate_before",
+    "surrogate_after",
+    "kl_before",
+    "kl_after",
+    "clip_fraction_after",
+    "mu_gap_before",
+    "mu_gap_after",
+    "pinned_fraction",
+    "ppo_solve_failures",
+    "explained_variance",
+    "grad_norm_A",
+    "grad_norm_B",
+    "grad_norm_C",
+    "grad_norm_d",
+    "grad_norm_D",
+    "grad_norm_E",
+    "grad_norm_G",
+    "grad_norm_H",
+    "grad_norm_c",
+];
+
+/// 1 − Var(R − V) / Var(R): the share of the returns' variance the value function explains
+/// (NaN when the returns do not vary).
+pub fn explained_variance(returns: &[f64], values: &[f64]) -> f64 {
+    let n = returns.len() as f64;
+    let var = |v: &mut dyn Iterator<Item = f64>| {
+        let xs: Vec<f64> = v.collect();
+        let m = xs.iter().sum::<f64>() / n;
+        xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
+    };
+    let vr = var(&mut returns.iter().copied());
+    if !(vr > 0.0) {
+        return f64::NAN;
+    }
+    1.0 - var(&mut returns.iter().zip(values).map(|(r, v)| r - v)) / vr
 }
 
 /// A run of any method (`vio`: [`VioRun`]; `lcs-rl`, `ppo`: [`RlRun`]) behind one interface,
@@ -584,5 +724,29 @@ impl Run {
             Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::from_checkpoint(text)?)),
             Method::Pddm => Run::Pddm(Box::new(crate::pddm::PddmRun::from_checkpoint(text)?)),
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn explained_variance_of_known_cases() {
+        let r = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(explained_variance(&r, &r), 1.0);
+        // V = mean(R): explains nothing.
+        assert!(explained_variance(&r, &[2.5; 4]).abs() < 1e-12);
+        // R − V = [0.5, −0.5, 0.5, −0.5]: Var 0.25 against Var(R) 1.25 → 0.8.
+        let v = [0.5, 2.5, 2.5, 4.5];
+        assert!((explained_variance(&r, &v) - 0.8).abs() < 1e-12);
+        assert!(explained_variance(&[1.0, 1.0], &[0.0, 0.0]).is_nan());
+    }
+
+    #[test]
+    fn diagnostics_keys_cover_every_block() {
+        for b in lcs::BLOCKS {
+            assert!(DIAGNOSTICS.contains(&format!("grad_norm_{b}").as_str()), "{b}");
+        }
     }
 }

@@ -12,6 +12,7 @@
 //! state between iterations is exactly [`VioRun`]'s fields, so a run resumed from a
 //! checkpoint continues with the same numbers as one that was never interrupted.
 
+use std::collections::BTreeMap;
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
@@ -67,6 +68,13 @@ pub struct IterMetrics {
     pub value_loss: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub sigma: Option<f64>,
+    /// Wall time of this iteration alone, seconds (0 in runs made before it was recorded).
+    #[serde(default)]
+    pub iter_wall_s: f64,
+    /// The main phase's per-iteration diagnostics (keys in [`crate::rl::DIAGNOSTICS`]), one
+    /// key of metrics.jsonl each; empty otherwise.
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub diagnostics: BTreeMap<String, f64>,
 }
 
 /// The whole state of a violation-loss run between iterations.
@@ -263,6 +271,8 @@ impl VioRun {
             approx_kl: None,
             value_loss: None,
             sigma: None,
+            iter_wall_s: started.elapsed().as_secs_f64(),
+            diagnostics: BTreeMap::new(),
         };
         self.metrics.push(m.clone());
         Ok(m)

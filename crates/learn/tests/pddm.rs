@@ -168,6 +168,7 @@ fn strip_wall(run: &PddmRun) -> Vec<String> {
         .map(|m| {
             let mut m = m.clone();
             m.wall_s = 0.0;
+            m.iter_wall_s = 0.0;
             serde_json::to_string(&m).unwrap()
         })
         .collect()

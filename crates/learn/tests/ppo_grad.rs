@@ -29,6 +29,18 @@ fn strictly_complementary(p: &mpc::MpcProblem, sol: &mpc::MpcSolution) -> bool {
 
 #[test]
 fn ppo_gradient_matches_central_differences_through_the_mpc() {
+    check_gradient(false);
+}
+
+/// The same with every re-solve warm-started from the sample's own solution at Θ0
+/// (`ppo.resolve = "rollout"`): the warm re-solves follow the same branch, so the loss they
+/// define has the same derivative.
+#[test]
+fn ppo_gradient_matches_central_differences_with_warm_resolves() {
+    check_gradient(true);
+}
+
+fn check_gradient(warm: bool) {
     let params = trifinger_like_params(0.02, 11);
     let bounds = Bounds::symmetric(6, 0.015);
     let make = make_solver;
@@ -57,7 +69,7 @@ fn ppo_gradient_matches_central_differences_through_the_mpc() {
         ];
         let mut solver = make_solver();
         let (p, sol) = ctx
-            .solve(solver.as_mut(), &lcs, x.as_slice(), &goal)
+            .solve(solver.as_mut(), &lcs, x.as_slice(), &goal, None)
             .unwrap();
         if !strictly_complementary(&p, &sol) {
             continue;
@@ -71,12 +83,16 @@ fn ppo_gradient_matches_central_differences_through_the_mpc() {
             logp_old: gaussian::log_density(&u, &mu, &log_std) - offsets[j],
             u,
             adv: advs[j],
+            mu_rollout: mu.clone(),
+            warm: warm.then(|| sol.clone()),
         });
     }
     let batch: Vec<&Sample> = samples.iter().collect();
     let clip = 0.2;
     let r = ppo_loss(&ctx, &params, &log_std, &batch, clip, true).unwrap();
     assert_eq!(r.failures, 0);
+    // At Θ0 the re-solves reproduce the samples' μ (no gap); no input sits at ±0.015 here.
+    assert!(r.mu_gap < 1e-3, "μ gap {}", r.mu_gap);
     assert!(
         r.clip_fraction > 0.0 && r.clip_fraction < 1.0,
         "{}",
@@ -161,6 +177,8 @@ fn clipped_samples_carry_no_gradient() {
         logp_old: gaussian::log_density(&u, &mu, &log_std) - 0.5,
         u,
         adv: 2.0,
+        mu_rollout: mu.clone(),
+        warm: None,
     };
     let r = ppo_loss(&ctx, &params, &log_std, &[&s], 0.2, true).unwrap();
     assert!((r.loss + 1.2 * 2.0).abs() < 1e-12, "{}", r.loss);

@@ -34,6 +34,7 @@ fn strip_wall(ms: &[IterMetrics]) -> Vec<IterMetrics> {
     ms.iter()
         .map(|m| IterMetrics {
             wall_s: 0.0,
+            iter_wall_s: 0.0,
             ..m.clone()
         })
         .collect()

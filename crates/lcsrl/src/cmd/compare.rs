@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 
 use crate::cmd::train::task_label;
-use crate::plot::{success_curves, Curve};
+use crate::plot::{metric_curves, success_curves, Curve};
 
 #[derive(Args, Debug)]
 pub struct CompareArgs {
@@ -21,6 +21,14 @@ pub struct CompareArgs {
     /// Also write the table as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Draw this key of metrics.jsonl instead of the success rate, one line per run (e.g. a
+    /// main-phase diagnostic: episode_return, surrogate_after, kl_after, mu_gap_before,
+    /// pinned_fraction, explained_variance, grad_norm_B; see `learn::rl::DIAGNOSTICS`).
+    #[arg(long, value_name = "KEY")]
+    pub metric: Option<String>,
+    /// With --metric: a symmetric log scale (for values over many decades, such as a KL).
+    #[arg(long, requires = "metric")]
+    pub symlog: bool,
 }
 
 /// Two-sided 97.5% quantile of Student's t with `df` degrees of freedom.
@@ -57,6 +65,11 @@ struct Run {
 
 /// (minutes of data, success rate) of every evaluated iteration in a run's metrics.jsonl.
 pub fn read_points(dir: &Path) -> Result<Vec<(f64, f64)>> {
+    read_key(dir, "success_rate")
+}
+
+/// (minutes of data, value of `key`) of every line of a run's metrics.jsonl that has it.
+pub fn read_key(dir: &Path, key: &str) -> Result<Vec<(f64, f64)>> {
     let text = std::fs::read_to_string(dir.join("metrics.jsonl"))
         .with_context(|| format!("{}: no metrics.jsonl", dir.display()))?;
     let mut points = Vec::new();
@@ -68,7 +81,7 @@ pub fn read_points(dir: &Path) -> Result<Vec<(f64, f64)>> {
                 i + 1
             )
         })?;
-        if let (Some(m), Some(s)) = (v["minutes_of_data"].as_f64(), v["success_rate"].as_f64()) {
+        if let (Some(m), Some(s)) = (v["minutes_of_data"].as_f64(), v[key].as_f64()) {
             points.push((m, s));
         }
     }
@@ -114,7 +127,41 @@ pub struct MethodSummary {
     pub final_minutes: f64,
 }
 
+/// `--metric KEY`: one line per run of KEY against minutes of data, and a table of each
+/// run's first, last and mean value.
+fn run_metric(args: &CompareArgs, key: &str) -> Result<()> {
+    let mut curves = Vec::new();
+    println!("| run | points | first | last | mean |");
+    println!("|---|---|---|---|---|");
+    for d in &args.runs {
+        let pts = read_key(d, key)?;
+        if pts.is_empty() {
+            bail!("{}: no line of metrics.jsonl has the key {key:?}", d.display());
+        }
+        let mean = pts.iter().map(|p| p.1).sum::<f64>() / pts.len() as f64;
+        println!(
+            "| {} | {} | {:.4e} | {:.4e} | {:.4e} |",
+            d.display(),
+            pts.len(),
+            pts[0].1,
+            pts[pts.len() - 1].1,
+            mean
+        );
+        curves.push(Curve {
+            label: d.display().to_string(),
+            points: pts,
+            band: None,
+        });
+    }
+    metric_curves(&args.out, &format!("{key} per iteration"), key, &curves, args.symlog)?;
+    println!("picture: {}", args.out.display());
+    Ok(())
+}
+
 pub fn run(args: CompareArgs) -> Result<()> {
+    if let Some(key) = &args.metric {
+        return run_metric(&args, key);
+    }
     let mut groups: BTreeMap<(String, String), Vec<Run>> = BTreeMap::new();
     for d in &args.runs {
         let r = read_run(d)?;
@@ -227,6 +274,8 @@ mod tests {
             let r = read_run(&d).unwrap();
             assert_eq!((r.task.as_str(), r.method.as_str()), (label, "vio"));
             assert_eq!(r.points, vec![(1.0, 0.5)]);
+            assert_eq!(read_key(&d, "success_rate").unwrap(), vec![(1.0, 0.5)]);
+            assert!(read_key(&d, "kl_after").unwrap().is_empty());
         }
         std::fs::remove_dir_all(&d).ok();
     }

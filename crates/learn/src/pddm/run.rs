@@ -107,6 +107,7 @@ pub fn run_mppi_episode(
         final_yaw_err: f64::NAN,
         mpc_failures: 0,
         sampled: None,
+        plans: None,
         sim_failed: false,
     };
     let mut times = Vec::with_capacity(task.episode_len);
@@ -322,6 +323,8 @@ impl PddmRun {
             approx_kl: None,
             value_loss: None,
             sigma: None,
+            iter_wall_s: started.elapsed().as_secs_f64(),
+            diagnostics: Default::default(),
         };
         self.metrics.push(m.clone());
         Ok(m)

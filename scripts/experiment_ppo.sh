@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Issue 14's main-phase experiments: for every configuration file and seed, a 30-minute
+# LCS-RL run on `cube` (lcsrl train --config FILE --seed S), then its final model on 1000
+# goals (lcsrl eval --goals 1000 --seed 100, the run's own bounds); and per seed the 6-minute
+# violation-loss model (the same warm-up: same seed, same schedule) on the same 1000 goals with
+# the trust-region bounds it planned with. Resumable: a cell whose eval1000.json exists is
+# skipped, a killed run continues from its checkpoint. Two cells at a time, one thread each.
+#
+#   bash scripts/experiment_ppo.sh OUT "1 2 3" configs/ppo14/A.toml configs/ppo14/B.toml ...
+# writes OUT/<config stem>/seedS/ (run folder + eval1000.json) and OUT/vio6/seedS/.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+OUT="$1"; SEEDS="$2"; shift 2
+BIN="${LCSRL_BIN:-$ROOT/target/release/lcsrl}"
+TASK="${TASK:-cube}"
+export RAYON_NUM_THREADS=1
+cell() { # config seed
+    local cfg="$1" s="$2" name dir
+    if [ "$cfg" = vio6 ]; then name=vio6; else name="$(basename "$cfg" .toml)"; fi
+    dir="$OUT/$name/seed$s"
+    [ -f "$dir/eval1000.json" ] && return 0
+    mkdir -p "$OUT/$name"
+    if [ -f "$dir/checkpoint.json" ]; then
+        "$BIN" train --resume --out "$dir" > "$dir.log" 2>&1
+    elif [ "$cfg" = vio6 ]; then
+        "$BIN" train --task "$TASK" --method vio --config "$ROOT/configs/eval-first-last.toml" \
+            --seed "$s" --out "$dir" > "$dir.log" 2>&1
+    else
+        "$BIN" train --task "$TASK" --config "$cfg" --seed "$s" --out "$dir" > "$dir.log" 2>&1
+    fi
+    "$BIN" eval --model "$dir/model.json" --task "$TASK" --goals 1000 --seed 100 \
+        --json "$dir/eval1000.json.tmp" >> "$dir.log" 2>&1
+    mv "$dir/eval1000.json.tmp" "$dir/eval1000.json"
+    echo "done $name seed $s: $(grep -o '"success_rate": *[0-9.]*' "$dir/eval1000.json" | head -1)"
+}
+export -f cell; export OUT BIN TASK ROOT
+jobs=()
+for c in "$@"; do for s in $SEEDS; do jobs+=("$c $s"); done; done
+printf '%s\n' "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c 'cell "$0" "$1"'
