@@ -8,7 +8,33 @@
 #
 #   bash scripts/experiment_ppo.sh OUT "1 2 3" configs/ppo14/A.toml configs/ppo14/B.toml ...
 # writes OUT/<config stem>/seedS/ (run folder + eval1000.json) and OUT/vio6/seedS/.
+#   bash scripts/experiment_ppo.sh OUT summary
+# prints the table: per configuration, each seed's final success on the 1000 goals, the mean,
+# and each seed's gain over its own 6-minute violation-loss model (OUT/vio6).
 set -euo pipefail
+if [ "${2:-}" = summary ]; then
+    exec python3 - "$1" <<'PY'
+import glob, json, os, statistics, sys
+out = sys.argv[1]
+def finals(name):
+    r = {}
+    for f in sorted(glob.glob(f"{out}/{name}/seed*/eval1000.json")):
+        r[int(f.split("/")[-2][4:])] = 100 * json.load(open(f))["success_rate"]
+    return r
+base = finals("vio6")
+print("| configuration | seeds | final success on 1000 goals (%) | mean | gain over its 6-min vio model (points) |")
+print("|---|---|---|---|---|")
+for d in sorted(glob.glob(f"{out}/*/")):
+    name = os.path.basename(d.rstrip("/"))
+    r = finals(name)
+    if not r:
+        continue
+    seeds = sorted(r)
+    gains = " ".join(f"{r[s] - base[s]:+.1f}" for s in seeds if s in base and name != "vio6")
+    print(f"| {name} | {','.join(map(str, seeds))} | {' '.join(f'{r[s]:.1f}' for s in seeds)} "
+          f"| {statistics.mean(r.values()):.1f} | {gains or '—'} |")
+PY
+fi
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="$1"; SEEDS="$2"; shift 2
 BIN="${LCSRL_BIN:-$ROOT/target/release/lcsrl}"

@@ -87,12 +87,18 @@ pub enum Resolve {
     Rollout,
 }
 
+/// The defaults of `--method lcs-rl` (and of `ppo`), chosen on `cube` by issue 14's
+/// experiments (docs/results.md, "LCS-RL's main phase"; 3 seeds each, 1000 goals): 25 rollouts
+/// per iteration (5: 58.9%, the cells' spread ±20 points), π_old the rollout's own μ with warm
+/// re-solves at μ = 1e-7 (cold: approximate KL up to 1e18 after an update from solutions that
+/// jump; 2.5× the time), σ0 = 6 mm (4 mm: 68.2%, 8 mm: 69.1%; 6 mm: 79.1% over 5 seeds), lr
+/// 1e-4 (3e-4: 74.5% with one seed collapsing, 1e-3: 44.7%).
 impl Default for PpoSettings {
     fn default() -> Self {
         Self {
             warmup_minutes: 6.0,
             total_minutes: 30.0,
-            rollouts_per_iter: 5,
+            rollouts_per_iter: 25,
             epochs: 10,
             minibatch: 50,
             lr: 1e-4,
@@ -105,7 +111,7 @@ impl Default for PpoSettings {
             norm_adv: true,
             target_kl: 0.0,
             sigma_mode: SigmaMode::Schedule,
-            sigma0: 0.004,
+            sigma0: 0.006,
             sigma_decay: 0.99,
             sigma_floor: 0.001,
             value_lr: 1e-3,
@@ -113,8 +119,8 @@ impl Default for PpoSettings {
             value_minibatch: 50,
             keep_warmup_bounds: false,
             bounds_widen_iters: 0,
-            resolve: Resolve::Cold,
-            resolve_mu_warm: 0.0,
+            resolve: Resolve::Rollout,
+            resolve_mu_warm: 1e-7,
         }
     }
 }

@@ -554,7 +554,8 @@ impl RlRun {
 /// fraction on its whole batch before and after its update (`mu_gap_*`: RMS distance of the
 /// re-solved μ from the rollout's, in σ); the fraction of first-action components pinned at
 /// a bound; failed PPO re-solves; the value function's explained variance before its fit; the
-/// mean gradient norm of L_PPO per block of Θ over the minibatches (`grad_norm_A` ...).
+/// mean gradient norm of L_PPO per block of Θ over the minibatches (`grad_norm_A` ...;
+/// `grad_norm_c` only when c is learned).
 pub const DIAGNOSTICS: [&str; 21] = [
     "episode_return",
     "ppo_samples",
@@ -589,7 +590,7 @@ pub fn explained_variance(returns: &[f64], values: &[f64]) -> f64 {
         xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
     };
     let vr = var(&mut returns.iter().copied());
-    if !(vr > 0.0) {
+    if vr.is_nan() || vr <= 0.0 {
         return f64::NAN;
     }
     1.0 - var(&mut returns.iter().zip(values).map(|(r, v)| r - v)) / vr

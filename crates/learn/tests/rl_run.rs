@@ -54,7 +54,16 @@ fn lcs_rl_warms_up_then_runs_ppo_deterministically_and_resumes() {
     assert!(a.metrics[..2].iter().all(|m| m.clip_fraction.is_none()));
     for m in &a.metrics[2..] {
         assert!(m.approx_kl.unwrap().is_finite() && m.value_loss.unwrap().is_finite());
-        assert!((m.sigma.unwrap() - 0.004 * 0.99f64.powi((m.iter - 2) as i32)).abs() < 1e-12);
+        assert!((m.sigma.unwrap() - 0.006 * 0.99f64.powi((m.iter - 2) as i32)).abs() < 1e-12);
+        // The diagnostics of every main-phase iteration (π_old is the rollout's μ: no gap).
+        for k in learn::rl::DIAGNOSTICS {
+            if k == "grad_norm_c" {
+                continue; // c is not part of Θ by default (lcs.learn_c)
+            }
+            assert!(m.diagnostics.contains_key(k), "iteration {}: no {k}", m.iter);
+        }
+        assert!(m.diagnostics["mu_gap_before"] < 1e-4 && m.diagnostics["kl_before"] < 1e-6);
+        assert!(m.iter_wall_s > 0.0);
         assert!(m.success_rate.is_some());
     }
     // The warm-up's Θ was changed by PPO.

@@ -26,6 +26,10 @@ pub struct CompareArgs {
     /// pinned_fraction, explained_variance, grad_norm_B; see `learn::rl::DIAGNOSTICS`).
     #[arg(long, value_name = "KEY")]
     pub metric: Option<String>,
+    /// Group the runs by the folder that holds them (e.g. runs/exp/VARIANT/seedS → VARIANT)
+    /// instead of by method: variants of one method side by side.
+    #[arg(long)]
+    pub by_folder: bool,
     /// With --metric: a symmetric log scale (for values over many decades, such as a KL).
     #[arg(long, requires = "metric")]
     pub symlog: bool,
@@ -130,23 +134,13 @@ pub struct MethodSummary {
 /// `--metric KEY`: one line per run of KEY against minutes of data, and a table of each
 /// run's first, last and mean value.
 fn run_metric(args: &CompareArgs, key: &str) -> Result<()> {
+    // Every run is read (and refused if it lacks the key) before anything is printed.
     let mut curves = Vec::new();
-    println!("| run | points | first | last | mean |");
-    println!("|---|---|---|---|---|");
     for d in &args.runs {
         let pts = read_key(d, key)?;
         if pts.is_empty() {
             bail!("{}: no line of metrics.jsonl has the key {key:?}", d.display());
         }
-        let mean = pts.iter().map(|p| p.1).sum::<f64>() / pts.len() as f64;
-        println!(
-            "| {} | {} | {:.4e} | {:.4e} | {:.4e} |",
-            d.display(),
-            pts.len(),
-            pts[0].1,
-            pts[pts.len() - 1].1,
-            mean
-        );
         curves.push(Curve {
             label: d.display().to_string(),
             points: pts,
@@ -154,6 +148,20 @@ fn run_metric(args: &CompareArgs, key: &str) -> Result<()> {
         });
     }
     metric_curves(&args.out, &format!("{key} per iteration"), key, &curves, args.symlog)?;
+    println!("| run | points | first | last | mean |");
+    println!("|---|---|---|---|---|");
+    for c in &curves {
+        let pts = &c.points;
+        let mean = pts.iter().map(|p| p.1).sum::<f64>() / pts.len() as f64;
+        println!(
+            "| {} | {} | {:.4e} | {:.4e} | {:.4e} |",
+            c.label,
+            pts.len(),
+            pts[0].1,
+            pts[pts.len() - 1].1,
+            mean
+        );
+    }
     println!("picture: {}", args.out.display());
     Ok(())
 }
@@ -164,7 +172,10 @@ pub fn run(args: CompareArgs) -> Result<()> {
     }
     let mut groups: BTreeMap<(String, String), Vec<Run>> = BTreeMap::new();
     for d in &args.runs {
-        let r = read_run(d)?;
+        let mut r = read_run(d)?;
+        if args.by_folder {
+            r.method = folder_group(d);
+        }
         groups
             .entry((r.method.clone(), r.task.clone()))
             .or_default()
@@ -232,6 +243,15 @@ pub fn run(args: CompareArgs) -> Result<()> {
     Ok(())
 }
 
+/// The name of the folder that holds run folder `d` (its parent), for `--by-folder`.
+fn folder_group(d: &Path) -> String {
+    let d = d.canonicalize().unwrap_or_else(|_| d.to_path_buf());
+    d.parent()
+        .and_then(|p| p.file_name())
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "?".into())
+}
+
 /// "mean ± half-width" in percent; one seed has no interval, so only its value.
 fn pct_pm(mean: f64, half: f64, seeds: usize) -> String {
     if seeds < 2 {
@@ -275,6 +295,8 @@ mod tests {
             assert_eq!((r.task.as_str(), r.method.as_str()), (label, "vio"));
             assert_eq!(r.points, vec![(1.0, 0.5)]);
             assert_eq!(read_key(&d, "success_rate").unwrap(), vec![(1.0, 0.5)]);
+            let parent = d.parent().unwrap().file_name().unwrap().to_string_lossy();
+            assert_eq!(folder_group(&d), parent);
             assert!(read_key(&d, "kl_after").unwrap().is_empty());
         }
         std::fs::remove_dir_all(&d).ok();
