@@ -61,7 +61,9 @@ pub struct PpoSettings {
     /// `false` (default) uses the robot's bounds. The PPO-only baseline always uses the
     /// robot's. (On `cube`, seed 1, the trust region pinned many MPC actions to its narrow
     /// bounds, where dμ/dΘ = 0, and success drifted 62% → 55% by 9 min; with the robot's
-    /// bounds it rose 62% → 74%.)
+    /// bounds it rose 62% → 74%. On `cube-jp`, whose ‖u‖² weight of 0.001 lets the MPC plan
+    /// the largest moves allowed, the robot's bounds drop it from 80% to 22%: set `true`
+    /// there, docs/results.md.)
     pub keep_warmup_bounds: bool,
     /// `lcs-rl`: widen the MPC's bounds from the warm-up's last trust region to the robot's
     /// linearly over this many main-phase iterations (0: the robot's at once). Iteration k
