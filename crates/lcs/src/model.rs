@@ -223,7 +223,17 @@ impl LcsParams {
     /// when it is learned.
     pub fn block_lens(&self) -> Vec<(&'static str, usize)> {
         let LcsDims { nx, nu, nl } = self.dims();
-        let lens = [nx * nx, nx * nu, nx * nl, nx, nl * nx, nl * nu, nl * nl, nl * nl, nl];
+        let lens = [
+            nx * nx,
+            nx * nu,
+            nx * nl,
+            nx,
+            nl * nx,
+            nl * nu,
+            nl * nl,
+            nl * nl,
+            nl,
+        ];
         let n = if self.learn_c { 9 } else { 8 };
         BLOCKS.iter().copied().zip(lens).take(n).collect()
     }

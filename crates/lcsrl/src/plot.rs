@@ -118,7 +118,13 @@ pub fn metric_curves(
     symlog: bool,
 ) -> Result<()> {
     register_font()?;
-    let tr = |y: f64| if symlog { y.signum() * (1.0 + y.abs()).log10() } else { y };
+    let tr = |y: f64| {
+        if symlog {
+            y.signum() * (1.0 + y.abs()).log10()
+        } else {
+            y
+        }
+    };
     let ys = curves.iter().flat_map(|c| c.points.iter().map(|p| tr(p.1)));
     let (mut lo, mut hi) = ys.fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), y| {
         (a.min(y), b.max(y))

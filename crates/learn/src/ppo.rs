@@ -181,7 +181,10 @@ impl PpoSettings {
             );
         }
         if !(self.resolve_mu_warm >= 0.0 && self.resolve_mu_warm.is_finite()) {
-            return bad("resolve_mu_warm", "must be non-negative (0: mpc.native_mu_warm)");
+            return bad(
+                "resolve_mu_warm",
+                "must be non-negative (0: mpc.native_mu_warm)",
+            );
         }
         if !(self.target_kl >= 0.0 && self.target_kl.is_finite()) {
             return bad("target_kl", "must be non-negative (0: off)");

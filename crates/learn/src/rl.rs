@@ -321,7 +321,10 @@ impl RlRun {
             v[t_len] = 0.0; // the episode's end is terminal
             let adv = ppo::gae(&e.rewards, &v, s.gamma, s.gae_lambda);
             let sampled = e.sampled.as_ref().expect("Gaussian rollouts record u");
-            let plans = e.plans.as_ref().expect("Gaussian rollouts record their plans");
+            let plans = e
+                .plans
+                .as_ref()
+                .expect("Gaussian rollouts record their plans");
             for t in 0..t_len {
                 feats.push(f[t].clone());
                 returns.push(adv[t] + v[t]);
@@ -403,7 +406,11 @@ impl RlRun {
                 ppo_losses.push(r.loss);
                 let mut at = 0;
                 for (gn, (_, len)) in grad_norms.iter_mut().zip(&blocks) {
-                    *gn += r.d_theta[at..at + len].iter().map(|g| g * g).sum::<f64>().sqrt();
+                    *gn += r.d_theta[at..at + len]
+                        .iter()
+                        .map(|g| g * g)
+                        .sum::<f64>()
+                        .sqrt();
                     at += len;
                 }
                 n_grads += 1;
@@ -492,7 +499,10 @@ impl RlRun {
         put("mu_gap_before", before.mu_gap);
         put("mu_gap_after", after.mu_gap);
         put("pinned_fraction", before.pinned_fraction);
-        put("ppo_solve_failures", (before.failures + after.failures) as f64);
+        put(
+            "ppo_solve_failures",
+            (before.failures + after.failures) as f64,
+        );
         put("explained_variance", explained_variance);
         for ((name, _), gn) in blocks.iter().zip(&grad_norms) {
             put(&format!("grad_norm_{name}"), gn / n_grads.max(1) as f64);
@@ -747,7 +757,10 @@ mod tests {
     #[test]
     fn diagnostics_keys_cover_every_block() {
         for b in lcs::BLOCKS {
-            assert!(DIAGNOSTICS.contains(&format!("grad_norm_{b}").as_str()), "{b}");
+            assert!(
+                DIAGNOSTICS.contains(&format!("grad_norm_{b}").as_str()),
+                "{b}"
+            );
         }
     }
 }

@@ -60,7 +60,11 @@ fn lcs_rl_warms_up_then_runs_ppo_deterministically_and_resumes() {
             if k == "grad_norm_c" {
                 continue; // c is not part of Θ by default (lcs.learn_c)
             }
-            assert!(m.diagnostics.contains_key(k), "iteration {}: no {k}", m.iter);
+            assert!(
+                m.diagnostics.contains_key(k),
+                "iteration {}: no {k}",
+                m.iter
+            );
         }
         assert!(m.diagnostics["mu_gap_before"] < 1e-4 && m.diagnostics["kl_before"] < 1e-6);
         assert!(m.iter_wall_s > 0.0);

@@ -139,7 +139,10 @@ fn run_metric(args: &CompareArgs, key: &str) -> Result<()> {
     for d in &args.runs {
         let pts = read_key(d, key)?;
         if pts.is_empty() {
-            bail!("{}: no line of metrics.jsonl has the key {key:?}", d.display());
+            bail!(
+                "{}: no line of metrics.jsonl has the key {key:?}",
+                d.display()
+            );
         }
         curves.push(Curve {
             label: d.display().to_string(),
@@ -147,7 +150,13 @@ fn run_metric(args: &CompareArgs, key: &str) -> Result<()> {
             band: None,
         });
     }
-    metric_curves(&args.out, &format!("{key} per iteration"), key, &curves, args.symlog)?;
+    metric_curves(
+        &args.out,
+        &format!("{key} per iteration"),
+        key,
+        &curves,
+        args.symlog,
+    )?;
     println!("| run | points | first | last | mean |");
     println!("|---|---|---|---|---|");
     for c in &curves {
