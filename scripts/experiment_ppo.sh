@@ -53,9 +53,10 @@ cell() { # config seed
             --seed "$s" --out "$dir" > "$dir.log" 2>&1
     else
         "$BIN" train --task "$TASK" --config "$cfg" --seed "$s" --out "$dir" > "$dir.log" 2>&1
-    fi
+    fi || { echo "failed: $name seed $s (see $dir.log)"; return 1; }
     "$BIN" eval --model "$dir/model.json" --task "$TASK" --goals 1000 --seed 100 \
-        --json "$dir/eval1000.json.tmp" >> "$dir.log" 2>&1
+        --json "$dir/eval1000.json.tmp" >> "$dir.log" 2>&1 \
+        || { echo "failed: eval of $name seed $s (see $dir.log)"; return 1; }
     mv "$dir/eval1000.json.tmp" "$dir/eval1000.json"
     echo "done $name seed $s: $(grep -o '"success_rate": *[0-9.]*' "$dir/eval1000.json" | head -1)"
 }
