@@ -48,14 +48,19 @@ const COLOURS: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
-/// Success rate (%) against minutes of data, one line (and band) per curve.
-pub fn success_curves(path: &Path, title: &str, curves: &[Curve]) -> Result<()> {
-    register_font()?;
-    let x_max = curves
+/// The x axis's end: the curves' largest minutes of data (at least 1) plus 2%.
+fn minutes_axis_end(curves: &[Curve]) -> f64 {
+    curves
         .iter()
         .flat_map(|c| c.points.iter().map(|p| p.0))
         .fold(1.0_f64, f64::max)
-        * 1.02;
+        * 1.02
+}
+
+/// Success rate (%) against minutes of data, one line (and band) per curve.
+pub fn success_curves(path: &Path, title: &str, curves: &[Curve]) -> Result<()> {
+    register_font()?;
+    let x_max = minutes_axis_end(curves);
     let tmp = path.with_extension("tmp.png");
     {
         let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
@@ -136,11 +141,7 @@ pub fn metric_curves(
         (lo, hi) = (lo - 0.5, hi + 0.5);
     }
     let pad = 0.05 * (hi - lo);
-    let x_max = curves
-        .iter()
-        .flat_map(|c| c.points.iter().map(|p| p.0))
-        .fold(1.0_f64, f64::max)
-        * 1.02;
+    let x_max = minutes_axis_end(curves);
     let tmp = path.with_extension("tmp.png");
     {
         let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
