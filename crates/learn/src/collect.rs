@@ -36,11 +36,14 @@ pub enum Behaviour<'a> {
 }
 
 /// One rollout specification: the episode's seed (initial noise, goal when `goal` is None,
-/// exploration noise) and optionally a fixed goal.
+/// exploration noise unless `noise_seed` is given) and optionally a fixed goal.
 #[derive(Clone, Copy, Debug)]
 pub struct EpisodeSpec {
     pub seed: u64,
     pub goal: Option<Goal>,
+    /// The policy's own noise stream; `None`: derived from `seed`. (Episodes of one seed and
+    /// different noise seeds start alike and act differently: PPO's rollout groups.)
+    pub noise_seed: Option<u64>,
 }
 
 /// Runs one episode of `task.episode_len` steps.
@@ -52,7 +55,9 @@ pub fn run_episode(
 ) -> Result<Episode, LearnError> {
     let task = env.task().clone();
     // The policy's own stream, apart from the environment's use of the same seed.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed ^ 0xA5A5_5A5A_F00D_BEEF);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
+        spec.noise_seed.unwrap_or(spec.seed ^ 0xA5A5_5A5A_F00D_BEEF),
+    );
     let mut x = env.reset(spec.seed, spec.goal);
     let goal = env.goal();
     let mut policy = policy;

@@ -52,6 +52,7 @@ pub fn eval_specs(seed: u64, n: usize) -> Vec<EpisodeSpec> {
         .map(|i| EpisodeSpec {
             seed: seeds::derive(seed, Purpose::EvalEpisode, 0, i as u64),
             goal: Some(Goal::sample(&mut rng)),
+            noise_seed: None,
         })
         .collect()
 }

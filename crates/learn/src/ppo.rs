@@ -2,9 +2,11 @@
 //! the clipped surrogate (eq. 4) and its gradient with respect to θ = [Θ, log σ] (eq. 8),
 //! where dμ/dΘ is the MPC's vector–Jacobian product (implicit function theorem, `mpc::sens`).
 //!
-//! Every evaluation of the loss re-solves the MPC of every sample at the current Θ (cold
-//! start, so a sample's μ does not depend on which thread solved what before it); samples
-//! are processed in parallel and reduced in their order, so results are thread-count free.
+//! Every evaluation of the loss re-solves the MPC of every sample at the current Θ, from the
+//! sample's own warm start or cold (never from what a thread solved before, so a sample's μ
+//! does not depend on the thread count); samples are processed in parallel and reduced in
+//! their order, so results are thread-count free. Samples of earlier iterations can join an
+//! update (GePPO's sample reuse, `ppo.reuse_iters`), their clip range centred at π_θk/π_old.
 
 use nalgebra::DVector;
 use rayon::prelude::*;
@@ -74,7 +76,36 @@ pub struct PpoSettings {
     /// The barrier parameter at which the native solver re-enters a `resolve = "rollout"`
     /// warm start (0: the MPC's own `mpc.native_mu_warm`).
     pub resolve_mu_warm: f64,
+    /// M: the samples of the last M main-phase iterations join each update beside the new
+    /// ones (GePPO's sample reuse, Queeney et al. 2021): their advantages by GAE with the
+    /// current V_φ, their ratio against the policy that acted, their clip range centred at
+    /// π_θk/π_old. 0: PPO's own, the samples of this iteration only.
+    pub reuse_iters: usize,
+    /// K: the iteration's rollouts come in groups of K that share initial state and goal and
+    /// differ in their exploration noise (1: every rollout its own goal).
+    pub group_size: usize,
+    /// How A_t is estimated (see [`Advantage`]).
+    pub advantage: Advantage,
 }
+
+/// The advantage estimator of the main phase.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Advantage {
+    /// GAE with the value function V_φ (eq. 5).
+    Gae,
+    /// Leave-one-out over the rollout's group (`group_size` ≥ 2): A_t = G_t − the mean of the
+    /// other members' discounted returns-to-go G_t at the same t (RLOO; the baseline depends
+    /// on the goal and the start, not on the member's own actions). V_φ is still fitted, for
+    /// `explained_variance`.
+    Rloo,
+    /// GAE, then centred per group: the mean of the other members' A_t at the same t is
+    /// subtracted (V_φ's error common to a goal cancels).
+    GaeCentred,
+}
+
+/// The largest `ppo.reuse_iters`.
+pub const MAX_REUSE_ITERS: usize = 20;
 
 /// How PPO re-solves the MPC of a sample.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -123,6 +154,9 @@ impl Default for PpoSettings {
             bounds_widen_iters: 0,
             resolve: Resolve::Rollout,
             resolve_mu_warm: 1e-7,
+            reuse_iters: 0,
+            group_size: 1,
+            advantage: Advantage::Gae,
         }
     }
 }
@@ -186,6 +220,27 @@ impl PpoSettings {
                 "must be non-negative (0: mpc.native_mu_warm)",
             );
         }
+        if self.group_size == 0 || self.rollouts_per_iter % self.group_size != 0 {
+            return bad(
+                "group_size",
+                &format!(
+                    "must be at least 1 and divide rollouts_per_iter ({})",
+                    self.rollouts_per_iter
+                ),
+            );
+        }
+        if self.advantage != Advantage::Gae && self.group_size < 2 {
+            return bad(
+                "advantage",
+                "a group estimator (\"rloo\", \"gae-centred\") needs group_size of at least 2",
+            );
+        }
+        if self.reuse_iters > MAX_REUSE_ITERS {
+            return bad(
+                "reuse_iters",
+                &format!("must be at most {MAX_REUSE_ITERS} (each kept iteration is re-solved at every update)"),
+            );
+        }
         if !(self.target_kl >= 0.0 && self.target_kl.is_finite()) {
             return bad("target_kl", "must be non-negative (0: off)");
         }
@@ -207,6 +262,40 @@ pub fn gae(rewards: &[f64], values: &[f64], gamma: f64, lambda: f64) -> Vec<f64>
     adv
 }
 
+/// Leave-one-out baselines over a group's members: for each member j and step t, the mean
+/// of the other members' `values[i][t]` (members shorter than t + 1 do not count). `None`
+/// where no other member reaches t.
+pub fn leave_one_out(values: &[&[f64]]) -> Vec<Vec<Option<f64>>> {
+    values
+        .iter()
+        .enumerate()
+        .map(|(j, vj)| {
+            (0..vj.len())
+                .map(|t| {
+                    let others: Vec<f64> = values
+                        .iter()
+                        .enumerate()
+                        .filter(|&(i, vi)| i != j && vi.len() > t)
+                        .map(|(_, vi)| vi[t])
+                        .collect();
+                    (!others.is_empty()).then(|| others.iter().sum::<f64>() / others.len() as f64)
+                })
+                .collect()
+        })
+        .collect()
+}
+
+/// Discounted returns-to-go G_t = Σ_l γ^l r_{t+l} of one episode.
+pub fn returns_to_go(rewards: &[f64], gamma: f64) -> Vec<f64> {
+    let mut g = vec![0.0; rewards.len()];
+    let mut acc = 0.0;
+    for t in (0..rewards.len()).rev() {
+        acc = rewards[t] + gamma * acc;
+        g[t] = acc;
+    }
+    g
+}
+
 /// Zero mean, unit (population) std; unchanged when fewer than two values.
 pub fn normalise(v: &mut [f64]) {
     if v.len() < 2 {
@@ -220,14 +309,19 @@ pub fn normalise(v: &mut [f64]) {
     }
 }
 
-/// One PPO sample: state, goal [x, y, yaw], the sampled (unclipped) action, log π_old, A_t;
-/// the rollout's μ and, for `resolve = "rollout"`, its solution (the re-solves' warm start).
+/// One PPO sample: state, goal [x, y, yaw], the sampled (unclipped) action, log π_old (the
+/// policy that acted), A_t; the rollout's μ and, for `resolve = "rollout"`, its solution (the
+/// re-solves' warm start).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sample {
     pub x: Vec<f64>,
     pub goal: [f64; 3],
     pub u: Vec<f64>,
     pub logp_old: f64,
+    /// A sample reused from an earlier iteration (`ppo.reuse_iters`): log π_θk(u|x) at this
+    /// iteration's start, the centre c = π_θk/π_old of its clip range (GePPO); `None` for a
+    /// sample of this iteration (c = 1, eq. 4).
+    pub logp_k: Option<f64>,
     pub adv: f64,
     pub mu_rollout: Vec<f64>,
     pub warm: Option<MpcSolution>,
@@ -293,15 +387,15 @@ impl MpcContext<'_> {
 /// The PPO loss (eq. 4) of a batch at θ = [Θ, log σ] and its gradient (eq. 8).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PpoLoss {
-    /// −(1/n) Σ min(h A, clip(h, 1 ± ε) A).
+    /// −(1/n) Σ min(h A, clip(h, c ± ε) A), c = 1 but for reused samples.
     pub loss: f64,
     /// dL/dΘ (layout of [`LcsParams::theta`]); empty when not requested.
     pub d_theta: Vec<f64>,
     /// dL/d log σ.
     pub d_log_std: Vec<f64>,
-    /// Fraction of samples with |h − 1| > ε.
+    /// Fraction of samples with |h − c| > ε.
     pub clip_fraction: f64,
-    /// Mean of (h − 1) − log h (an estimate of KL(π_old ‖ π)).
+    /// Mean of (r − 1) − log r, r = h / c (an estimate of KL(π_θk ‖ π)).
     pub approx_kl: f64,
     /// Samples whose MPC solve or sensitivity failed (they contribute nothing).
     pub failures: usize,
@@ -311,9 +405,14 @@ pub struct PpoLoss {
     /// Mean over solved samples of the RMS of (μ_Θ(x) − μ_rollout) / σ per component: how far
     /// the re-solved mean is from the one the action was sampled around.
     pub mu_gap: f64,
+    /// Per sample, in order: log π_θ(u|x) and the solution it was computed from (`None`
+    /// where the solve failed); only when requested.
+    pub per_sample: Vec<Option<(f64, MpcSolution)>>,
 }
 
 struct PerSample {
+    logp: f64,
+    sol: Option<MpcSolution>,
     loss: f64,
     d_theta: Option<Vec<f64>>,
     d_log_std: Vec<f64>,
@@ -334,6 +433,20 @@ pub fn ppo_loss(
     samples: &[&Sample],
     clip: f64,
     with_grad: bool,
+) -> Result<PpoLoss, LearnError> {
+    ppo_loss_with(ctx, params, log_std, samples, clip, with_grad, false)
+}
+
+/// [`ppo_loss`], and with `keep_samples` each sample's log π_θ(u|x) and solution
+/// ([`PpoLoss::per_sample`]).
+pub fn ppo_loss_with(
+    ctx: &MpcContext<'_>,
+    params: &LcsParams,
+    log_std: &[f64],
+    samples: &[&Sample],
+    clip: f64,
+    with_grad: bool,
+    keep_samples: bool,
 ) -> Result<PpoLoss, LearnError> {
     let lcs = params.to_lcs();
     let nu = log_std.len();
@@ -363,16 +476,21 @@ pub fn ppo_loss(
                 // h = π_θ(u|x) / π_θold(u|x) (eq. 4, 6)
                 // (log h clamped to ±50: a μ that jumps to another contact mode can make
                 // log h ~ 100, and an infinite h would turn the clipped gradient into NaN.)
-                let log_h = gaussian::log_density(&s.u, mu, log_std) - s.logp_old;
+                let logp = gaussian::log_density(&s.u, mu, log_std);
+                let log_h = logp - s.logp_old;
                 let h = log_h.clamp(-50.0, 50.0).exp();
+                // The clip's centre: 1, or π_θk/π_old for a reused sample (GePPO).
+                let c = s
+                    .logp_k
+                    .map_or(1.0, |lk| (lk - s.logp_old).clamp(-50.0, 50.0).exp());
                 let a = s.adv;
-                let h_clip = h.clamp(1.0 - clip, 1.0 + clip);
+                let h_clip = h.clamp(c - clip, c + clip);
                 let loss = -(h * a).min(h_clip * a);
                 // eq. 8: the gradient flows only where the unclipped term is the active one.
                 let active = if a >= 0.0 {
-                    h <= 1.0 + clip
+                    h <= c + clip
                 } else {
-                    h >= 1.0 - clip
+                    h >= c - clip
                 };
                 let dl_dlogp = if active { -a * h } else { 0.0 };
                 let (dlogp_dmu, dlogp_dls) = gaussian::log_density_grads(&s.u, mu, log_std);
@@ -384,12 +502,15 @@ pub fn ppo_loss(
                 } else {
                     None
                 };
+                let r = h / c;
                 Some(PerSample {
+                    logp,
+                    sol: keep_samples.then(|| sol.clone()),
                     loss,
                     d_theta,
                     d_log_std,
-                    clipped: (h - 1.0).abs() > clip,
-                    kl: (h - 1.0) - h.ln(),
+                    clipped: (h - c).abs() > clip,
+                    kl: (r - 1.0) - r.ln(),
                     pinned,
                     gap,
                 })
@@ -411,13 +532,20 @@ pub fn ppo_loss(
         failures: 0,
         pinned_fraction: 0.0,
         mu_gap: 0.0,
+        per_sample: Vec::new(),
     };
     let solved = per.iter().filter(|r| r.is_some()).count().max(1) as f64;
     for r in per {
-        let Some(r) = r else {
+        let Some(mut r) = r else {
             out.failures += 1;
+            if keep_samples {
+                out.per_sample.push(None);
+            }
             continue;
         };
+        if let Some(sol) = r.sol.take() {
+            out.per_sample.push(Some((r.logp, sol)));
+        }
         out.pinned_fraction += r.pinned / solved;
         out.mu_gap += r.gap / solved;
         out.loss += r.loss / n;
@@ -471,6 +599,19 @@ mod tests {
         // ζ = 1, V = 0: the discounted return-to-go.
         let a = gae(&[1.0, 1.0], &[0.0, 0.0, 0.0], 0.5, 1.0);
         assert_eq!(a, vec![1.5, 1.0]);
+    }
+
+    #[test]
+    fn leave_one_out_and_returns_to_go_of_hand_computed_cases() {
+        assert_eq!(returns_to_go(&[1.0, 2.0, 3.0], 0.5), vec![2.75, 3.5, 3.0]);
+        let a = [1.0, 2.0];
+        let b = [3.0, 4.0];
+        let c = [5.0];
+        let l = leave_one_out(&[&a, &b, &c]);
+        assert_eq!(l[0], vec![Some(4.0), Some(4.0)]);
+        assert_eq!(l[1], vec![Some(3.0), Some(2.0)]);
+        assert_eq!(l[2], vec![Some(2.0)]);
+        assert_eq!(leave_one_out(&[&a]), vec![vec![None, None]]);
     }
 
     #[test]

@@ -6,7 +6,9 @@
 //! main-phase iteration k:
 //!   collect N̄ rollouts with π_θ = N(μ_Θ(x), Σ_k)        (eq. 6; stored actions as sampled)
 //!   μ_old, log π_old: the MPC re-solved at Θ_k for every sample
-//!   A_t by GAE with V_φ (eq. 5); R_t = A_t + V_φ(x_t); A normalised
+//!   A_t by GAE with V_φ (eq. 5); R_t = A_t + V_φ(x_t)
+//!   (ppo.reuse_iters = M > 0: the samples of iterations k−M..k−1 join, their A_t by GAE
+//!    with the current V_φ, their clip centred at π_θk/π_old; GePPO); A normalised
 //!   epochs × minibatches: L_c = β L_PPO + (1 − β) L_vio (eq. 7), ∇ by eq. 8 (MPC VJP,
 //!                         re-solving each sample at the current Θ), norm-clipped, Adam
 //!   fit V_φ by MSE to R_t; evaluate on the fixed goal set
@@ -25,12 +27,12 @@ use serde::{Deserialize, Serialize};
 use lcs::LcsParams;
 use trifinger::Task;
 
-use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
+use crate::collect::{collect, Behaviour, EpisodeSpec};
 use crate::config::{Method, TrainConfig};
 use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
 use crate::policy::{mpc_weights, solver_for, Bounds};
-use crate::ppo::{self, MpcContext, Resolve, Sample};
+use crate::ppo::{self, Advantage, MpcContext, PpoSettings, Resolve, Sample};
 use crate::seeds::{self, Purpose};
 use crate::value::{value_features, AdamState, ValueNet};
 use crate::vio::{minutes_of_data, IterMetrics, VioRun};
@@ -63,8 +65,85 @@ pub struct RlRun {
     pub episode_len: usize,
     pub metrics: Vec<IterMetrics>,
     pub wall_s: f64,
+    /// The last `ppo.reuse_iters` main-phase iterations' episodes, oldest first.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub replay: Vec<Vec<ReplayEpisode>>,
     #[serde(skip)]
     params: Option<LcsParams>,
+}
+
+/// A_t of each episode (eq. 5's GAE with V_φ, or `ppo.advantage`'s group estimator), and per
+/// episode V_φ(x_0..x_T) (V(x_T) = 0: the end is terminal) and GAE's own A_t. `episodes`: the
+/// value features of x_0..x_T, the rewards and the group of each.
+#[allow(clippy::type_complexity)]
+fn advantages(
+    value: &ValueNet,
+    episodes: &[(&[Vec<f64>], &[f64], usize)],
+    s: &PpoSettings,
+) -> Vec<(Vec<f64>, (Vec<f64>, Vec<f64>))> {
+    let gae: Vec<(Vec<f64>, Vec<f64>)> = episodes
+        .iter()
+        .map(|(f, r, _)| {
+            let mut v: Vec<f64> = f.iter().map(|fi| value.value(fi)).collect();
+            *v.last_mut().expect("V(x_T)") = 0.0;
+            let a = ppo::gae(r, &v, s.gamma, s.gae_lambda);
+            (v, a)
+        })
+        .collect();
+    let mut adv: Vec<Vec<f64>> = gae.iter().map(|(_, a)| a.clone()).collect();
+    if s.advantage != Advantage::Gae {
+        // Per group: the quantity whose leave-one-out mean is the baseline.
+        let own: Vec<Vec<f64>> = match s.advantage {
+            Advantage::Rloo => episodes
+                .iter()
+                .map(|(_, r, _)| ppo::returns_to_go(r, s.gamma))
+                .collect(),
+            _ => adv.clone(),
+        };
+        let mut seen: Vec<usize> = episodes.iter().map(|e| e.2).collect();
+        seen.dedup();
+        for g in seen {
+            let members: Vec<usize> = (0..episodes.len())
+                .filter(|&j| episodes[j].2 == g)
+                .collect();
+            let vals: Vec<&[f64]> = members.iter().map(|&j| own[j].as_slice()).collect();
+            for (&j, base) in members.iter().zip(ppo::leave_one_out(&vals)) {
+                for (t, b) in base.into_iter().enumerate() {
+                    // A lone member (the others' simulation failed) keeps GAE's A_t.
+                    if let Some(b) = b {
+                        adv[j][t] = own[j][t] - b;
+                    }
+                }
+            }
+        }
+    }
+    adv.into_iter().zip(gae).collect()
+}
+
+/// A main-phase episode kept for reuse (`ppo.reuse_iters`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ReplayEpisode {
+    pub goal: [f64; 3],
+    /// Its rollout group within its iteration (`ppo.group_size`).
+    pub group: usize,
+    /// The value network's features of x_0..x_T.
+    pub feats: Vec<Vec<f64>>,
+    pub rewards: Vec<f64>,
+    /// Per step, its PPO sample (`None` where the rollout's solve failed).
+    pub steps: Vec<Option<ReplayStep>>,
+}
+
+/// One step of a [`ReplayEpisode`]: what [`Sample`] needs beside the advantage.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ReplayStep {
+    pub x: Vec<f64>,
+    pub u: Vec<f64>,
+    /// log π_old(u|x): the policy that acted.
+    pub logp_old: f64,
+    pub mu_rollout: Vec<f64>,
+    /// The re-solves' warm start (`resolve = "rollout"`): the latest solution at this sample,
+    /// at the Θ of the last update it took part in.
+    pub warm: Option<mpc::MpcSolution>,
 }
 
 fn steps_of(minutes: f64) -> usize {
@@ -103,6 +182,7 @@ impl RlRun {
             episode_len: DEFAULT_EPISODE_LEN,
             metrics: Vec::new(),
             wall_s: 0.0,
+            replay: Vec::new(),
             params: None,
             cfg,
         })
@@ -257,10 +337,17 @@ impl RlRun {
 
         // Algorithm 2 line 2: N̄ new rollouts of π_θk (eq. 6).
         let lcs_now = params.to_lcs();
+        // Groups of K rollouts share the episode seed (start and goal), not the noise.
+        let group_of = |k: usize| k / s.group_size;
         let specs: Vec<EpisodeSpec> = (0..s.rollouts_per_iter)
-            .map(|k| EpisodeSpec {
-                seed: seeds::derive(self.cfg.seed, Purpose::Rollout, i as u64, k as u64),
-                goal: None,
+            .map(|k| {
+                let g = if s.group_size > 1 { group_of(k) } else { k };
+                EpisodeSpec {
+                    seed: seeds::derive(self.cfg.seed, Purpose::Rollout, i as u64, g as u64),
+                    goal: None,
+                    noise_seed: (s.group_size > 1)
+                        .then(|| seeds::derive(self.cfg.seed, Purpose::Noise, i as u64, k as u64)),
+                }
             })
             .collect();
         let behaviour = Behaviour::Gaussian {
@@ -269,7 +356,18 @@ impl RlRun {
             bounds: &bounds,
             log_std: &log_std,
         };
-        let (episodes, mut sim_failures) = drop_sim_failures(collect(task, behaviour, &specs)?);
+        let mut sim_failures = 0;
+        let mut groups = Vec::new();
+        let mut episodes = Vec::new();
+        for (k, e) in collect(task, behaviour, &specs)?.into_iter().enumerate() {
+            // Training data holds complete episodes only.
+            if e.sim_failed {
+                sim_failures += 1;
+            } else {
+                groups.push(group_of(k));
+                episodes.push(e);
+            }
+        }
         let mut mpc_failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
         let episode_return = episodes
             .iter()
@@ -306,20 +404,36 @@ impl RlRun {
             ctx.means(&lcs_now, &points)
         };
 
-        // Algorithm 2 line 3: A_t by GAE (eq. 5), R_t = A_t + V(x_t).
+        // Algorithm 2 line 3: A_t by GAE (eq. 5; or a group estimator), R_t = GAE's A_t + V(x_t).
         let mut samples: Vec<Sample> = Vec::new();
         let mut feats = Vec::new();
         let mut returns = Vec::new();
         let mut values_old = Vec::new();
         let mut k = 0;
-        for e in &episodes {
+        let mut kept: Vec<ReplayEpisode> = Vec::new();
+        let ep_feats: Vec<Vec<Vec<f64>>> = episodes
+            .iter()
+            .map(|e| {
+                (0..=e.len())
+                    .map(|t| value_features(&e.states[t], &e.goal, t, task.episode_len))
+                    .collect()
+            })
+            .collect();
+        let est = advantages(
+            &self.value,
+            &ep_feats
+                .iter()
+                .zip(&episodes)
+                .zip(&groups)
+                .map(|((f, e), &g)| (f.as_slice(), e.rewards.as_slice(), g))
+                .collect::<Vec<_>>(),
+            &s,
+        );
+        for (((e, f), (adv, (v, gae_adv))), &group) in
+            episodes.iter().zip(ep_feats).zip(est).zip(&groups)
+        {
             let t_len = e.len();
-            let f: Vec<Vec<f64>> = (0..=t_len)
-                .map(|t| value_features(&e.states[t], &e.goal, t, task.episode_len))
-                .collect();
-            let mut v: Vec<f64> = f.iter().map(|fi| self.value.value(fi)).collect();
-            v[t_len] = 0.0; // the episode's end is terminal
-            let adv = ppo::gae(&e.rewards, &v, s.gamma, s.gae_lambda);
+            let mut steps = Vec::new();
             let sampled = e.sampled.as_ref().expect("Gaussian rollouts record u");
             let plans = e
                 .plans
@@ -327,7 +441,7 @@ impl RlRun {
                 .expect("Gaussian rollouts record their plans");
             for t in 0..t_len {
                 feats.push(f[t].clone());
-                returns.push(adv[t] + v[t]);
+                returns.push(gae_adv[t] + v[t]);
                 values_old.push(v[t]);
                 let mu_rollout = plans[t].as_ref().map(|p| p.u[0].as_slice().to_vec());
                 let mu = if warm_resolve {
@@ -341,17 +455,66 @@ impl RlRun {
                     mu_old[k].clone()
                 };
                 if let Some(mu) = mu {
-                    samples.push(Sample {
+                    let sample = Sample {
                         x: e.states[t].clone(),
                         goal: e.goal,
                         u: sampled[t].clone(),
                         logp_old: gaussian::log_density(&sampled[t], &mu, &log_std),
+                        logp_k: None,
                         adv: adv[t],
                         mu_rollout: mu_rollout.unwrap_or(mu),
                         warm: if warm_resolve { plans[t].clone() } else { None },
-                    });
+                    };
+                    if s.reuse_iters > 0 {
+                        steps.push(Some(ReplayStep {
+                            x: sample.x.clone(),
+                            u: sample.u.clone(),
+                            logp_old: sample.logp_old,
+                            mu_rollout: sample.mu_rollout.clone(),
+                            warm: sample.warm.clone(),
+                        }));
+                    }
+                    samples.push(sample);
+                } else if s.reuse_iters > 0 {
+                    steps.push(None);
                 }
                 k += 1;
+            }
+            if s.reuse_iters > 0 {
+                kept.push(ReplayEpisode {
+                    goal: e.goal,
+                    group,
+                    feats: f,
+                    rewards: e.rewards.clone(),
+                    steps,
+                });
+            }
+        }
+        let n_fresh = samples.len();
+
+        // GePPO: the kept iterations' samples, their advantages by GAE with the current V_φ.
+        let mut reused_at = Vec::new();
+        for (b, batch) in self.replay.iter().enumerate() {
+            let inputs: Vec<_> = batch
+                .iter()
+                .map(|e| (e.feats.as_slice(), e.rewards.as_slice(), e.group))
+                .collect();
+            let est = advantages(&self.value, &inputs, &s);
+            for (j, (e, (adv, _))) in batch.iter().zip(est).enumerate() {
+                for (t, st) in e.steps.iter().enumerate() {
+                    let Some(st) = st else { continue };
+                    samples.push(Sample {
+                        x: st.x.clone(),
+                        goal: e.goal,
+                        u: st.u.clone(),
+                        logp_old: st.logp_old,
+                        logp_k: None,
+                        adv: adv[t],
+                        mu_rollout: st.mu_rollout.clone(),
+                        warm: st.warm.clone(),
+                    });
+                    reused_at.push((b, j, t));
+                }
             }
         }
         if s.norm_adv {
@@ -373,9 +536,43 @@ impl RlRun {
             .collect();
         let vio_data = lcs::Dataset::new(trifinger::NX, trifinger::NU, &transitions)?;
 
-        // Diagnostics at Θ_k: the batch's surrogate and KL (0 and 0 when π_old is the policy
-        // that acted), pinned first actions, the re-solve's distance from the rollout's μ.
-        let all: Vec<&Sample> = samples.iter().collect();
+        // A reused sample's clip is centred at π_θk/π_old: its log π_θk by a re-solve at Θ_k
+        // (warm from its latest solution, which the kept copy then follows); a failed
+        // re-solve drops the sample.
+        let mut reuse_failures = 0;
+        if !reused_at.is_empty() {
+            let old: Vec<&Sample> = samples[n_fresh..].iter().collect();
+            let at_k = ppo::ppo_loss_with(&ctx, &params, &log_std, &old, s.clip, false, true)?;
+            reuse_failures = at_k.failures;
+            let mut keep = vec![true; samples.len()];
+            for (n, (r, &(b, j, t))) in at_k.per_sample.into_iter().zip(&reused_at).enumerate() {
+                let sample = &mut samples[n_fresh + n];
+                match r {
+                    Some((logp, sol)) => {
+                        sample.logp_k = Some(logp);
+                        if warm_resolve {
+                            let step = self.replay[b][j].steps[t].as_mut().expect("kept step");
+                            step.warm = Some(sol.clone());
+                            sample.warm = Some(sol);
+                        }
+                    }
+                    None => keep[n_fresh + n] = false,
+                }
+            }
+            let mut n = 0;
+            samples.retain(|_| {
+                n += 1;
+                keep[n - 1]
+            });
+        }
+        let n_reused = samples.len() - n_fresh;
+        // L_vio's gradient at Θ_k on this iteration's transitions, beside L_PPO's (for β).
+        let (_, g_vio0) = lcs::violation_loss_and_grad(&params, &vio_data, &self.cfg.vio)?;
+        let grad_norm_vio = g_vio0.iter().map(|g| g * g).sum::<f64>().sqrt();
+
+        // Diagnostics at Θ_k: the new samples' surrogate and KL (0 and 0 when π_old is the
+        // policy that acted), pinned first actions, the re-solve's distance from the rollout's μ.
+        let all: Vec<&Sample> = samples[..n_fresh].iter().collect();
         let before = ppo::ppo_loss(&ctx, &params, &log_std, &all, s.clip, false)?;
         let blocks = params.block_lens();
         let mut grad_norms = vec![0.0; blocks.len()];
@@ -460,6 +657,11 @@ impl RlRun {
             s.value_minibatch,
             seeds::derive(self.cfg.seed, Purpose::Value, i as u64, 0),
         );
+        if s.reuse_iters > 0 {
+            self.replay.push(kept);
+            let excess = self.replay.len().saturating_sub(s.reuse_iters);
+            self.replay.drain(..excess);
+        }
         let lcs_new = self.params().to_lcs();
         let train_loss = lcs::violation_loss(&lcs_new, &vio_data, &self.cfg.vio)?;
         self.iter += 1;
@@ -491,6 +693,8 @@ impl RlRun {
         };
         put("episode_return", episode_return);
         put("ppo_samples", samples.len() as f64);
+        put("reused_samples", n_reused as f64);
+        put("grad_norm_vio", grad_norm_vio);
         put("surrogate_before", before.loss);
         put("surrogate_after", after.loss);
         put("kl_before", before.approx_kl);
@@ -501,7 +705,7 @@ impl RlRun {
         put("pinned_fraction", before.pinned_fraction);
         put(
             "ppo_solve_failures",
-            (before.failures + after.failures) as f64,
+            (before.failures + after.failures + reuse_failures) as f64,
         );
         put("explained_variance", explained_variance);
         for ((name, _), gn) in blocks.iter().zip(&grad_norms) {
@@ -565,10 +769,14 @@ impl RlRun {
 /// re-solved μ from the rollout's, in σ); the fraction of first-action components pinned at
 /// a bound; failed PPO re-solves; the value function's explained variance before its fit; the
 /// mean gradient norm of L_PPO per block of Θ over the minibatches (`grad_norm_A` ...;
-/// `grad_norm_c` only when c is learned).
-pub const DIAGNOSTICS: [&str; 21] = [
+/// `grad_norm_c` only when c is learned); `ppo_samples` of which `reused_samples` from
+/// earlier iterations (`ppo.reuse_iters`; the before/after keys are over the new ones only);
+/// the norm of L_vio's gradient at Θ_k on the iteration's transitions (`grad_norm_vio`).
+pub const DIAGNOSTICS: [&str; 23] = [
     "episode_return",
     "ppo_samples",
+    "reused_samples",
+    "grad_norm_vio",
     "surrogate_before",
     "surrogate_after",
     "kl_before",

@@ -23,6 +23,8 @@ pub enum Purpose {
     EvalEpisode = 5,
     Ppo = 6,
     Value = 7,
+    /// The exploration noise of a rollout in a group (`ppo.group_size`).
+    Noise = 8,
 }
 
 /// A seed for `purpose` at iteration `iter`, item `index`.

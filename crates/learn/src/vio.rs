@@ -200,6 +200,7 @@ impl VioRun {
             .map(|k| EpisodeSpec {
                 seed: seeds::derive(self.cfg.seed, Purpose::Rollout, i as u64, k as u64),
                 goal: None,
+                noise_seed: None,
             })
             .collect();
         let behaviour = if i == 0 {

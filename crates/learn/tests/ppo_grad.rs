@@ -29,7 +29,7 @@ fn strictly_complementary(p: &mpc::MpcProblem, sol: &mpc::MpcSolution) -> bool {
 
 #[test]
 fn ppo_gradient_matches_central_differences_through_the_mpc() {
-    check_gradient(false);
+    check_gradient(false, false);
 }
 
 /// The same with every re-solve warm-started from the sample's own solution at Θ0
@@ -37,10 +37,17 @@ fn ppo_gradient_matches_central_differences_through_the_mpc() {
 /// define has the same derivative.
 #[test]
 fn ppo_gradient_matches_central_differences_with_warm_resolves() {
-    check_gradient(true);
+    check_gradient(true, false);
 }
 
-fn check_gradient(warm: bool) {
+/// Reused samples (`ppo.reuse_iters`, GePPO): π_old is an older policy, e^0.3 times less
+/// likely than π_θk, and the clip range is centred at c = π_θk/π_old instead of 1.
+#[test]
+fn ppo_gradient_matches_central_differences_for_reused_samples() {
+    check_gradient(true, true);
+}
+
+fn check_gradient(warm: bool, reused: bool) {
     let params = trifinger_like_params(0.02, 11);
     let bounds = Bounds::symmetric(6, 0.015);
     let make = make_solver;
@@ -77,10 +84,13 @@ fn check_gradient(warm: bool) {
         let mu = sol.u[0].as_slice().to_vec();
         let u = gaussian::sample(&mu, &log_std, &mut rng);
         let j = samples.len();
+        let logp_k = gaussian::log_density(&u, &mu, &log_std) - offsets[j];
+        let older = if reused { 0.3 } else { 0.0 };
         samples.push(Sample {
             x: x.as_slice().to_vec(),
             goal,
-            logp_old: gaussian::log_density(&u, &mu, &log_std) - offsets[j],
+            logp_old: logp_k - older,
+            logp_k: reused.then_some(logp_k),
             u,
             adv: advs[j],
             mu_rollout: mu.clone(),
@@ -93,8 +103,10 @@ fn check_gradient(warm: bool) {
     assert_eq!(r.failures, 0);
     // At Θ0 the re-solves reproduce the samples' μ (no gap); no input sits at ±0.015 here.
     assert!(r.mu_gap < 1e-3, "μ gap {}", r.mu_gap);
+    // Only the last sample is clipped (with reused samples only because the range is
+    // centred at c = e^0.3: around 1, five of six would be).
     assert!(
-        r.clip_fraction > 0.0 && r.clip_fraction < 1.0,
+        (r.clip_fraction - 1.0 / 6.0).abs() < 1e-12,
         "{}",
         r.clip_fraction
     );
@@ -175,6 +187,7 @@ fn clipped_samples_carry_no_gradient() {
         x: x.as_slice().to_vec(),
         goal,
         logp_old: gaussian::log_density(&u, &mu, &log_std) - 0.5,
+        logp_k: None,
         u,
         adv: 2.0,
         mu_rollout: mu.clone(),

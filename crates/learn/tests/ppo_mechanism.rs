@@ -251,6 +251,7 @@ fn ppo_through_the_mpc_raises_the_return_of_a_misspecified_model() {
                     goal: tasks[g].1,
                     u: e.u[t].clone(),
                     logp_old: gaussian::log_density(&e.u[t], &e.mu[t], &log_std),
+                    logp_k: None,
                     adv: 0.0,
                     mu_rollout: e.mu[t].clone(),
                     warm: None,

@@ -119,3 +119,86 @@ fn bad_checkpoints_are_named() {
     let e = RlRun::new(tiny(Method::Vio)).unwrap_err().to_string();
     assert!(e.contains("not an RL method"), "{e}");
 }
+
+/// Sample reuse (`ppo.reuse_iters`, GePPO): from the second main-phase iteration on, the
+/// previous iteration's samples join the update; the kept samples (their warm starts
+/// included) are part of the checkpoint, so a resumed run still matches an uninterrupted one.
+#[test]
+fn reused_samples_join_the_update_and_survive_a_resume() {
+    let task = trifinger::Task::builtin("cube").unwrap();
+    let mut cfg = tiny(Method::Ppo);
+    cfg.ppo.warmup_minutes = 0.0;
+    cfg.ppo.total_minutes = 120.0 / 600.0;
+    cfg.ppo.reuse_iters = 1;
+    let mut a = RlRun::new(cfg.clone()).unwrap();
+    while !a.is_done() {
+        a.step(&task).unwrap();
+    }
+    let d: Vec<_> = a.metrics.iter().map(|m| &m.diagnostics).collect();
+    assert_eq!(d.len(), 3);
+    assert_eq!(d[0]["reused_samples"], 0.0);
+    for m in &d[1..] {
+        // The previous iteration's 40 samples (less any whose re-solve failed).
+        assert!(m["reused_samples"] > 30.0, "{m:?}");
+        assert_eq!(m["ppo_samples"], 40.0 + m["reused_samples"]);
+        assert!(
+            m["kl_before"] < 1e-6,
+            "the new samples' π_old is still the rollout's"
+        );
+    }
+    assert_eq!(a.replay.len(), 1);
+
+    let mut b = RlRun::new(cfg.clone()).unwrap();
+    while !b.is_done() {
+        b.step(&task).unwrap();
+        b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
+    }
+    assert_eq!(strip_wall(&a.metrics), strip_wall(&b.metrics));
+    assert_eq!(a.theta, b.theta);
+
+    // Without reuse the updates differ.
+    cfg.ppo.reuse_iters = 0;
+    let mut c = RlRun::new(cfg).unwrap();
+    while !c.is_done() {
+        c.step(&task).unwrap();
+    }
+    assert_eq!(a.metrics[0].env_steps, c.metrics[0].env_steps);
+    assert_ne!(a.theta, c.theta);
+}
+
+/// Rollout groups (`ppo.group_size`): the members of a group start alike with the same goal
+/// and act with their own noise; the leave-one-out advantage (`ppo.advantage = "rloo"`) gives
+/// another update than GAE; a bad combination is refused, naming the key.
+#[test]
+fn rollout_groups_share_start_and_goal_and_change_the_update() {
+    let task = trifinger::Task::builtin("cube").unwrap();
+    let mut cfg = tiny(Method::Ppo);
+    cfg.ppo.warmup_minutes = 0.0;
+    cfg.ppo.total_minutes = 40.0 / 600.0;
+    cfg.ppo.group_size = 2;
+    cfg.ppo.reuse_iters = 1; // keeps the episodes to look at
+    cfg.ppo.advantage = learn::ppo::Advantage::Rloo;
+    let mut a = RlRun::new(cfg.clone()).unwrap();
+    a.step(&task).unwrap();
+    let eps = &a.replay[0];
+    assert_eq!(eps.len(), 2);
+    assert_eq!((eps[0].group, eps[1].group), (0, 0));
+    assert_eq!(eps[0].goal, eps[1].goal);
+    assert_eq!(eps[0].feats[0], eps[1].feats[0], "the same start");
+    let u = |j: usize| eps[j].steps[0].as_ref().unwrap().u.clone();
+    assert_ne!(u(0), u(1), "their own noise");
+
+    cfg.ppo.advantage = learn::ppo::Advantage::Gae;
+    let mut b = RlRun::new(cfg.clone()).unwrap();
+    b.step(&task).unwrap();
+    assert_eq!(b.replay[0][0].rewards, eps[0].rewards, "the same rollouts");
+    assert_ne!(a.theta, b.theta, "another update");
+
+    cfg.ppo.group_size = 3;
+    let e = RlRun::new(cfg.clone()).unwrap_err().to_string();
+    assert!(e.contains("ppo.group_size"), "{e}");
+    cfg.ppo.group_size = 1;
+    cfg.ppo.advantage = learn::ppo::Advantage::Rloo;
+    let e = RlRun::new(cfg).unwrap_err().to_string();
+    assert!(e.contains("ppo.advantage"), "{e}");
+}

@@ -19,6 +19,7 @@ fn an_unstable_simulation_ends_the_episode_flagged_not_the_run() {
         .map(|k| EpisodeSpec {
             seed: 100 + k,
             goal: None,
+            noise_seed: None,
         })
         .collect();
     let eps = collect(&task, Behaviour::Random, &specs).expect("collection survives");

@@ -241,7 +241,7 @@ impl MpcProblem {
 }
 
 /// How a solve ended (only converged solves are returned; failures are [`MpcError`]s).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum SolveStatus {
     /// The KKT residuals met the solver's tolerance.
     Optimal,
@@ -250,7 +250,7 @@ pub enum SolveStatus {
 }
 
 /// Infinity norms of the NLP's KKT conditions at a point (exact NLP: λ∘s = ε, no barrier).
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct KktResiduals {
     /// Equality constraints and sign violations of λ, s, u-bounds.
     pub primal: f64,
@@ -271,27 +271,53 @@ impl KktResiduals {
 }
 
 /// A primal-dual point of the NLP (multiplier signs as in the crate-level Lagrangian).
-#[derive(Clone, Debug, PartialEq)]
+/// Serialises its vectors as lists of numbers (a warm start kept in a checkpoint).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MpcSolution {
     /// u_0..u_{H−1}; `u[0]` is the MPC action.
+    #[serde(with = "vectors")]
     pub u: Vec<DVector<f64>>,
     /// x_0..x_H (`x[0]` = the problem's x0).
+    #[serde(with = "vectors")]
     pub x: Vec<DVector<f64>>,
+    #[serde(with = "vectors")]
     pub lam: Vec<DVector<f64>>,
+    #[serde(with = "vectors")]
     pub s: Vec<DVector<f64>>,
     /// Dynamics multipliers ν_k.
+    #[serde(with = "vectors")]
     pub nu: Vec<DVector<f64>>,
     /// s-definition multipliers η_k.
+    #[serde(with = "vectors")]
     pub eta: Vec<DVector<f64>>,
     /// Complementarity multipliers ζ_k.
+    #[serde(with = "vectors")]
     pub zeta: Vec<DVector<f64>>,
     /// Input-bound multipliers (0 where the bound is infinite).
+    #[serde(with = "vectors")]
     pub z_lo: Vec<DVector<f64>>,
+    #[serde(with = "vectors")]
     pub z_hi: Vec<DVector<f64>>,
     pub status: SolveStatus,
     pub iterations: usize,
     pub objective: f64,
     pub residuals: KktResiduals,
+}
+
+/// `Vec<DVector<f64>>` as a list of lists of numbers.
+mod vectors {
+    use nalgebra::DVector;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[DVector<f64>], s: S) -> Result<S::Ok, S::Error> {
+        let lists: Vec<&[f64]> = v.iter().map(|x| x.as_slice()).collect();
+        lists.serialize(s)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<DVector<f64>>, D::Error> {
+        let lists = Vec::<Vec<f64>>::deserialize(d)?;
+        Ok(lists.into_iter().map(DVector::from_vec).collect())
+    }
 }
 
 impl MpcSolution {

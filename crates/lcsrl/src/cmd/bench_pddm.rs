@@ -103,6 +103,7 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
         .map(|k| EpisodeSpec {
             seed: a.seed * 1_000_003 + k as u64,
             goal: None,
+            noise_seed: None,
         })
         .collect();
     let eps = collect(&task, Behaviour::Random, &specs)?;
@@ -138,6 +139,7 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
             let spec = EpisodeSpec {
                 seed: a.seed + 77 + k,
                 goal: None,
+                noise_seed: None,
             };
             let (ep, t) = run_mppi_episode(&mut env, &ens, &ps, spec)?;
             // The episode's CPU time less its environment steps' (timed apart below).

@@ -255,6 +255,7 @@ impl PddmRun {
             .map(|k| EpisodeSpec {
                 seed: seeds::derive(self.cfg.seed, Purpose::Rollout, i as u64, k as u64),
                 goal: None,
+                noise_seed: None,
             })
             .collect();
         let (episodes, mut sim_failures) = drop_sim_failures(if i == 0 {
