@@ -3,6 +3,7 @@
 use clap::{Parser, Subcommand};
 
 mod cmd;
+mod files;
 mod plot;
 
 #[derive(Parser)]
@@ -26,9 +27,10 @@ enum Command {
     /// Built-in task files: list, show (TOML to copy and change), check a file.
     #[command(subcommand)]
     Task(cmd::task::TaskCmd),
-    /// Train an LCS for a task (methods: vio); resumable run folder.
+    /// Train a model for a task (methods: vio, lcs-rl, ppo, pddm) in a resumable run folder.
     Train(cmd::train::TrainArgs),
-    /// Success rate of a learned model's LCS-MPC policy on N seeded goals.
+    /// Success rate of a learned model's planner (LCS-MPC; MPPI for a PDDM ensemble) on N
+    /// seeded goals, with the task and settings of the model's run.
     Eval(cmd::eval::EvalArgs),
     /// Learning curves of several runs by method (mean, 95% band) and a table.
     Compare(cmd::compare::CompareArgs),

@@ -8,27 +8,29 @@ use clap::Args;
 use serde::Serialize;
 use trifinger::Env;
 
+use lcs::io::write_atomic;
+
 use super::bench::percentile;
-use super::rollout::{load_task, PolicyKind, Scripted};
+use super::rollout::{PolicyKind, Scripted};
+use super::train::load_task;
+use crate::files::check_writable_file;
 
 #[derive(Args, Debug)]
 pub struct EnvArgs {
-    /// Built-in task name.
-    #[arg(long, default_value = "cube")]
+    /// Task: a built-in name (`lcsrl task list`) or a task TOML file.
+    #[arg(long, default_value = "cube", value_name = "NAME|FILE")]
     pub task: String,
-    /// A task TOML file instead of a built-in task.
-    #[arg(long)]
-    pub task_file: Option<PathBuf>,
     /// Control steps to time (whole episodes; at least 200).
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_name = "N")]
     pub steps: usize,
-    #[arg(long, default_value_t = 0)]
+    /// Seed of the episodes' resets and goals (and of the random policy).
+    #[arg(long, default_value_t = 0, value_name = "SEED")]
     pub seed: u64,
     /// Actions: random (few contacts) or push (the scripted pushing policy, in contact).
     #[arg(long, value_enum, default_value = "push")]
     pub policy: PolicyKind,
-    /// Write the results as JSON here.
-    #[arg(long)]
+    /// Write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
 }
 
@@ -53,7 +55,10 @@ pub fn run(a: EnvArgs) -> anyhow::Result<()> {
         "--steps must be at least 200 (got {})",
         a.steps
     );
-    let task = load_task(&a.task, a.task_file.as_ref())?;
+    let task = load_task(&a.task)?;
+    if let Some(p) = &a.json {
+        check_writable_file(p, "--json")?;
+    }
     let mut env = Env::new(&task)?;
     let mut policy = Scripted::new(a.policy, &task, a.seed);
     let mut step_ms = Vec::with_capacity(a.steps);
@@ -108,7 +113,7 @@ pub fn run(a: EnvArgs) -> anyhow::Result<()> {
     println!("{:<22} {:>10.3}", "median ms / reset", b.reset_median_ms);
     println!("{:<22} {:>10.0}", "substeps / s", b.substeps_per_s);
     if let Some(path) = &a.json {
-        std::fs::write(path, serde_json::to_string_pretty(&b)?)?;
+        write_atomic(path, serde_json::to_string_pretty(&b)?.as_bytes())?;
         println!("wrote {}", path.display());
     }
     Ok(())

@@ -21,13 +21,16 @@ pub struct LcsArgs {
     pub reps: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Write the results as JSON here.
-    #[arg(long)]
+    /// Write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
 }
 
 pub fn run(a: LcsArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.nl > 0, "--nl must be positive");
+    if let Some(p) = &a.json {
+        crate::files::check_writable_file(p, "--json")?;
+    }
     let cfg = lcs::bench::ThroughputConfig {
         dims: lcs::LcsDims {
             nx: 9,

@@ -29,13 +29,16 @@ pub struct MpcArgs {
     /// Skip the cold-start timings (every problem solved from scratch).
     #[arg(long)]
     pub no_cold: bool,
-    /// Write the results as JSON here.
-    #[arg(long)]
+    /// Write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
 }
 
 pub fn run(a: MpcArgs) -> anyhow::Result<()> {
     anyhow::ensure!(a.horizon > 0, "--horizon must be positive");
+    if let Some(p) = &a.json {
+        crate::files::check_writable_file(p, "--json")?;
+    }
     anyhow::ensure!(
         a.episodes > 0 && a.steps > 0,
         "--episodes and --steps must be positive"
@@ -80,7 +83,8 @@ pub fn run(a: MpcArgs) -> anyhow::Result<()> {
     }
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&r)?;
-        std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))?;
+        lcs::io::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
         println!("wrote {}", path.display());
     }
     Ok(())

@@ -23,8 +23,8 @@ use super::train::load_task;
 
 #[derive(Args, Debug)]
 pub struct PddmArgs {
-    /// Task (built-in name or TOML file).
-    #[arg(long, default_value = "cube")]
+    /// Task: a built-in name (`lcsrl task list`) or a task TOML file.
+    #[arg(long, default_value = "cube", value_name = "NAME|FILE")]
     pub task: String,
     /// Amounts of data (minutes, comma-separated) at which one fit is timed.
     #[arg(long, default_value = "1,6", value_delimiter = ',')]
@@ -34,8 +34,8 @@ pub struct PddmArgs {
     pub plan_steps: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Write the results as JSON here.
-    #[arg(long)]
+    /// Write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
 }
 
@@ -94,6 +94,9 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
     anyhow::ensure!(!a.minutes.is_empty(), "--minutes: give at least one amount");
     anyhow::ensure!(a.plan_steps > 0, "--plan-steps must be at least 1");
     let task = load_task(&a.task)?;
+    if let Some(p) = &a.json {
+        crate::files::check_writable_file(p, "--json")?;
+    }
     let s = PddmSettings::default();
     let mut fits = Vec::new();
     let mut ens = Ensemble::new(trifinger::NX, trifinger::NU, &s.hidden, s.ensemble, a.seed);
@@ -196,7 +199,7 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
         );
     }
     if let Some(path) = &a.json {
-        std::fs::write(path, serde_json::to_string_pretty(&out)?)?;
+        lcs::io::write_atomic(path, serde_json::to_string_pretty(&out)?.as_bytes())?;
         println!("wrote {}", path.display());
     }
     Ok(())

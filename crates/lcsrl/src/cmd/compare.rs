@@ -8,18 +8,19 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 
 use crate::cmd::train::task_label;
+use crate::files::check_writable_file;
 use crate::plot::{metric_curves, success_curves, Curve};
 
 #[derive(Args, Debug)]
 pub struct CompareArgs {
     /// Run folders (each with config.toml and metrics.jsonl).
-    #[arg(required = true)]
+    #[arg(required = true, value_name = "DIR")]
     pub runs: Vec<PathBuf>,
-    /// The picture to write.
-    #[arg(long, default_value = "compare.png")]
+    /// The picture to write (PNG).
+    #[arg(long, default_value = "compare.png", value_name = "FILE")]
     pub out: PathBuf,
-    /// Also write the table as JSON here.
-    #[arg(long)]
+    /// Also write the table as JSON to this file (not with --metric).
+    #[arg(long, value_name = "FILE", conflicts_with = "metric")]
     pub json: Option<PathBuf>,
     /// Draw this key of metrics.jsonl instead of the success rate, one line per run (e.g. a
     /// main-phase diagnostic: episode_return, surrogate_after, kl_after, mu_gap_before,
@@ -176,6 +177,10 @@ fn run_metric(args: &CompareArgs, key: &str) -> Result<()> {
 }
 
 pub fn run(args: CompareArgs) -> Result<()> {
+    check_writable_file(&args.out, "--out")?;
+    if let Some(j) = &args.json {
+        check_writable_file(j, "--json")?;
+    }
     if let Some(key) = &args.metric {
         return run_metric(&args, key);
     }

@@ -37,6 +37,7 @@ use learn::rl::Run;
 
 use crate::cmd::compare::{mean_ci, read_points};
 use crate::cmd::train::task_label;
+use crate::files::utc_now;
 use crate::plot::{success_curves, Curve};
 
 #[derive(Subcommand, Debug)]
@@ -53,31 +54,45 @@ pub enum ExperimentCmd {
 #[derive(Args, Debug)]
 pub struct PaperArgs {
     /// Seeds per cell: seed 1..=N.
-    #[arg(long)]
+    #[arg(long, value_name = "N")]
     pub seeds: u64,
     /// The experiment folder.
-    #[arg(long)]
+    #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Tasks (comma-separated): built-in names or task files, a file running in DIR/<its stem>/
     /// [default: cube and the six YCB objects].
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_name = "NAME|FILE,...")]
     pub tasks: Option<Vec<String>>,
-    /// Methods (comma-separated): vio, lcs-rl, ppo, pddm, lcs-rl-from-cube, vio-from-cube
-    /// [default: the paper's: cube: vio, lcs-rl, ppo, pddm; objects: vio, lcs-rl,
-    /// lcs-rl-from-cube]. Given explicitly, every method runs on every task (transfer not on
-    /// the cube); a transfer cell brings in the cube cell it starts from.
-    #[arg(long, value_delimiter = ',')]
+    /// Methods (comma-separated) [default: the paper's: cube: vio, lcs-rl, ppo, pddm;
+    /// objects: vio, lcs-rl, lcs-rl-from-cube]. Given explicitly, every method runs on every
+    /// task (transfer not on the cube); a transfer cell (…-from-cube) starts from the cube
+    /// cell's model.json of its seed and brings that cell in.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        value_parser = clap::builder::PossibleValuesParser::new(GRID_METHODS)
+    )]
     pub methods: Option<Vec<String>>,
     /// Cells run at once [default: the number of cores]; each gets cores/jobs rayon threads.
-    #[arg(long)]
+    #[arg(long, value_name = "N")]
     pub jobs: Option<usize>,
     /// Configurations per method: the first of <method>-<task>.toml, <method>.toml,
     /// <base>-<task>.toml, <base>.toml found here (e.g. configs/ holds lcs-rl-cube.toml);
     /// otherwise the built-in one (configs/paper/<base>.toml, configs/pddm-30min.toml; written
     /// to DIR/configs/<base>.toml).
-    #[arg(long)]
+    #[arg(long, value_name = "DIR")]
     pub config_dir: Option<PathBuf>,
 }
+
+/// The values of `--methods`.
+const GRID_METHODS: [&str; 6] = [
+    "vio",
+    "lcs-rl",
+    "ppo",
+    "pddm",
+    "lcs-rl-from-cube",
+    "vio-from-cube",
+];
 
 /// The paper's cube and objects (SPEC §6–7).
 pub const CUBE: &str = "cube";
@@ -381,30 +396,6 @@ impl Log {
         }
         self.bar.suspend(|| println!("{msg}"));
     }
-}
-
-/// The time as `YYYY-MM-DD hh:mm:ssZ` (UTC; the civil-from-days algorithm of H. Hinnant).
-fn utc_now() -> String {
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs() as i64)
-        .unwrap_or(0);
-    let (days, secs) = (t.div_euclid(86400), t.rem_euclid(86400));
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}Z",
-        secs / 3600,
-        secs / 60 % 60,
-        secs % 60
-    )
 }
 
 /// The pid of a live process still training in `dir` (a child of an earlier, killed
@@ -1284,6 +1275,13 @@ mod tests {
         let t = utc_now();
         assert_eq!(t.len(), 20, "{t}");
         assert!(t.starts_with("20") && t.ends_with('Z'), "{t}");
+    }
+
+    #[test]
+    fn every_grid_method_parses() {
+        for m in GRID_METHODS {
+            assert_eq!(GridMethod::parse(m).unwrap().label(), m);
+        }
     }
 
     #[test]

@@ -10,6 +10,11 @@ use trifinger::policy::{PushPolicy, RandomPolicy};
 use trifinger::render::{write_gif, Frame};
 use trifinger::{Env, Goal, Task};
 
+use lcs::io::write_atomic;
+
+use super::train::load_task;
+use crate::files::check_writable_dir;
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum PolicyKind {
     /// Uniform random actions in ±action_bound.
@@ -49,25 +54,24 @@ impl Scripted {
 
 #[derive(Args, Debug)]
 pub struct RolloutArgs {
-    /// Built-in task name (`lcsrl task list`: cube, cube-real, cube-jp and the YCB objects).
-    #[arg(long, default_value = "cube")]
+    /// Task: a built-in name (`lcsrl task list`: cube, cube-real, cube-jp and the YCB
+    /// objects) or a task TOML file (`lcsrl task show cube > my.toml`).
+    #[arg(long, default_value = "cube", value_name = "NAME|FILE")]
     pub task: String,
-    /// A task TOML file instead of a built-in task (see crates/trifinger/tasks/).
-    #[arg(long)]
-    pub task_file: Option<PathBuf>,
+    /// The scripted policy.
     #[arg(long, value_enum, default_value = "push")]
     pub policy: PolicyKind,
     /// Seed of the reset noise, the goal (unless --goal) and the random policy.
-    #[arg(long, default_value_t = 7)]
+    #[arg(long, default_value_t = 7, value_name = "SEED")]
     pub seed: u64,
     /// Goal pose "x,y,yaw" (m, m, rad); sampled from the seed by default (eq. 11).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_name = "X,Y,YAW")]
     pub goal: Option<String>,
-    /// Output folder (created if missing).
-    #[arg(long)]
+    /// Output folder (created if missing): trajectory.json and rollout.gif.
+    #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Milliseconds per animation frame.
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, value_name = "MS")]
     pub frame_ms: u32,
 }
 
@@ -86,13 +90,6 @@ struct Trajectory {
     total_reward: f64,
 }
 
-pub fn load_task(name: &str, file: Option<&PathBuf>) -> anyhow::Result<Task> {
-    Ok(match file {
-        Some(f) => Task::from_file(f)?,
-        None => Task::builtin(name)?,
-    })
-}
-
 fn parse_goal(s: &str) -> anyhow::Result<Goal> {
     let v: Vec<f64> = s
         .split(',')
@@ -109,8 +106,9 @@ fn parse_goal(s: &str) -> anyhow::Result<Goal> {
 }
 
 pub fn run(a: RolloutArgs) -> anyhow::Result<()> {
-    let task = load_task(&a.task, a.task_file.as_ref())?;
+    let task = load_task(&a.task)?;
     let goal = a.goal.as_deref().map(parse_goal).transpose()?;
+    check_writable_dir(&a.out, "--out")?;
     let mut env = Env::new(&task)?;
     let mut x = env.reset(a.seed, goal);
     let goal = env.goal();
@@ -144,10 +142,8 @@ pub fn run(a: RolloutArgs) -> anyhow::Result<()> {
         final_pos_err: info.pos_err,
         final_yaw_err: info.yaw_err,
     };
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("cannot create {}", a.out.display()))?;
     let json = a.out.join("trajectory.json");
-    std::fs::write(&json, serde_json::to_string_pretty(&traj)?)
+    write_atomic(&json, serde_json::to_string_pretty(&traj)?.as_bytes())
         .with_context(|| format!("cannot write {}", json.display()))?;
     let gif = a.out.join("rollout.gif");
     write_gif(&gif, &task, &goal, &frames, a.frame_ms).map_err(anyhow::Error::msg)?;

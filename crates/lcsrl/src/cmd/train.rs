@@ -9,7 +9,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use lcs::io::write_atomic;
@@ -17,34 +17,61 @@ use learn::config::{Method, TrainConfig};
 use learn::rl::Run;
 use learn::vio::IterMetrics;
 
+use crate::files::{foreign_folder_error, inspect_run_folder, Folder, RunLock, CONFIG_HEADER};
 use crate::plot::{success_curves, Curve};
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
     /// Task: a built-in name (`lcsrl task list`) or a task TOML file [config: task].
-    #[arg(long)]
+    #[arg(long, value_name = "NAME|FILE")]
     pub task: Option<String>,
-    /// Training method [config: method].
-    #[arg(long)]
-    pub method: Option<String>,
-    /// Run seed [config: seed].
-    #[arg(long)]
+    /// Training method [config: method; default: vio].
+    #[arg(long, value_enum)]
+    pub method: Option<MethodArg>,
+    /// Run seed [config: seed; default: 0].
+    #[arg(long, value_name = "SEED")]
     pub seed: Option<u64>,
-    /// Run folder.
-    #[arg(long)]
+    /// Run folder: new, empty, or one of lcsrl train's own runs (see the README's folder
+    /// rules); locked while this process writes it.
+    #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// A TOML configuration (keys of config.toml; omitted keys take their defaults).
-    #[arg(long)]
+    #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// Continue the run in --out from its checkpoint.
     #[arg(long)]
     pub resume: bool,
-    /// Start from this learned LCS (model.json) instead of the random initialisation.
-    #[arg(long)]
+    /// Start a new run from this learned LCS (a model.json) instead of the random
+    /// initialisation.
+    #[arg(long, value_name = "FILE", conflicts_with = "resume")]
     pub init_model: Option<PathBuf>,
     /// Hide the progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// `--method`: the methods of `learn::config::Method`, as clap values.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MethodArg {
+    /// Violation loss only (the paper's Algorithm 1).
+    Vio,
+    /// The violation-loss warm-up, then PPO through the MPC (Algorithm 2).
+    LcsRl,
+    /// PPO through the MPC from the initial parameters, no warm-up.
+    Ppo,
+    /// The PDDM baseline: an MLP ensemble planned through by filtered MPPI.
+    Pddm,
+}
+
+impl From<MethodArg> for Method {
+    fn from(m: MethodArg) -> Method {
+        match m {
+            MethodArg::Vio => Method::Vio,
+            MethodArg::LcsRl => Method::LcsRl,
+            MethodArg::Ppo => Method::Ppo,
+            MethodArg::Pddm => Method::Pddm,
+        }
+    }
 }
 
 fn checkpoint_path(out: &Path) -> PathBuf {
@@ -60,8 +87,8 @@ fn resolve_config(args: &TrainArgs) -> Result<TrainConfig> {
     if let Some(t) = &args.task {
         cfg.task = t.clone();
     }
-    if let Some(m) = &args.method {
-        cfg.method = m.parse::<Method>()?;
+    if let Some(m) = args.method {
+        cfg.method = m.into();
     }
     if let Some(s) = args.seed {
         cfg.seed = s;
@@ -70,10 +97,12 @@ fn resolve_config(args: &TrainArgs) -> Result<TrainConfig> {
     Ok(cfg)
 }
 
-/// A built-in task name or a task TOML file.
+/// `--task NAME|FILE`: a task file if the value ends in `.toml` or has a `/`, else a built-in
+/// task's name, else (no such name) an existing file of that name.
 pub fn load_task(name: &str) -> Result<trifinger::Task> {
     let p = Path::new(name);
-    if name.ends_with(".toml") || p.is_file() {
+    let builtin = trifinger::Task::builtin_names().contains(&name);
+    if name.ends_with(".toml") || name.contains('/') || (!builtin && p.is_file()) {
         Ok(trifinger::Task::from_file(p)?)
     } else {
         Ok(trifinger::Task::builtin(name)?)
@@ -91,38 +120,11 @@ pub fn task_label(task: &str) -> &str {
 
 pub fn run(args: TrainArgs) -> Result<()> {
     let out = &args.out;
-    let ckpt = checkpoint_path(out);
-    let mut state = if args.resume {
-        if !ckpt.is_file() {
-            bail!(
-                "--resume: {} holds no checkpoint.json to resume from",
-                out.display()
-            );
-        }
-        let text = std::fs::read_to_string(&ckpt)
-            .with_context(|| format!("reading {}", ckpt.display()))?;
-        let run = Run::from_checkpoint(&text)?;
-        if args.config.is_some()
-            || args.task.is_some()
-            || args.method.is_some()
-            || args.seed.is_some()
-        {
-            let asked = resolve_config(&args)?;
-            if asked != *run.cfg() {
-                bail!(
-                    "--resume: the configuration given differs from the run's own ({}); resume without --config/--task/--method/--seed or start a new --out",
-                    out.join("config.toml").display()
-                );
-            }
-        }
-        run
+    // What can be checked without the folder is checked first: a new run's configuration,
+    // task and initial model.
+    let fresh = if args.resume {
+        None
     } else {
-        if ckpt.exists() {
-            bail!(
-                "{} already holds a run; pass --resume to continue it or choose another --out",
-                out.display()
-            );
-        }
         let cfg = resolve_config(&args)?;
         load_task(&cfg.task)?; // an unknown task fails before anything is written
         let mut run = Run::new(cfg)?;
@@ -130,13 +132,61 @@ pub fn run(args: TrainArgs) -> Result<()> {
             let params = lcs::LcsParams::load(m)?;
             run = run.with_initial_model(params)?;
         }
-        std::fs::create_dir_all(out.join("models"))
-            .with_context(|| format!("creating {}", out.display()))?;
-        write_atomic(
-            &out.join("config.toml"),
-            state_config_toml(run.cfg()).as_bytes(),
-        )?;
-        run
+        Some(run)
+    };
+    match inspect_run_folder(out)? {
+        Folder::Foreign(found) => return Err(foreign_folder_error(out, &found)),
+        Folder::Missing | Folder::Empty if args.resume => bail!(
+            "--resume: {} holds no checkpoint.json to resume from",
+            out.display()
+        ),
+        _ => {}
+    }
+    // From here on this process is the folder's only writer (the lock is released when it
+    // ends, however it ends).
+    let _lock = RunLock::acquire(out)?;
+    let ckpt = checkpoint_path(out);
+    let mut state = match fresh {
+        None => {
+            if !ckpt.is_file() {
+                bail!(
+                    "--resume: {} holds no checkpoint.json to resume from",
+                    out.display()
+                );
+            }
+            let text = std::fs::read_to_string(&ckpt)
+                .with_context(|| format!("reading {}", ckpt.display()))?;
+            let run = Run::from_checkpoint(&text)?;
+            if args.config.is_some()
+                || args.task.is_some()
+                || args.method.is_some()
+                || args.seed.is_some()
+            {
+                let asked = resolve_config(&args)?;
+                if asked != *run.cfg() {
+                    bail!(
+                        "--resume: the configuration given differs from the run's own ({}); resume without --config/--task/--method/--seed or start a new --out",
+                        out.join("config.toml").display()
+                    );
+                }
+            }
+            run
+        }
+        Some(run) => {
+            if ckpt.exists() {
+                bail!(
+                    "{} already holds a run; pass --resume to continue it or choose another --out",
+                    out.display()
+                );
+            }
+            std::fs::create_dir_all(out.join("models"))
+                .with_context(|| format!("creating {}", out.display()))?;
+            write_atomic(
+                &out.join("config.toml"),
+                state_config_toml(run.cfg()).as_bytes(),
+            )?;
+            run
+        }
     };
     let task = load_task(&state.cfg().task)?;
 
@@ -177,10 +227,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
 }
 
 fn state_config_toml(cfg: &TrainConfig) -> String {
-    format!(
-        "# lcsrl train: the fully resolved configuration of this run.\n{}",
-        cfg.to_toml()
-    )
+    format!("{CONFIG_HEADER}\n{}", cfg.to_toml())
 }
 
 /// Writes everything an iteration produced; the checkpoint last, so that a kill between
@@ -305,4 +352,29 @@ fn print_summary(out: &Path, state: &Run) {
         "model.json"
     };
     println!("model           {}", out.join(model).display());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn method_values_are_the_configs_names() {
+        for m in MethodArg::value_variants() {
+            let name = m.to_possible_value().unwrap().get_name().to_string();
+            assert_eq!(Method::from(*m).to_string(), name);
+            assert_eq!(name.parse::<Method>().unwrap(), Method::from(*m));
+        }
+    }
+
+    #[test]
+    fn a_task_is_a_name_or_a_file() {
+        assert_eq!(load_task("cube").unwrap().name, "cube");
+        let e = load_task("pyramid").unwrap_err().to_string();
+        assert!(e.contains("unknown task 'pyramid'"), "{e}");
+        let e = load_task("no/such/task").unwrap_err().to_string();
+        assert!(e.contains("no/such/task"), "{e}");
+        assert_eq!(task_label("a/b/cube-heavy.toml"), "cube-heavy");
+        assert_eq!(task_label("mug"), "mug");
+    }
 }
