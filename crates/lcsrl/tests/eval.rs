@@ -1,0 +1,144 @@
+//! `lcsrl eval` takes the task of the run a model belongs to (issue 16, item 4): a model
+//! trained on `cube-real` is evaluated on `cube-real`, a contradicting `--task` is refused,
+//! and the JSON records the model, task, goals' seed, bounds and MPC settings.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+const BIN: &str = env!("CARGO_BIN_EXE_lcsrl");
+
+fn tmpdir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("lcsrl-test-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn eval(model: &Path, extra: &[&str]) -> Output {
+    Command::new(BIN)
+        .args(["eval", "--goals", "2", "--seed", "3", "--model"])
+        .arg(model)
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+fn ok(o: &Output) -> String {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn json(p: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn eval_uses_the_runs_task_and_refuses_another() {
+    let d = tmpdir("eval-task");
+    let cfg = d.join("cfg.toml");
+    std::fs::write(
+        &cfg,
+        "task = \"cube-real\"\n[warmup]\nrandom_rollouts = 2\nrandom_epochs = 20\niterations = 0\n[mpc]\nhorizon = 4\n[eval]\nn_goals = 2\n",
+    )
+    .unwrap();
+    let run = d.join("run");
+    let o = Command::new(BIN)
+        .args(["train", "--quiet", "--seed", "1", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&run)
+        .output()
+        .unwrap();
+    ok(&o);
+    let model = run.join("model.json");
+
+    // No --task: the run's, said in the output and recorded in the JSON with the rest.
+    let j = d.join("e.json");
+    let out = ok(&eval(&model, &["--json", j.to_str().unwrap()]));
+    assert!(out.contains("on cube-real"), "{out}");
+    assert!(out.contains("the run's task, from"), "{out}");
+    let v = json(&j);
+    assert_eq!(v["task"], "cube-real");
+    assert_eq!(v["task_from"], "run");
+    assert_eq!(v["trained_on"], "cube-real");
+    assert_eq!(v["other_task"], false);
+    assert_eq!(v["model"], model.to_str().unwrap());
+    assert_eq!(v["run"], run.to_str().unwrap());
+    assert_eq!(v["goals_seed"], 3);
+    assert_eq!(v["n_goals"], 2);
+    assert_eq!(v["planner"], "lcs-mpc");
+    assert_eq!(v["mpc"]["horizon"], 4, "the run's [mpc]");
+    assert_eq!(v["mpc"]["solver"], "native");
+    let policy: Value = json(&run.join("policy.json"));
+    assert_eq!(v["bounds"], policy, "the run's policy.json");
+    assert!(v["success_rate"].is_number());
+
+    // A contradicting --task is refused before any evaluation.
+    let o = eval(&model, &["--task", "cube"]);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        e.contains("not the task the model was trained on") && e.contains("cube-real"),
+        "{e}"
+    );
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("success"));
+
+    // The same task named again, or as a copy of its file, is accepted; an iteration's model
+    // (in models/) belongs to the run too, with the robot's bounds (policy.json is the latest
+    // iteration's).
+    let copy = d.join("my-cube-real.toml");
+    let show = Command::new(BIN)
+        .args(["task", "show", "cube-real"])
+        .output()
+        .unwrap();
+    std::fs::write(&copy, &show.stdout).unwrap();
+    let iter_model = run.join("models").join("iter_000.json");
+    for task in ["cube-real", copy.to_str().unwrap()] {
+        let out = ok(&eval(
+            &iter_model,
+            &["--task", task, "--json", j.to_str().unwrap()],
+        ));
+        assert!(out.contains("on cube-real"), "{out}");
+        let v = json(&j);
+        assert_eq!(
+            (v["task"].as_str(), v["task_from"].as_str()),
+            (Some("cube-real"), Some("--task"))
+        );
+        assert_eq!(v["run"], run.to_str().unwrap());
+        assert_eq!(v["mpc"]["horizon"], 4);
+        assert!(v["bounds_from"].as_str().unwrap().contains("robot"), "{v}");
+    }
+
+    // Another task on purpose: --other-task, flagged.
+    let out = ok(&eval(
+        &model,
+        &[
+            "--task",
+            "cube",
+            "--other-task",
+            "--json",
+            j.to_str().unwrap(),
+        ],
+    ));
+    assert!(out.contains("NOT the run's task"), "{out}");
+    let v = json(&j);
+    assert_eq!(
+        (v["task"].as_str(), v["other_task"].as_bool()),
+        (Some("cube"), Some(true))
+    );
+
+    // A model outside a run folder needs --task.
+    let bare = d.join("bare");
+    std::fs::create_dir_all(&bare).unwrap();
+    std::fs::copy(&model, bare.join("model.json")).unwrap();
+    let o = eval(&bare.join("model.json"), &[]);
+    assert!(!o.status.success());
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        e.contains("lies in no run folder") && e.contains("--task"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}
