@@ -220,7 +220,7 @@ impl PpoSettings {
                 "must be non-negative (0: mpc.native_mu_warm)",
             );
         }
-        if self.group_size == 0 || self.rollouts_per_iter % self.group_size != 0 {
+        if self.group_size == 0 || !self.rollouts_per_iter.is_multiple_of(self.group_size) {
             return bad(
                 "group_size",
                 &format!(
