@@ -61,11 +61,22 @@ pub fn mean_ci(xs: &[f64]) -> (f64, f64) {
     (mean, t975(n - 1) * (var / n as f64).sqrt())
 }
 
-/// One run's evaluated points: (minutes of data, success rate).
+/// One run's evaluated points and what decides whether it may be averaged with another.
 struct Run {
+    dir: PathBuf,
     method: String,
+    /// The task as the configuration names it (a built-in name or a file's path).
+    task_source: String,
+    /// The task's label: a built-in's name, a file's stem.
     task: String,
-    points: Vec<(f64, f64)>,
+    seed: Option<i64>,
+    /// The goal set of the evaluations: `eval.n_goals` and `eval.seed`.
+    goals: String,
+    /// The keys that decide when the run evaluates (warm-up and main-phase lengths,
+    /// `eval.every`), as text.
+    schedule: String,
+    /// (iteration, minutes of data, success rate) of every evaluated iteration.
+    points: Vec<(i64, f64, f64)>,
 }
 
 /// (minutes of data, success rate) of every evaluated iteration in a run's metrics.jsonl.
@@ -73,24 +84,54 @@ pub fn read_points(dir: &Path) -> Result<Vec<(f64, f64)>> {
     read_key(dir, "success_rate")
 }
 
-/// (minutes of data, value of `key`) of every line of a run's metrics.jsonl that has it.
-pub fn read_key(dir: &Path, key: &str) -> Result<Vec<(f64, f64)>> {
+/// The lines of a run's metrics.jsonl, parsed.
+fn read_lines(dir: &Path) -> Result<Vec<serde_json::Value>> {
     let text = std::fs::read_to_string(dir.join("metrics.jsonl"))
         .with_context(|| format!("{}: no metrics.jsonl", dir.display()))?;
-    let mut points = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let v: serde_json::Value = serde_json::from_str(line).with_context(|| {
-            format!(
-                "{}: metrics.jsonl line {} is malformed",
-                dir.display(),
-                i + 1
-            )
-        })?;
-        if let (Some(m), Some(s)) = (v["minutes_of_data"].as_f64(), v[key].as_f64()) {
-            points.push((m, s));
-        }
+    text.lines()
+        .enumerate()
+        .map(|(i, line)| {
+            serde_json::from_str(line).with_context(|| {
+                format!(
+                    "{}: metrics.jsonl line {} is malformed",
+                    dir.display(),
+                    i + 1
+                )
+            })
+        })
+        .collect()
+}
+
+/// (minutes of data, value of `key`) of every line of a run's metrics.jsonl that has it.
+pub fn read_key(dir: &Path, key: &str) -> Result<Vec<(f64, f64)>> {
+    Ok(read_lines(dir)?
+        .iter()
+        .filter_map(|v| Some((v["minutes_of_data"].as_f64()?, v[key].as_f64()?)))
+        .collect())
+}
+
+/// The keys of a run's configuration that decide at which iterations and minutes of data it
+/// is evaluated (a missing key reads "?").
+const SCHEDULE_KEYS: [&str; 7] = [
+    "warmup.random_rollouts",
+    "warmup.iterations",
+    "warmup.rollouts_per_iter",
+    "eval.every",
+    "ppo.warmup_minutes",
+    "ppo.total_minutes",
+    "ppo.rollouts_per_iter",
+];
+
+fn config_value(cfg: &toml::Value, key: &str) -> String {
+    let mut v = Some(cfg);
+    for part in key.split('.') {
+        v = v.and_then(|v| v.get(part));
     }
-    Ok(points)
+    match v {
+        Some(toml::Value::String(s)) => s.clone(),
+        Some(v) => v.to_string(),
+        None => "?".into(),
+    }
 }
 
 fn read_run(dir: &Path) -> Result<Run> {
@@ -98,14 +139,14 @@ fn read_run(dir: &Path) -> Result<Run> {
         .with_context(|| format!("{}: no config.toml (is it a run folder?)", dir.display()))?;
     let cfg: toml::Value = toml::from_str(&cfg_text)
         .with_context(|| format!("{}: malformed config.toml", dir.display()))?;
-    let method = cfg
-        .get("method")
-        .and_then(|v| v.as_str())
-        .unwrap_or("?")
-        .to_string();
-    let task = cfg.get("task").and_then(|v| v.as_str()).unwrap_or("?");
-    let task = task_label(task).to_string();
-    let points = read_points(dir)?;
+    let task_source = config_value(&cfg, "task");
+    let mut points = Vec::new();
+    for (i, v) in read_lines(dir)?.iter().enumerate() {
+        if let (Some(m), Some(s)) = (v["minutes_of_data"].as_f64(), v["success_rate"].as_f64()) {
+            // Old metrics without `iter` count their evaluated lines.
+            points.push((v["iter"].as_i64().unwrap_or(i as i64), m, s));
+        }
+    }
     if points.is_empty() {
         bail!(
             "{}: no evaluated iterations in metrics.jsonl",
@@ -113,23 +154,213 @@ fn read_run(dir: &Path) -> Result<Run> {
         );
     }
     Ok(Run {
-        method,
-        task,
+        dir: dir.to_path_buf(),
+        method: config_value(&cfg, "method"),
+        task: task_label(&task_source).to_string(),
+        task_source,
+        seed: cfg.get("seed").and_then(|v| v.as_integer()),
+        goals: format!(
+            "{} goals of seed {}",
+            config_value(&cfg, "eval.n_goals"),
+            config_value(&cfg, "eval.seed")
+        ),
+        schedule: SCHEDULE_KEYS
+            .iter()
+            .map(|k| format!("{k} = {}", config_value(&cfg, k)))
+            .collect::<Vec<_>>()
+            .join(", "),
         points,
     })
 }
 
-/// Per method: the curve over seeds, aligned by evaluation index, and peak/final statistics.
+/// Runs that may be averaged: the same method (or folder), task, goal set and evaluation
+/// schedule, distinct seeds.
+struct Group {
+    label: String,
+    task: String,
+    runs: Vec<Run>,
+}
+
+impl Group {
+    /// The curve: the iterations every run evaluated, at the minutes of data the runs have
+    /// there (the largest, when episodes cut short by simulation failures make them differ),
+    /// with each run's value; notes say what was left out or differs.
+    fn aligned(&self) -> (Vec<(f64, Vec<f64>)>, Vec<String>) {
+        let mut notes = Vec::new();
+        let iters: Vec<i64> = self.runs[0]
+            .points
+            .iter()
+            .map(|p| p.0)
+            .filter(|k| self.runs.iter().all(|r| r.points.iter().any(|p| p.0 == *k)))
+            .collect();
+        let mut out = Vec::new();
+        for k in &iters {
+            let at: Vec<(f64, f64)> = self
+                .runs
+                .iter()
+                .map(|r| {
+                    let p = r.points.iter().find(|p| p.0 == *k).unwrap();
+                    (p.1, p.2)
+                })
+                .collect();
+            let lo = at.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
+            let hi = at.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+            if hi - lo > 1e-9 {
+                notes.push(format!(
+                    "{}: at iteration {k} the runs have {lo:.3}–{hi:.3} minutes of data \
+                     (episodes cut short); plotted at {hi:.3}",
+                    self.label
+                ));
+            }
+            out.push((hi, at.iter().map(|p| p.1).collect()));
+        }
+        for r in &self.runs {
+            let left = r.points.len() - iters.len();
+            if left > 0 {
+                notes.push(format!(
+                    "{}: {left} evaluation(s) not in the curve (not every run of {} has them)",
+                    r.dir.display(),
+                    self.label
+                ));
+            }
+        }
+        (out, notes)
+    }
+}
+
+/// Groups the runs by `label_of` and task; a label whose runs differ in method, goal set or
+/// evaluation schedule is split (the returned notes say why); a seed given twice in a group
+/// is refused.
+fn group_runs(
+    runs: Vec<Run>,
+    label_of: impl Fn(&Run) -> String,
+) -> Result<(Vec<Group>, Vec<String>)> {
+    type Key = (String, String, String, String);
+    let mut by_label: BTreeMap<(String, String), BTreeMap<Key, Vec<Run>>> = BTreeMap::new();
+    for r in runs {
+        let label = label_of(&r);
+        let key = (
+            r.task_source.clone(),
+            r.method.clone(),
+            r.goals.clone(),
+            r.schedule.clone(),
+        );
+        by_label
+            .entry((label, r.task.clone()))
+            .or_default()
+            .entry(key)
+            .or_default()
+            .push(r);
+    }
+    let mut groups = Vec::new();
+    let mut notes = Vec::new();
+    for ((label, task), parts) in by_label {
+        let keys: Vec<Key> = parts.keys().cloned().collect();
+        let field = |k: &Key, f: usize| [&k.0, &k.1, &k.2, &k.3][f].clone();
+        // The fields in which the label's runs differ, with their distinct values.
+        let differ: Vec<(usize, Vec<String>)> = (0..4)
+            .map(|f| {
+                let mut vals: Vec<String> = keys.iter().map(|k| field(k, f)).collect();
+                vals.sort();
+                vals.dedup();
+                (f, vals)
+            })
+            .filter(|(_, vals)| vals.len() > 1)
+            .collect();
+        let split = keys.len() > 1;
+        if split {
+            const WHY: [&str; 4] = [
+                "the task files differ",
+                "the methods differ",
+                "the goal sets differ",
+                "the evaluation schedules differ",
+            ];
+            let why: Vec<String> = differ
+                .iter()
+                .map(|(f, vals)| {
+                    let vals: Vec<String> = match f {
+                        3 => only_differing(vals),
+                        _ => vals.clone(),
+                    };
+                    format!("{} ({})", WHY[*f], vals.join(" / "))
+                })
+                .collect();
+            notes.push(format!(
+                "{label} ({task}) is split into {} groups that cannot be averaged: {}",
+                keys.len(),
+                why.join("; ")
+            ));
+        }
+        for (key, runs) in parts {
+            let mut seen: BTreeMap<i64, &Path> = BTreeMap::new();
+            for r in &runs {
+                let Some(seed) = r.seed else { continue };
+                if let Some(other) = seen.insert(seed, &r.dir) {
+                    bail!(
+                        "{} and {} are both seed {seed} of {label} ({task}): a group averages \
+                         distinct seeds (is it the same run twice?); give each seed once",
+                        other.display(),
+                        r.dir.display()
+                    );
+                }
+            }
+            let label = if split {
+                let what: Vec<String> = differ
+                    .iter()
+                    .map(|(f, vals)| match f {
+                        3 => {
+                            let i = vals.iter().position(|v| *v == key.3).unwrap_or(0);
+                            format!("schedule {}", i + 1)
+                        }
+                        _ => field(&key, *f),
+                    })
+                    .collect();
+                format!("{label} [{}]", what.join(", "))
+            } else {
+                label.clone()
+            };
+            groups.push(Group {
+                label,
+                task: task.clone(),
+                runs,
+            });
+        }
+    }
+    Ok((groups, notes))
+}
+
+/// Schedules ("key = value, ...") cut to the keys whose values are not the same in all.
+fn only_differing(schedules: &[String]) -> Vec<String> {
+    let split: Vec<Vec<&str>> = schedules.iter().map(|s| s.split(", ").collect()).collect();
+    split
+        .iter()
+        .map(|items| {
+            items
+                .iter()
+                .filter(|item| !split.iter().all(|other| other.contains(item)))
+                .copied()
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
+        .collect()
+}
+
+/// Per method: the curve over seeds, aligned by evaluated iteration (the same minutes of
+/// data in every run), and peak/final statistics over the curve's points.
 #[derive(serde::Serialize)]
 pub struct MethodSummary {
     pub method: String,
     pub task: String,
     pub seeds: usize,
+    /// The run folders averaged.
+    pub runs: Vec<PathBuf>,
     pub peak_mean: f64,
     pub peak_ci95: f64,
     pub final_mean: f64,
     pub final_ci95: f64,
     pub final_minutes: f64,
+    /// The curve: (minutes of data, mean success) at each point.
+    pub curve: Vec<(f64, f64)>,
 }
 
 /// `--metric KEY`: one line per run of KEY against minutes of data, and a table of each
@@ -184,50 +415,66 @@ pub fn run(args: CompareArgs) -> Result<()> {
     if let Some(key) = &args.metric {
         return run_metric(&args, key);
     }
-    let mut groups: BTreeMap<(String, String), Vec<Run>> = BTreeMap::new();
-    for d in &args.runs {
-        let mut r = read_run(d)?;
-        if args.by_folder {
-            r.method = folder_group(d);
-        }
-        groups
-            .entry((r.method.clone(), r.task.clone()))
-            .or_default()
-            .push(r);
+    let runs = args
+        .runs
+        .iter()
+        .map(|d| read_run(d))
+        .collect::<Result<Vec<_>>>()?;
+    let (groups, notes) = if args.by_folder {
+        group_runs(runs, |r| folder_group(&r.dir))?
+    } else {
+        group_runs(runs, |r| r.method.clone())?
+    };
+    for n in &notes {
+        eprintln!("note: {n}");
     }
     let mut curves = Vec::new();
     let mut table = Vec::new();
-    for ((method, task), runs) in &groups {
-        let n_pts = runs.iter().map(|r| r.points.len()).min().unwrap_or(0);
+    for g in &groups {
+        let (aligned, notes) = g.aligned();
+        for n in &notes {
+            eprintln!("note: {n}");
+        }
+        if aligned.is_empty() {
+            bail!(
+                "{}: its runs have no evaluated iteration in common",
+                g.label
+            );
+        }
         let mut points = Vec::new();
         let mut band = Vec::new();
-        for k in 0..n_pts {
-            let xs: Vec<f64> = runs.iter().map(|r| r.points[k].1).collect();
-            let minutes = runs.iter().map(|r| r.points[k].0).sum::<f64>() / runs.len() as f64;
-            let (m, h) = mean_ci(&xs);
-            points.push((minutes, m));
-            band.push((minutes, (m - h).max(0.0), (m + h).min(1.0)));
+        for (minutes, xs) in &aligned {
+            let (m, h) = mean_ci(xs);
+            points.push((*minutes, m));
+            band.push((*minutes, (m - h).max(0.0), (m + h).min(1.0)));
         }
-        // Peak: each seed's best evaluation; final: each seed's last.
-        let peaks: Vec<f64> = runs
-            .iter()
-            .map(|r| r.points.iter().map(|p| p.1).fold(0.0, f64::max))
+        // Peak: each seed's best point of the curve; final: each seed's last.
+        let n = g.runs.len();
+        let peaks: Vec<f64> = (0..n)
+            .map(|i| aligned.iter().map(|p| p.1[i]).fold(0.0, f64::max))
             .collect();
-        let finals: Vec<f64> = runs.iter().map(|r| r.points.last().unwrap().1).collect();
+        let finals: Vec<f64> = aligned.last().unwrap().1.clone();
         let (pm, ph) = mean_ci(&peaks);
         let (fm, fh) = mean_ci(&finals);
         table.push(MethodSummary {
-            method: method.clone(),
-            task: task.clone(),
-            seeds: runs.len(),
+            method: g.label.clone(),
+            task: g.task.clone(),
+            seeds: n,
+            runs: g.runs.iter().map(|r| r.dir.clone()).collect(),
             peak_mean: pm,
             peak_ci95: ph,
             final_mean: fm,
             final_ci95: fh,
             final_minutes: points.last().map(|p| p.0).unwrap_or(f64::NAN),
+            curve: points.clone(),
         });
+        let seeds = if n == 1 {
+            "1 seed".into()
+        } else {
+            format!("{n} seeds")
+        };
         curves.push(Curve {
-            label: format!("{method} ({task}, {} seeds)", runs.len()),
+            label: format!("{} ({}, {seeds})", g.label, g.task),
             points,
             band: Some(band),
         });
@@ -307,7 +554,7 @@ mod tests {
             std::fs::write(d.join("config.toml"), cfg).unwrap();
             let r = read_run(&d).unwrap();
             assert_eq!((r.task.as_str(), r.method.as_str()), (label, "vio"));
-            assert_eq!(r.points, vec![(1.0, 0.5)]);
+            assert_eq!(r.points, vec![(0, 1.0, 0.5)]);
             assert_eq!(read_key(&d, "success_rate").unwrap(), vec![(1.0, 0.5)]);
             let parent = d.parent().unwrap().file_name().unwrap().to_string_lossy();
             assert_eq!(folder_group(&d), parent);
