@@ -4,6 +4,7 @@ use clap::{Parser, Subcommand};
 
 mod cmd;
 mod files;
+mod opts;
 mod plot;
 
 #[derive(Parser)]

@@ -216,11 +216,142 @@ impl Default for EvalSettings {
     }
 }
 
+/// The allowed range of a configuration value, for [`check_int`] and [`check_real`].
+#[derive(Clone, Copy, Debug)]
+pub struct Range {
+    pub lo: f64,
+    /// Whether `lo` itself is allowed.
+    pub lo_in: bool,
+    pub hi: f64,
+    pub hi_in: bool,
+}
+
+impl Range {
+    /// [lo, hi].
+    pub const fn closed(lo: f64, hi: f64) -> Self {
+        Self {
+            lo,
+            lo_in: true,
+            hi,
+            hi_in: true,
+        }
+    }
+    /// (lo, hi].
+    pub const fn open_closed(lo: f64, hi: f64) -> Self {
+        Self {
+            lo,
+            lo_in: false,
+            hi,
+            hi_in: true,
+        }
+    }
+    /// [lo, hi).
+    pub const fn closed_open(lo: f64, hi: f64) -> Self {
+        Self {
+            lo,
+            lo_in: true,
+            hi,
+            hi_in: false,
+        }
+    }
+
+    fn contains(&self, v: f64) -> bool {
+        v.is_finite()
+            && (v > self.lo || (self.lo_in && v == self.lo))
+            && (v < self.hi || (self.hi_in && v == self.hi))
+    }
+}
+
+impl std::fmt::Display for Range {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (a, b) = (
+            if self.lo_in { '[' } else { '(' },
+            if self.hi_in { ']' } else { ')' },
+        );
+        write!(f, "{a}{}, {}{b}", self.lo, self.hi)
+    }
+}
+
+/// `key = v` must be a finite number in `r`; the error names the key, the value and the range.
+pub fn check_real(key: &str, v: f64, r: Range) -> Result<(), LearnError> {
+    if r.contains(v) {
+        Ok(())
+    } else {
+        Err(LearnError::Config(format!(
+            "{key} = {v}: must be a finite number in {r}"
+        )))
+    }
+}
+
+/// `key = v` must be an integer in [lo, hi]; the error names the key, the value and the range.
+pub fn check_int(key: &str, v: usize, lo: usize, hi: usize) -> Result<(), LearnError> {
+    if (lo..=hi).contains(&v) {
+        Ok(())
+    } else {
+        Err(LearnError::Config(format!(
+            "{key} = {v}: must be an integer in [{lo}, {hi}]"
+        )))
+    }
+}
+
+/// The most rollouts, goals or samples of one kind a run may ask for: far above any
+/// experiment, low enough that a mistyped value is an error rather than an allocation that
+/// cannot succeed or a run that never ends.
+pub const MAX_COUNT: usize = 1_000_000;
+
+/// The key that the TOML error at byte `offset` of `text` is about: `section.key` from the
+/// line's `key =` and the last `[section]` header above it.
+fn key_at(text: &str, offset: usize) -> Option<(String, usize)> {
+    let offset = offset.min(text.len());
+    let mut section = String::new();
+    let mut start = 0;
+    for (n, line) in text.split_inclusive('\n').enumerate() {
+        let end = start + line.len();
+        let t = line.trim();
+        if t.starts_with('[') && !t.starts_with("[[") {
+            section = t
+                .trim_start_matches('[')
+                .split(']')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string();
+        }
+        if offset < end || end == text.len() {
+            let key = line.split('=').next()?.trim();
+            if key.is_empty() || key.starts_with('[') || key.starts_with('#') {
+                return None;
+            }
+            let full = if section.is_empty() {
+                key.to_string()
+            } else {
+                format!("{section}.{key}")
+            };
+            return Some((full, n + 1));
+        }
+        start = end;
+    }
+    None
+}
+
 impl TrainConfig {
     /// Parses a TOML configuration; an unknown or mistyped key is named in the error.
     pub fn from_toml_str(text: &str) -> Result<Self, LearnError> {
-        let cfg: TrainConfig =
-            toml::from_str(text).map_err(|e| LearnError::Config(e.to_string()))?;
+        let cfg: TrainConfig = toml::from_str(text).map_err(|e| {
+            let msg = e
+                .message()
+                .replace("expected u64", "expected an integer in [0, 2^63 - 1]")
+                .replace("expected usize", "expected an integer in [0, 2^63 - 1]")
+                .replace(
+                    "number too large to fit in target type",
+                    "number too large (an integer is at most 2^63 - 1)",
+                );
+            let msg = msg.trim();
+            match e.span().and_then(|s| key_at(text, s.start)) {
+                Some((key, line)) => LearnError::Config(format!("{key} (line {line}): {msg}")),
+                None => LearnError::Config(e.to_string()),
+            }
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -228,8 +359,10 @@ impl TrainConfig {
     pub fn from_file(path: &std::path::Path) -> Result<Self, LearnError> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| LearnError::Config(format!("reading {}: {e}", path.display())))?;
-        Self::from_toml_str(&text)
-            .map_err(|e| LearnError::Config(format!("{}: {e}", path.display())))
+        Self::from_toml_str(&text).map_err(|e| match e {
+            LearnError::Config(m) => LearnError::Config(format!("{}: {m}", path.display())),
+            e => e,
+        })
     }
 
     /// The fully resolved configuration as TOML.
@@ -237,54 +370,84 @@ impl TrainConfig {
         toml::to_string_pretty(self).expect("configuration serialises")
     }
 
-    /// Checks values that parse but make no sense, naming the key.
+    /// Checks values that parse but make no sense, naming the key and the allowed range
+    /// (the table of docs/validation.md).
     pub fn validate(&self) -> Result<(), LearnError> {
         let bad = |key: &str, why: &str| Err(LearnError::Config(format!("{key}: {why}")));
-        if self.lcs.n_lambda == 0 {
-            return bad("lcs.n_lambda", "must be at least 1");
-        }
-        if !(self.lcs.s > 0.0 && self.lcs.s.is_finite()) {
-            return bad("lcs.s", "must be positive");
-        }
-        if !(self.lcs.init_scale >= 0.0 && self.lcs.init_scale.is_finite()) {
-            return bad("lcs.init_scale", "must be non-negative");
-        }
-        if self.mpc.horizon == 0 {
-            return bad("mpc.horizon", "must be at least 1");
-        }
-        if !(self.mpc.epsilon > 0.0 && self.mpc.epsilon.is_finite()) {
-            return bad("mpc.epsilon", "must be positive");
-        }
-        if !["native", "ipopt"].contains(&self.mpc.solver.as_str()) {
+        let l = &self.lcs;
+        check_int("lcs.n_lambda", l.n_lambda, 1, 100)?;
+        check_real("lcs.s", l.s, Range::open_closed(0.0, 1e3))?;
+        check_real("lcs.init_scale", l.init_scale, Range::closed(0.0, 10.0))?;
+        let w = &self.warmup;
+        // Every method but the PPO-only baseline fits its first model to random rollouts.
+        let min_random = usize::from(self.method != Method::Ppo);
+        check_int(
+            "warmup.random_rollouts",
+            w.random_rollouts,
+            min_random,
+            MAX_COUNT,
+        )?;
+        check_int("warmup.random_epochs", w.random_epochs, 0, MAX_COUNT)?;
+        check_int("warmup.iterations", w.iterations, 0, MAX_COUNT)?;
+        check_int(
+            "warmup.rollouts_per_iter",
+            w.rollouts_per_iter,
+            usize::from(w.iterations > 0),
+            MAX_COUNT,
+        )?;
+        check_int("warmup.epochs_per_iter", w.epochs_per_iter, 0, MAX_COUNT)?;
+        check_int("warmup.buffer_rollouts", w.buffer_rollouts, 1, MAX_COUNT)?;
+        check_real("warmup.explore_std", w.explore_std, Range::closed(0.0, 1.0))?;
+        check_real(
+            "warmup.trust_k_std",
+            w.trust_k_std,
+            Range::open_closed(0.0, 1e3),
+        )?;
+        check_real(
+            "warmup.trust_growth",
+            w.trust_growth,
+            Range::open_closed(0.0, 10.0),
+        )?;
+        let m = &self.mpc;
+        check_int("mpc.horizon", m.horizon, 1, 200)?;
+        check_real("mpc.epsilon", m.epsilon, Range::open_closed(0.0, 1.0))?;
+        check_real(
+            "mpc.native_mu_warm",
+            m.native_mu_warm,
+            Range::open_closed(0.0, 1e3),
+        )?;
+        if !["native", "ipopt"].contains(&m.solver.as_str()) {
             return bad(
                 "mpc.solver",
-                &format!(
-                    "unknown solver {:?} (known: native, ipopt)",
-                    self.mpc.solver
-                ),
+                &format!("unknown solver {:?} (known: native, ipopt)", m.solver),
             );
         }
-        if self.warmup.rollouts_per_iter == 0 && self.warmup.iterations > 0 {
-            return bad("warmup.rollouts_per_iter", "must be at least 1");
+        check_int("vio.batch_size", self.vio.batch_size, 1, 10 * MAX_COUNT)?;
+        for (k, v, hi) in [
+            ("vio.xi", self.vio.xi, 1e6),
+            ("vio.gamma", self.vio.gamma, 1e6),
+            ("vio.lr", self.vio.lr, 10.0),
+            ("vio.lr_decay", self.vio.lr_decay, 1.0),
+            ("vio.eps", self.vio.eps, 1.0),
+        ] {
+            check_real(k, v, Range::open_closed(0.0, hi))?;
         }
-        if self.warmup.buffer_rollouts == 0 {
-            return bad("warmup.buffer_rollouts", "must be at least 1");
-        }
-        if !(self.warmup.explore_std >= 0.0 && self.warmup.explore_std.is_finite()) {
-            return bad("warmup.explore_std", "must be non-negative");
-        }
-        if !(self.warmup.trust_k_std > 0.0 && self.warmup.trust_growth > 0.0) {
-            return bad("warmup.trust_k_std / trust_growth", "must be positive");
-        }
-        if !(self.mpc.native_mu_warm > 0.0 && self.mpc.native_mu_warm.is_finite()) {
-            return bad("mpc.native_mu_warm", "must be positive");
-        }
-        if self.eval.every == 0 {
-            return bad("eval.every", "must be at least 1");
-        }
+        self.vio
+            .validate()
+            .map_err(|e| LearnError::Config(format!("vio.{}", vio_message(&e))))?;
+        check_int("eval.n_goals", self.eval.n_goals, 1, MAX_COUNT)?;
+        check_int("eval.every", self.eval.every, 1, MAX_COUNT)?;
         self.ppo.validate()?;
         self.pddm.validate()?;
         Ok(())
+    }
+}
+
+/// An [`lcs::LcsError`] of `VioConfig::validate` without its "invalid configuration: " prefix.
+fn vio_message(e: &lcs::LcsError) -> String {
+    match e {
+        lcs::LcsError::Config(m) => m.clone(),
+        e => e.to_string(),
     }
 }
 

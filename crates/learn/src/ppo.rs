@@ -162,51 +162,62 @@ impl Default for PpoSettings {
 }
 
 impl PpoSettings {
-    /// Checks every value's range, naming the key.
+    /// Checks every value's range, naming the key and the allowed range.
     pub fn validate(&self) -> Result<(), LearnError> {
+        use crate::config::{check_int, check_real, Range, MAX_COUNT};
         let bad = |key: &str, why: &str| Err(LearnError::Config(format!("ppo.{key}: {why}")));
-        let pos = |v: f64| v > 0.0 && v.is_finite();
-        if !(self.warmup_minutes >= 0.0 && self.warmup_minutes.is_finite()) {
-            return bad("warmup_minutes", "must be non-negative");
-        }
-        if !(self.total_minutes.is_finite() && self.total_minutes >= self.warmup_minutes) {
-            return bad(
-                "total_minutes",
-                "must be finite and at least warmup_minutes",
-            );
+        // A run of more than a week of simulated data is a typo.
+        const MAX_MINUTES: f64 = 1e4;
+        check_real(
+            "ppo.warmup_minutes",
+            self.warmup_minutes,
+            Range::closed(0.0, MAX_MINUTES),
+        )?;
+        check_real(
+            "ppo.total_minutes",
+            self.total_minutes,
+            Range::closed(self.warmup_minutes, MAX_MINUTES),
+        )?;
+        check_int(
+            "ppo.rollouts_per_iter",
+            self.rollouts_per_iter,
+            1,
+            MAX_COUNT,
+        )?;
+        check_int("ppo.epochs", self.epochs, 1, MAX_COUNT)?;
+        check_int("ppo.minibatch", self.minibatch, 1, 10 * MAX_COUNT)?;
+        check_int("ppo.value_epochs", self.value_epochs, 0, MAX_COUNT)?;
+        check_int(
+            "ppo.value_minibatch",
+            self.value_minibatch,
+            1,
+            10 * MAX_COUNT,
+        )?;
+        check_int(
+            "ppo.bounds_widen_iters",
+            self.bounds_widen_iters,
+            0,
+            MAX_COUNT,
+        )?;
+        for (k, v, hi) in [
+            ("ppo.lr", self.lr, 1.0),
+            ("ppo.log_std_lr", self.log_std_lr, 1.0),
+            ("ppo.value_lr", self.value_lr, 1.0),
+            ("ppo.clip", self.clip, 10.0),
+            ("ppo.max_grad_norm", self.max_grad_norm, 1e6),
+            // σ in metres of fingertip motion per step (the robot's bound is 0.015 m).
+            ("ppo.sigma0", self.sigma0, 1.0),
+            ("ppo.sigma_decay", self.sigma_decay, 1.0),
+            ("ppo.sigma_floor", self.sigma_floor, 1.0),
+        ] {
+            check_real(k, v, Range::open_closed(0.0, hi))?;
         }
         for (k, v) in [
-            ("rollouts_per_iter", self.rollouts_per_iter),
-            ("epochs", self.epochs),
-            ("minibatch", self.minibatch),
-            ("value_minibatch", self.value_minibatch),
+            ("ppo.gamma", self.gamma),
+            ("ppo.gae_lambda", self.gae_lambda),
+            ("ppo.beta", self.beta),
         ] {
-            if v == 0 {
-                return bad(k, "must be at least 1");
-            }
-        }
-        for (k, v) in [
-            ("lr", self.lr),
-            ("log_std_lr", self.log_std_lr),
-            ("clip", self.clip),
-            ("max_grad_norm", self.max_grad_norm),
-            ("sigma0", self.sigma0),
-            ("sigma_decay", self.sigma_decay),
-            ("sigma_floor", self.sigma_floor),
-            ("value_lr", self.value_lr),
-        ] {
-            if !pos(v) {
-                return bad(k, "must be positive and finite");
-            }
-        }
-        for (k, v) in [
-            ("gamma", self.gamma),
-            ("gae_lambda", self.gae_lambda),
-            ("beta", self.beta),
-        ] {
-            if !(0.0..=1.0).contains(&v) {
-                return bad(k, "must be in [0, 1]");
-            }
+            check_real(k, v, Range::closed(0.0, 1.0))?;
         }
         if self.keep_warmup_bounds && self.bounds_widen_iters > 0 {
             return bad(
@@ -214,13 +225,14 @@ impl PpoSettings {
                 "widens the trust region to the robot's bounds: it contradicts keep_warmup_bounds = true",
             );
         }
-        if !(self.resolve_mu_warm >= 0.0 && self.resolve_mu_warm.is_finite()) {
-            return bad(
-                "resolve_mu_warm",
-                "must be non-negative (0: mpc.native_mu_warm)",
-            );
-        }
-        if self.group_size == 0 || !self.rollouts_per_iter.is_multiple_of(self.group_size) {
+        // 0: mpc.native_mu_warm.
+        check_real(
+            "ppo.resolve_mu_warm",
+            self.resolve_mu_warm,
+            Range::closed(0.0, 1e3),
+        )?;
+        check_int("ppo.group_size", self.group_size, 1, self.rollouts_per_iter)?;
+        if !self.rollouts_per_iter.is_multiple_of(self.group_size) {
             return bad(
                 "group_size",
                 &format!(
@@ -241,9 +253,8 @@ impl PpoSettings {
                 &format!("must be at most {MAX_REUSE_ITERS} (each kept iteration is re-solved at every update)"),
             );
         }
-        if !(self.target_kl >= 0.0 && self.target_kl.is_finite()) {
-            return bad("target_kl", "must be non-negative (0: off)");
-        }
+        // 0: off.
+        check_real("ppo.target_kl", self.target_kl, Range::closed(0.0, 1e6))?;
         Ok(())
     }
 }

@@ -413,6 +413,64 @@ impl Env {
     }
 }
 
+/// The simulation part of `lcsrl task check`: 3 seeded episodes (up to 50 steps each) of
+/// zero actions. Each problem names the seed and step: MuJoCo unstable, a non-finite state,
+/// fingertips not held at `osc.tip_height`, or the object leaving its rest (moved more than
+/// 5 cm, sunk into or lifted off the table). Empty when the task simulates sanely.
+pub fn simulation_problems(task: &Task) -> Result<Vec<String>, TaskError> {
+    let mut env = Env::new(task)?;
+    let rest = task.object.shape.rest_height();
+    let mut out = Vec::new();
+    for seed in 0..3 {
+        let x0 = env.reset(seed, None);
+        let (p0, _) = env.object_pose();
+        let check = |env: &Env, x: &[f64; NX]| -> Option<String> {
+            let (p, _) = env.object_pose();
+            if x.iter().chain(&p).any(|v| !v.is_finite()) {
+                Some("the state is not finite".to_string())
+            } else if let Some(z) = env
+                .tip_positions()
+                .iter()
+                .map(|t| t[2])
+                .find(|z| (z - task.osc.tip_height).abs() > 0.02)
+            {
+                Some(format!(
+                    "a fingertip is at height {z:.3} m, not held at osc.tip_height = {} m",
+                    task.osc.tip_height
+                ))
+            } else if ((p[0] - p0[0]).powi(2) + (p[1] - p0[1]).powi(2)).sqrt() > 0.05 {
+                Some("the object moved more than 5 cm under zero actions".to_string())
+            } else if p[2] < rest - 0.02 || p[2] > rest + 0.05 {
+                Some(format!(
+                    "the object's reference point is at height {:.3} m, its rest height is {rest:.3} m",
+                    p[2]
+                ))
+            } else {
+                None
+            }
+        };
+        if let Some(p) = check(&env, &x0) {
+            out.push(format!("seed {seed}, after the reset: {p}"));
+            continue;
+        }
+        for t in 0..task.episode_len.min(50) {
+            match env.step(&[0.0; NU]) {
+                Ok(r) => {
+                    if let Some(p) = check(&env, &r.state) {
+                        out.push(format!("seed {seed}, step {t}: {p}"));
+                        break;
+                    }
+                }
+                Err(e) => {
+                    out.push(format!("seed {seed}, step {t}: {e}"));
+                    break;
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

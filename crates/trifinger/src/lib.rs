@@ -26,7 +26,7 @@ pub mod task;
 pub mod ycb;
 
 pub use cost::{final_cost, stage_cost, Goal};
-pub use env::{Env, StepInfo, StepResult};
+pub use env::{simulation_problems, Env, StepInfo, StepResult};
 pub use task::{CostWeights, Shape, Task};
 
 pub use mujoco_rs;

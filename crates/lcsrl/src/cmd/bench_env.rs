@@ -21,7 +21,7 @@ pub struct EnvArgs {
     #[arg(long, default_value = "cube", value_name = "NAME|FILE")]
     pub task: String,
     /// Control steps to time (whole episodes; at least 200).
-    #[arg(long, default_value_t = 1000, value_name = "N")]
+    #[arg(long, default_value_t = 1000, value_name = "N", value_parser = crate::opts::count(1, crate::opts::MAX_COUNT))]
     pub steps: usize,
     /// Seed of the episodes' resets and goals (and of the random policy).
     #[arg(long, default_value_t = 0, value_name = "SEED")]

@@ -8,16 +8,16 @@ use clap::Args;
 #[derive(Args, Debug)]
 pub struct LcsArgs {
     /// Transitions per loss + gradient evaluation.
-    #[arg(long, default_value_t = 3600)]
+    #[arg(long, default_value_t = 3600, value_parser = crate::opts::count(1, crate::opts::MAX_COUNT))]
     pub batch: usize,
     /// Size of the complementarity variable λ.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = crate::opts::count(1, 100))]
     pub nl: usize,
     /// rayon threads (1 = one core).
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = crate::opts::count(1, 1024))]
     pub threads: usize,
     /// Timed repetitions.
-    #[arg(long, default_value_t = 30)]
+    #[arg(long, default_value_t = 30, value_parser = crate::opts::count(1, crate::opts::MAX_COUNT))]
     pub reps: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

@@ -10,16 +10,16 @@ use clap::Args;
 #[derive(Args, Debug)]
 pub struct MpcArgs {
     /// MPC horizon H.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = 5, value_parser = crate::opts::count(1, 200))]
     pub horizon: usize,
     /// Episodes (each starts cold from a new state and goal).
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = crate::opts::count(1, crate::opts::MAX_COUNT))]
     pub episodes: usize,
     /// Control steps per episode (warm-started solves).
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = crate::opts::count(1, crate::opts::MAX_COUNT))]
     pub steps: usize,
     /// Relative noise on the TriFinger-like LCS ("learned-like" imperfection).
-    #[arg(long, default_value_t = 0.02)]
+    #[arg(long, default_value_t = 0.02, value_parser = crate::opts::noise)]
     pub noise: f64,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

@@ -27,10 +27,10 @@ pub struct PddmArgs {
     #[arg(long, default_value = "cube", value_name = "NAME|FILE")]
     pub task: String,
     /// Amounts of data (minutes, comma-separated) at which one fit is timed.
-    #[arg(long, default_value = "1,6", value_delimiter = ',')]
+    #[arg(long, default_value = "1,6", value_delimiter = ',', value_parser = crate::opts::minutes)]
     pub minutes: Vec<f64>,
     /// Planning steps timed per backend (whole episodes).
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = 40, value_parser = crate::opts::count(1, crate::opts::MAX_COUNT))]
     pub plan_steps: usize,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

@@ -41,7 +41,7 @@ pub struct EvalArgs {
     #[arg(long, requires = "task")]
     pub other_task: bool,
     /// Number of goals.
-    #[arg(long, default_value_t = 1000, value_name = "N")]
+    #[arg(long, default_value_t = 1000, value_name = "N", value_parser = crate::opts::count(1, crate::opts::MAX_COUNT))]
     pub goals: usize,
     /// Seed of the goal set (a run evaluates during training on the goals of its config's
     /// eval.seed).
@@ -62,7 +62,7 @@ pub struct EvalArgs {
     #[arg(long, value_enum)]
     pub solver: Option<SolverArg>,
     /// MPC horizon H, overriding the configuration's (for an ensemble: MPPI's horizon).
-    #[arg(long, value_name = "H")]
+    #[arg(long, value_name = "H", value_parser = crate::opts::count(1, 200))]
     pub horizon: Option<usize>,
     /// Write the result, with the settings it was made with, to this JSON file.
     #[arg(long, value_name = "FILE")]

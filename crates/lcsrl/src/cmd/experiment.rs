@@ -54,7 +54,7 @@ pub enum ExperimentCmd {
 #[derive(Args, Debug)]
 pub struct PaperArgs {
     /// Seeds per cell: seed 1..=N.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub seeds: u64,
     /// The experiment folder.
     #[arg(long, value_name = "DIR")]
@@ -74,7 +74,7 @@ pub struct PaperArgs {
     )]
     pub methods: Option<Vec<String>>,
     /// Cells run at once [default: the number of cores]; each gets cores/jobs rayon threads.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", value_parser = crate::opts::count(1, 1024))]
     pub jobs: Option<usize>,
     /// Configurations per method: the first of <method>-<task>.toml, <method>.toml,
     /// <base>-<task>.toml, <base>.toml found here (e.g. configs/ holds lcs-rl-cube.toml);

@@ -71,7 +71,7 @@ pub struct RolloutArgs {
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
     /// Milliseconds per animation frame.
-    #[arg(long, default_value_t = 200, value_name = "MS")]
+    #[arg(long, default_value_t = 200, value_name = "MS", value_parser = crate::opts::frame_ms())]
     pub frame_ms: u32,
 }
 

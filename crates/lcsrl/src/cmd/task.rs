@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 
+use anyhow::bail;
 use clap::Subcommand;
 use trifinger::Task;
 
@@ -11,7 +12,11 @@ pub enum TaskCmd {
     List,
     /// Print a built-in task's TOML file (e.g. `lcsrl task show cube > my.toml`).
     Show { name: String },
-    /// Parse and validate a task file, and compile its MuJoCo model.
+    /// Check a task file: parse and validate it (every value's range), check that its values
+    /// make sense for a table-top task (sizes, masses, frictions, gains, timestep, the fingers'
+    /// reach; the list is printed), compile its MuJoCo model and simulate 3 seeded episodes
+    /// of zero actions (stable, finite, the object resting on the table). Exits non-zero,
+    /// naming every problem, when one fails.
     Check { file: PathBuf },
 }
 
@@ -25,7 +30,22 @@ pub fn run(c: TaskCmd) -> anyhow::Result<()> {
         TaskCmd::Show { name } => print!("{}", Task::builtin_toml(&name)?),
         TaskCmd::Check { file } => {
             let task = Task::from_file(&file)?;
-            trifinger::Env::new(&task)?;
+            let mut problems = task.sanity_problems();
+            if problems.is_empty() {
+                problems = trifinger::simulation_problems(&task)?;
+            }
+            println!("checked:");
+            for c in trifinger::task::SANITY_CHECKS {
+                println!("  - {c}");
+            }
+            if !problems.is_empty() {
+                bail!(
+                    "{}: task '{}' fails the checks (see above):\n  - {}",
+                    file.display(),
+                    task.name,
+                    problems.join("\n  - ")
+                );
+            }
             println!("{}: task '{}' is valid", file.display(), task.name);
         }
     }

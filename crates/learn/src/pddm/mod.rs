@@ -104,20 +104,28 @@ impl PddmSettings {
         self.forward == "candle"
     }
 
+    /// Checks every value's range, naming the key and the allowed range.
     pub fn validate(&self) -> Result<(), crate::LearnError> {
+        use crate::config::{check_int, check_real, Range, MAX_COUNT};
         let bad = |why: String| Err(crate::LearnError::Config(why));
-        if self.ensemble == 0 {
-            return bad("pddm.ensemble: must be at least 1".into());
+        check_int("pddm.ensemble", self.ensemble, 1, 100)?;
+        if self.hidden.len() > 16 {
+            return bad(format!(
+                "pddm.hidden: {} layers, at most 16 are allowed",
+                self.hidden.len()
+            ));
         }
-        if self.hidden.contains(&0) {
-            return bad("pddm.hidden: widths must be at least 1".into());
+        for (i, &h) in self.hidden.iter().enumerate() {
+            check_int(&format!("pddm.hidden[{i}]"), h, 1, 10_000)?;
         }
-        if !(self.lr > 0.0 && self.lr.is_finite()) {
-            return bad("pddm.lr: must be positive".into());
-        }
-        if self.batch == 0 {
-            return bad("pddm.batch: must be at least 1".into());
-        }
+        check_real("pddm.lr", self.lr, Range::open_closed(0.0, 1.0))?;
+        check_int("pddm.batch", self.batch, 1, 10 * MAX_COUNT)?;
+        check_int("pddm.epochs", self.epochs, 0, MAX_COUNT)?;
+        check_int("pddm.horizon", self.horizon, 1, 200)?;
+        check_int("pddm.samples", self.samples, 1, MAX_COUNT)?;
+        check_real("pddm.sigma", self.sigma, Range::closed(0.0, 100.0))?;
+        check_real("pddm.beta", self.beta, Range::open_closed(0.0, 1.0))?;
+        check_real("pddm.kappa", self.kappa, Range::closed(0.0, 1e6))?;
         if !["candle", "rust"].contains(&self.forward.as_str()) {
             return bad(format!(
                 "pddm.forward: unknown backend {:?} (known: candle, rust)",
