@@ -489,7 +489,7 @@ impl ModelFile {
                 self.s
             )));
         }
-        Ok(LcsParams {
+        let p = LcsParams {
             a: from_rows("A", &self.a, nx, nx)?,
             b: from_rows("B", &self.b, nx, nu)?,
             c: from_rows("C", &self.c, nx, nl)?,
@@ -501,7 +501,12 @@ impl ModelFile {
             lcp_c: from_vec("c", &self.lcp_c, nl)?,
             s: self.s,
             learn_c: self.learn_c,
-        })
+        };
+        // Finite entries can still overflow F = G Gᵀ + s·I + H − Hᵀ (G ~ 1e200).
+        p.to_lcs()
+            .validate()
+            .map_err(|e| LcsError::ModelFile(format!("the model's LCS is not usable ({e})")))?;
+        Ok(p)
     }
 }
 

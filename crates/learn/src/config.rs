@@ -318,8 +318,10 @@ fn key_at(text: &str, offset: usize) -> Option<(String, usize)> {
                 .to_string();
         }
         if offset < end || end == text.len() {
-            let key = line.split('=').next()?.trim();
-            if key.is_empty() || key.starts_with('[') || key.starts_with('#') {
+            let (key, _) = line.split_once('=')?;
+            let key = key.trim();
+            let bare = |c: char| c.is_ascii_alphanumeric() || "_-.".contains(c);
+            if key.is_empty() || !key.chars().all(bare) {
                 return None;
             }
             let full = if section.is_empty() {

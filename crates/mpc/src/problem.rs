@@ -99,6 +99,10 @@ impl QuadCost {
     }
 }
 
+/// The longest horizon an [`MpcProblem`] may have (its KKT system grows with H; the
+/// TriFinger MPC plans 5 steps).
+pub const MAX_HORIZON: usize = 1000;
+
 /// One LCS-MPC problem instance: model, cost, horizon, current state, input bounds, ε.
 #[derive(Clone, Debug)]
 pub struct MpcProblem {
@@ -161,8 +165,11 @@ impl MpcProblem {
                 "dimensions must be positive: nx={nx}, nu={nu}, nλ={nl}"
             )));
         }
-        if self.horizon == 0 {
-            return Err(MpcError::Problem("horizon H must be at least 1".into()));
+        if !(1..=MAX_HORIZON).contains(&self.horizon) {
+            return Err(MpcError::Problem(format!(
+                "horizon H = {} must be in [1, {MAX_HORIZON}]",
+                self.horizon
+            )));
         }
         if !(self.eps.is_finite() && self.eps > 0.0) {
             return Err(MpcError::Problem(format!(
