@@ -178,9 +178,15 @@ pub struct MpcSettings {
     pub epsilon: f64,
     /// `native` or `ipopt`.
     pub solver: String,
-    /// The native solver's initial barrier parameter when warm-started from the previous
-    /// plan (a small value stays near the previous local optimum; IPOPT restarts at 0.1).
+    /// The native solver's barrier parameter when warm-started from the previous plan: with
+    /// `native_warm = "recentre"` the τ at which λ∘s is re-centred, with `"path"` the μ at
+    /// which the barrier path is re-entered (IPOPT restarts at 0.1).
     pub native_mu_warm: f64,
+    /// How the native solver's warm start re-enters: `"recentre"` (contact variables
+    /// re-centred at `native_mu_warm`, bound duals centred, the barrier lowered fast; 7–11
+    /// Newton steps) or `"path"` (the monotone barrier path from `native_mu_warm`; the
+    /// behaviour before issue 15, with 0.1 about 20 steps). See `mpc::WarmEntry`.
+    pub native_warm: mpc::WarmEntry,
 }
 
 impl Default for MpcSettings {
@@ -189,7 +195,8 @@ impl Default for MpcSettings {
             horizon: 5,
             epsilon: 1e-5,
             solver: "native".into(),
-            native_mu_warm: 0.1,
+            native_mu_warm: 1e-3,
+            native_warm: mpc::WarmEntry::Recentre,
         }
     }
 }

@@ -6,6 +6,7 @@ pub mod collect;
 pub mod config;
 pub mod eval;
 pub mod gaussian;
+pub mod mpcbench;
 pub mod pddm;
 pub mod policy;
 pub mod ppo;

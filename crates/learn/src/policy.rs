@@ -34,6 +34,7 @@ pub fn solver_for(settings: &MpcSettings) -> Result<Box<dyn MpcSolver>, LearnErr
     match settings.solver.as_str() {
         "native" => Ok(Box::new(mpc::NativeSolver::new(mpc::NativeOptions {
             mu_init_warm: settings.native_mu_warm,
+            warm_entry: settings.native_warm,
             ..mpc::NativeOptions::default()
         }))),
         "ipopt" => Ok(Box::new(mpc::ipopt::IpoptSolver::new(

@@ -20,8 +20,7 @@
 //! factorisation (the backward pass over the matrices) is a block LDLᵀ of the reduced Hessian:
 //! a failed Cholesky of some Q_uu means W is not positive definite on the null space of J.
 
-use nalgebra::{DMatrix, DVector};
-use std::ops::AddAssign;
+use nalgebra::DVector;
 
 use crate::problem::{KktResiduals, MpcProblem, MpcSolution};
 
@@ -35,6 +34,7 @@ pub(crate) struct Stationarity {
 }
 
 /// Constraint values per block: dynamics, s-definition, complementarity λ∘s − τ.
+#[derive(Clone)]
 pub(crate) struct Constraints {
     pub dyn_: Vec<DVector<f64>>,
     pub sdef: Vec<DVector<f64>>,
@@ -42,12 +42,23 @@ pub(crate) struct Constraints {
 }
 
 impl Constraints {
-    /// The same constraints with the complementarity target lowered by `d` (λ∘s − (τ − d)).
-    pub fn shift_comp(&self, d: f64) -> Constraints {
-        Constraints {
-            dyn_: self.dyn_.clone(),
-            sdef: self.sdef.clone(),
-            comp: self.comp.iter().map(|c| c.add_scalar(d)).collect(),
+    pub fn zeros(p: &MpcProblem) -> Self {
+        let (h, nx, nl) = (p.horizon, p.nx(), p.nl());
+        Self {
+            dyn_: vec![DVector::zeros(nx); h],
+            sdef: vec![DVector::zeros(nl); h],
+            comp: vec![DVector::zeros(nl); h],
+        }
+    }
+    /// The same constraints with the complementarity target lowered by `d` (λ∘s − (τ − d)),
+    /// into a buffer of the same sizes.
+    pub fn shift_comp_into(&self, d: f64, out: &mut Constraints) {
+        for k in 0..self.dyn_.len() {
+            out.dyn_[k].copy_from(&self.dyn_[k]);
+            out.sdef[k].copy_from(&self.sdef[k]);
+            for (o, c) in out.comp[k].iter_mut().zip(self.comp[k].iter()) {
+                *o = c + d;
+            }
         }
     }
     pub fn norm1(&self) -> f64 {
@@ -55,65 +66,111 @@ impl Constraints {
         n(&self.dyn_) + n(&self.sdef) + n(&self.comp)
     }
     pub fn amax(&self) -> f64 {
+        self.amax_shifted(0.0)
+    }
+    /// The max-norm of the constraints shifted as by [`Constraints::shift_comp_into`].
+    pub fn amax_shifted(&self, d: f64) -> f64 {
         let n = |v: &Vec<DVector<f64>>| v.iter().map(|e| e.amax()).fold(0.0, f64::max);
-        n(&self.dyn_).max(n(&self.sdef)).max(n(&self.comp))
+        let c = self
+            .comp
+            .iter()
+            .flat_map(|e| e.iter())
+            .map(|c| (c + d).abs())
+            .fold(0.0, f64::max);
+        n(&self.dyn_).max(n(&self.sdef)).max(c)
     }
 }
 
 /// ∇_z L at `pt` (with the bound duals z_lo, z_hi).
 pub(crate) fn stationarity(p: &MpcProblem, pt: &MpcSolution) -> Stationarity {
+    let (h, nx, nu, nl) = (p.horizon, p.nx(), p.nu(), p.nl());
+    let mut out = Stationarity {
+        u: vec![DVector::zeros(nu); h],
+        lam: vec![DVector::zeros(nl); h],
+        s: vec![DVector::zeros(nl); h],
+        x: vec![DVector::zeros(nx); h],
+    };
+    stationarity_into(p, pt, &mut out);
+    out
+}
+
+/// [`stationarity`] into a buffer of the problem's sizes.
+pub(crate) fn stationarity_into(p: &MpcProblem, pt: &MpcSolution, out: &mut Stationarity) {
+    use crate::dense::{gemv_n, gemv_t};
     let l = &p.lcs;
     let c = &p.cost;
-    let h = p.horizon;
-    let mut out = Stationarity {
-        u: Vec::with_capacity(h),
-        lam: Vec::with_capacity(h),
-        s: Vec::with_capacity(h),
-        x: Vec::with_capacity(h),
-    };
+    let (h, nx, nu, nl) = (p.horizon, p.nx(), p.nu(), p.nl());
     for k in 0..h {
-        let (nu, eta, zeta) = (&pt.nu[k], &pt.eta[k], &pt.zeta[k]);
-        out.u.push(
-            2.0 * &c.r * &pt.u[k] + l.b.tr_mul(nu) + l.e.tr_mul(eta) - &pt.z_lo[k] + &pt.z_hi[k],
-        );
-        out.lam
-            .push(l.c.tr_mul(nu) + l.f.tr_mul(eta) + zeta.component_mul(&pt.s[k]));
-        out.s.push(zeta.component_mul(&pt.lam[k]) - eta);
+        let (nu_k, eta, zeta) = (&pt.nu[k], &pt.eta[k], &pt.zeta[k]);
+        // 2R u + Bᵀν + Eᵀη − z_lo + z_hi
+        let su = out.u[k].as_mut_slice();
+        gemv_n(nu, nu, 2.0, c.r.as_slice(), pt.u[k].as_slice(), 0.0, su);
+        gemv_t(nx, nu, 1.0, l.b.as_slice(), nu_k.as_slice(), 1.0, su);
+        gemv_t(nl, nu, 1.0, l.e.as_slice(), eta.as_slice(), 1.0, su);
+        for i in 0..nu {
+            su[i] += pt.z_hi[k][i] - pt.z_lo[k][i];
+        }
+        // Cᵀν + Fᵀη + ζ∘s
+        let sl = out.lam[k].as_mut_slice();
+        gemv_t(nx, nl, 1.0, l.c.as_slice(), nu_k.as_slice(), 0.0, sl);
+        gemv_t(nl, nl, 1.0, l.f.as_slice(), eta.as_slice(), 1.0, sl);
+        for i in 0..nl {
+            sl[i] += zeta[i] * pt.s[k][i];
+            out.s[k][i] = zeta[i] * pt.lam[k][i] - eta[i];
+        }
     }
     for k in 1..=h {
-        let e = &pt.x[k] - &c.x_ref;
-        let mut r = if k == h {
-            2.0 * &c.q_f * e
-        } else {
-            2.0 * &c.q * e
-        };
-        if k < h {
-            r += l.a.tr_mul(&pt.nu[k]) + l.dd.tr_mul(&pt.eta[k]);
+        let w = if k == h { &c.q_f } else { &c.q };
+        let r = out.x[k - 1].as_mut_slice();
+        for i in 0..nx {
+            r[i] = pt.x[k][i] - c.x_ref[i];
         }
-        r -= &pt.nu[k - 1];
-        out.x.push(r);
+        let e: Vec<f64> = r.to_vec();
+        gemv_n(nx, nx, 2.0, w.as_slice(), &e, 0.0, r);
+        if k < h {
+            gemv_t(nx, nx, 1.0, l.a.as_slice(), pt.nu[k].as_slice(), 1.0, r);
+            gemv_t(nl, nx, 1.0, l.dd.as_slice(), pt.eta[k].as_slice(), 1.0, r);
+        }
+        for i in 0..nx {
+            r[i] -= pt.nu[k - 1][i];
+        }
     }
-    out
 }
 
 /// Constraint values at `pt`, with complementarity target λ∘s = τ.
 pub(crate) fn constraints(p: &MpcProblem, pt: &MpcSolution, tau: f64) -> Constraints {
-    let l = &p.lcs;
-    let h = p.horizon;
-    let mut out = Constraints {
-        dyn_: Vec::with_capacity(h),
-        sdef: Vec::with_capacity(h),
-        comp: Vec::with_capacity(h),
-    };
-    for k in 0..h {
-        out.dyn_
-            .push(l.step_with(&pt.x[k], &pt.u[k], &pt.lam[k]) - &pt.x[k + 1]);
-        out.sdef
-            .push(l.lcp_offset(&pt.x[k], &pt.u[k]) + &l.f * &pt.lam[k] - &pt.s[k]);
-        out.comp
-            .push(pt.lam[k].component_mul(&pt.s[k]).add_scalar(-tau));
-    }
+    let mut out = Constraints::zeros(p);
+    constraints_into(p, pt, tau, &mut out);
     out
+}
+
+/// [`constraints`] into a buffer of the problem's sizes.
+pub(crate) fn constraints_into(p: &MpcProblem, pt: &MpcSolution, tau: f64, out: &mut Constraints) {
+    use crate::dense::gemv_n;
+    let l = &p.lcs;
+    let (nx, nu, nl) = (p.nx(), p.nu(), p.nl());
+    for k in 0..p.horizon {
+        let (x, u, lam) = (pt.x[k].as_slice(), pt.u[k].as_slice(), pt.lam[k].as_slice());
+        // A x + B u + C λ + d − x⁺
+        let dy = out.dyn_[k].as_mut_slice();
+        for i in 0..nx {
+            dy[i] = l.d[i] - pt.x[k + 1][i];
+        }
+        gemv_n(nx, nx, 1.0, l.a.as_slice(), x, 1.0, dy);
+        gemv_n(nx, nu, 1.0, l.b.as_slice(), u, 1.0, dy);
+        gemv_n(nx, nl, 1.0, l.c.as_slice(), lam, 1.0, dy);
+        // D x + E u + F λ + c − s
+        let sd = out.sdef[k].as_mut_slice();
+        for i in 0..nl {
+            sd[i] = l.lcp_c[i] - pt.s[k][i];
+        }
+        gemv_n(nl, nx, 1.0, l.dd.as_slice(), x, 1.0, sd);
+        gemv_n(nl, nu, 1.0, l.e.as_slice(), u, 1.0, sd);
+        gemv_n(nl, nl, 1.0, l.f.as_slice(), lam, 1.0, sd);
+        for i in 0..nl {
+            out.comp[k][i] = lam[i] * pt.s[k][i] - tau;
+        }
+    }
 }
 
 /// The exact NLP's KKT residuals (λ∘s = ε, no barrier) at a primal-dual point.
@@ -186,18 +243,19 @@ pub(crate) struct HessianExtras<'a> {
 }
 
 /// The right-hand side of the QP: gradient g (per block) and constraint residuals r.
-pub(crate) struct Rhs {
-    pub g_u: Vec<DVector<f64>>,
+pub(crate) struct Rhs<'a> {
+    pub g_u: &'a [DVector<f64>],
     /// Gradient on x_1..x_H at index 0..H−1.
-    pub g_x: Vec<DVector<f64>>,
-    pub g_lam: Option<Vec<DVector<f64>>>,
-    pub g_s: Option<Vec<DVector<f64>>>,
-    pub r_dyn: Option<Vec<DVector<f64>>>,
-    pub r_sdef: Option<Vec<DVector<f64>>>,
-    pub r_comp: Option<Vec<DVector<f64>>>,
+    pub g_x: &'a [DVector<f64>],
+    pub g_lam: Option<&'a [DVector<f64>]>,
+    pub g_s: Option<&'a [DVector<f64>]>,
+    pub r_dyn: Option<&'a [DVector<f64>]>,
+    pub r_sdef: Option<&'a [DVector<f64>]>,
+    pub r_comp: Option<&'a [DVector<f64>]>,
 }
 
 /// A solution of the QP: the step and the new multipliers.
+#[derive(Clone)]
 pub(crate) struct Step {
     pub du: Vec<DVector<f64>>,
     pub dlam: Vec<DVector<f64>>,
@@ -209,25 +267,55 @@ pub(crate) struct Step {
     pub zeta: Vec<DVector<f64>>,
 }
 
-struct StageFactor {
-    minv: DMatrix<f64>,
-    /// Δλ = K [Δx; Δu] + kλ and Δs = S [Δx; Δu] + ks.
-    k: DMatrix<f64>,
-    s: DMatrix<f64>,
-    /// G = [Ā  B̄].
-    g: DMatrix<f64>,
-    /// Q_w = H_w + GᵀPG (after pinning), and the Cholesky factor of its u-block.
-    qxu: DMatrix<f64>,
-    quu_chol: nalgebra::Cholesky<f64, nalgebra::Dyn>,
-    kfb: DMatrix<f64>,
-    pinned: Vec<bool>,
+impl Step {
+    /// A zero step of the problem's sizes.
+    pub fn zeros(p: &MpcProblem) -> Self {
+        let (h, nx, nu, nl) = (p.horizon, p.nx(), p.nu(), p.nl());
+        Step {
+            du: vec![DVector::zeros(nu); h],
+            dlam: vec![DVector::zeros(nl); h],
+            ds: vec![DVector::zeros(nl); h],
+            dx: vec![DVector::zeros(nx); h],
+            nu: vec![DVector::zeros(nx); h],
+            eta: vec![DVector::zeros(nl); h],
+            zeta: vec![DVector::zeros(nl); h],
+        }
+    }
 }
 
-/// The Riccati factorisation of the KKT matrix at a point (λ, s, ζ).
+/// The Riccati factorisation of the KKT matrix at a point (λ, s, ζ): per stage, column-major
+/// blocks in flat buffers (stage k's block at offset k × its size), refilled in place by
+/// [`KktFactor::refactor`] at every Newton step.
 pub(crate) struct KktFactor {
-    stages: Vec<StageFactor>,
-    /// P_1..P_H at index 0..H−1 (P_k: cost-to-go Hessian in Δx_k).
-    p_mats: Vec<DMatrix<f64>>,
+    h: usize,
+    nx: usize,
+    nu: usize,
+    nl: usize,
+    /// M⁻¹, M = diag(s) + diag(λ) F (nl × nl).
+    minv: Vec<f64>,
+    /// Δλ = K [Δx; Δu] + kλ and Δs = S [Δx; Δu] + ks (nl × nw each).
+    k: Vec<f64>,
+    s: Vec<f64>,
+    /// G = [Ā  B̄] (nx × nw).
+    g: Vec<f64>,
+    /// Q_xu (nx × nu), the Cholesky factor of Q_uu (nu × nu), the feedback −Q_uu⁻¹Q_ux
+    /// (nu × nx), after pinning.
+    qxu: Vec<f64>,
+    quu_l: Vec<f64>,
+    kfb: Vec<f64>,
+    pinned: Vec<bool>,
+    /// P_1..P_H at index 0..H−1 (P_k: cost-to-go Hessian in Δx_k; nx × nx).
+    p_mats: Vec<f64>,
+    /// Stage-independent blocks: [D E] (nl × nw), [A B] (nx × nw).
+    de: Vec<f64>,
+    ab: Vec<f64>,
+    /// Scratch of the backward pass.
+    qw: Vec<f64>,
+    lam_de: Vec<f64>,
+    zs: Vec<f64>,
+    mtmp: Vec<f64>,
+    pg: Vec<f64>,
+    pk: Vec<f64>,
 }
 
 /// Reason a factorisation failed.
@@ -245,190 +333,347 @@ impl KktFactor {
         pt: &MpcSolution,
         extras: &HessianExtras,
     ) -> Result<Self, FactorError> {
+        let (h, nx, nu, nl) = (p.horizon, p.nx(), p.nu(), p.nl());
+        let nw = nx + nu;
+        let l = &p.lcs;
+        let mut de = vec![0.0; nl * nw];
+        de[..nl * nx].copy_from_slice(l.dd.as_slice());
+        de[nl * nx..].copy_from_slice(l.e.as_slice());
+        let mut ab = vec![0.0; nx * nw];
+        ab[..nx * nx].copy_from_slice(l.a.as_slice());
+        ab[nx * nx..].copy_from_slice(l.b.as_slice());
+        let mut f = Self {
+            h,
+            nx,
+            nu,
+            nl,
+            minv: vec![0.0; h * nl * nl],
+            k: vec![0.0; h * nl * nw],
+            s: vec![0.0; h * nl * nw],
+            g: vec![0.0; h * nx * nw],
+            qxu: vec![0.0; h * nx * nu],
+            quu_l: vec![0.0; h * nu * nu],
+            kfb: vec![0.0; h * nu * nx],
+            pinned: vec![false; h * nu],
+            p_mats: vec![0.0; h * nx * nx],
+            de,
+            ab,
+            qw: vec![0.0; nw * nw],
+            lam_de: vec![0.0; nl * nw],
+            zs: vec![0.0; nl * nw],
+            mtmp: vec![0.0; nl * nl],
+            pg: vec![0.0; nx * nw],
+            pk: vec![0.0; nx * nx],
+        };
+        f.refactor(p, pt, extras)?;
+        Ok(f)
+    }
+
+    /// Factorises again at another point of the same problem (same LCS and dimensions).
+    pub fn refactor(
+        &mut self,
+        p: &MpcProblem,
+        pt: &MpcSolution,
+        extras: &HessianExtras,
+    ) -> Result<(), FactorError> {
+        use crate::dense::{
+            cholesky, cholesky_solve, gemm_nn, gemm_tn_upper, invert, mirror_upper,
+        };
         let l = &p.lcs;
         let c = &p.cost;
-        let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
+        let (h, nx, nu, nl) = (self.h, self.nx, self.nu, self.nl);
+        debug_assert!(h == p.horizon && nx == p.nx() && nu == p.nu() && nl == p.nl());
         let nw = nx + nu;
-        let mut stages: Vec<Option<StageFactor>> = (0..h).map(|_| None).collect();
-        let mut p_mats = vec![DMatrix::zeros(0, 0); h];
-        let mut pk = 2.0 * &c.q_f;
-        // Stage-independent blocks: [D E], [A B], blockdiag(2Q, 2R).
-        let mut de = DMatrix::zeros(l.dd.nrows(), nw);
-        de.columns_mut(0, nx).copy_from(&l.dd);
-        de.columns_mut(nx, nu).copy_from(&l.e);
-        let mut ab = DMatrix::zeros(nx, nw);
-        ab.columns_mut(0, nx).copy_from(&l.a);
-        ab.columns_mut(nx, nu).copy_from(&l.b);
-        let mut hw0 = DMatrix::zeros(nw, nw);
-        hw0.view_mut((0, 0), (nx, nx)).copy_from(&(2.0 * &c.q));
-        hw0.view_mut((nx, nx), (nu, nu)).copy_from(&(2.0 * &c.r));
+        let (fm, cm) = (l.f.as_slice(), l.c.as_slice());
+        for (dst, src) in self.pk.iter_mut().zip(c.q_f.as_slice()) {
+            *dst = 2.0 * src;
+        }
         for k in (0..h).rev() {
-            p_mats[k] = pk.clone();
-            let (lam, s, zeta) = (&pt.lam[k], &pt.s[k], &pt.zeta[k]);
+            self.p_mats[k * nx * nx..(k + 1) * nx * nx].copy_from_slice(&self.pk);
+            let (lam, sv, zeta) = (&pt.lam[k], &pt.s[k], &pt.zeta[k]);
             // M = diag(s) + diag(λ) F
-            let mut m = DMatrix::from_fn(l.f.nrows(), l.f.ncols(), |i, j| lam[i] * l.f[(i, j)]);
-            for i in 0..m.nrows() {
-                m[(i, i)] += s[i];
-            }
-            let minv = m.lu().try_inverse().ok_or(FactorError::Singular(k))?;
-            // K = −M⁻¹ diag(λ) [D E]
-            let lam_de = DMatrix::from_fn(de.nrows(), nw, |i, j| lam[i] * de[(i, j)]);
-            let mut kmat = DMatrix::zeros(de.nrows(), nw);
-            kmat.gemm(-1.0, &minv, &lam_de, 0.0);
-            // S = [D E] + F K
-            let mut smat = de.clone();
-            smat.gemm(1.0, &l.f, &kmat, 1.0);
-            // G = [A B] + C K
-            let mut g = ab.clone();
-            g.gemm(1.0, &l.c, &kmat, 1.0);
-            // H_w = blockdiag(2Q, 2R + Σ + δ) + KᵀZS + SᵀZK + GᵀPG
-            let zs = DMatrix::from_fn(smat.nrows(), nw, |i, j| zeta[i] * smat[(i, j)]);
-            let mut qw = hw0.clone();
-            for i in 0..nu {
-                let sig = extras.sigma_u.map_or(0.0, |sg| sg[k][i]);
-                qw[(nx + i, nx + i)] += sig + extras.delta_u;
-            }
-            // (gemm on explicit transposes: nalgebra's gemm_tr is a column-by-column dot loop)
-            let kt = kmat.transpose();
-            qw.gemm(1.0, &kt, &zs, 1.0);
-            let zt = zs.transpose();
-            qw.gemm(1.0, &zt, &kmat, 1.0);
-            let mut pg = DMatrix::zeros(nx, nw);
-            pg.gemm(1.0, &pk, &g, 0.0);
-            let gt = g.transpose();
-            qw.gemm(1.0, &gt, &pg, 1.0);
-            let pinned = extras
-                .pinned
-                .map_or_else(|| vec![false; nu], |pn| pn[k].clone());
-            for (i, &pin) in pinned.iter().enumerate() {
-                if pin {
-                    qw.row_mut(nx + i).fill(0.0);
-                    qw.column_mut(nx + i).fill(0.0);
-                    qw[(nx + i, nx + i)] = 1.0;
+            for j in 0..nl {
+                for i in 0..nl {
+                    self.mtmp[j * nl + i] = lam[i] * fm[j * nl + i];
                 }
             }
-            let quu = qw.view((nx, nx), (nu, nu)).into_owned();
-            let quu_chol = quu.cholesky().ok_or(FactorError::Inertia(k))?;
-            let qux = qw.view((nx, 0), (nu, nx)).into_owned();
-            let kfb = -quu_chol.solve(&qux);
-            let qxu = qux.transpose();
-            let mut pnew = qw.view((0, 0), (nx, nx)).into_owned() + &qxu * &kfb;
-            pnew = 0.5 * (&pnew + pnew.transpose());
-            pk = pnew;
-            stages[k] = Some(StageFactor {
-                minv,
-                k: kmat,
-                s: smat,
-                g,
-                qxu,
-                quu_chol,
-                kfb,
-                pinned,
-            });
+            for i in 0..nl {
+                self.mtmp[i * nl + i] += sv[i];
+            }
+            let minv = &mut self.minv[k * nl * nl..(k + 1) * nl * nl];
+            if !invert(nl, &mut self.mtmp, minv) {
+                return Err(FactorError::Singular(k));
+            }
+            // K = −M⁻¹ diag(λ) [D E]
+            for j in 0..nw {
+                for i in 0..nl {
+                    self.lam_de[j * nl + i] = lam[i] * self.de[j * nl + i];
+                }
+            }
+            let kmat = &mut self.k[k * nl * nw..(k + 1) * nl * nw];
+            gemm_nn(nl, nw, nl, -1.0, minv, &self.lam_de, 0.0, kmat);
+            // S = [D E] + F K
+            let smat = &mut self.s[k * nl * nw..(k + 1) * nl * nw];
+            smat.copy_from_slice(&self.de);
+            gemm_nn(nl, nw, nl, 1.0, fm, kmat, 1.0, smat);
+            // G = [A B] + C K
+            let g = &mut self.g[k * nx * nw..(k + 1) * nx * nw];
+            g.copy_from_slice(&self.ab);
+            gemm_nn(nx, nw, nl, 1.0, cm, kmat, 1.0, g);
+            // H_w = blockdiag(2Q, 2R + Σ + δ) + KᵀZS + SᵀZK + GᵀPG
+            let qw = &mut self.qw;
+            qw.fill(0.0);
+            let (q, r) = (c.q.as_slice(), c.r.as_slice());
+            for j in 0..nx {
+                for i in 0..nx {
+                    qw[j * nw + i] = 2.0 * q[j * nx + i];
+                }
+            }
+            for j in 0..nu {
+                for i in 0..nu {
+                    qw[(nx + j) * nw + nx + i] = 2.0 * r[j * nu + i];
+                }
+                let sig = extras.sigma_u.map_or(0.0, |sg| sg[k][j]);
+                qw[(nx + j) * nw + nx + j] += sig + extras.delta_u;
+            }
+            for j in 0..nw {
+                for i in 0..nl {
+                    self.zs[j * nl + i] = zeta[i] * smat[j * nl + i];
+                }
+            }
+            // (upper triangles only; the sum is symmetric)
+            gemm_tn_upper(nw, nl, 1.0, kmat, &self.zs, qw);
+            gemm_tn_upper(nw, nl, 1.0, &self.zs, kmat, qw);
+            gemm_nn(nx, nw, nx, 1.0, &self.pk, g, 0.0, &mut self.pg);
+            gemm_tn_upper(nw, nx, 1.0, g, &self.pg, qw);
+            mirror_upper(nw, qw);
+            let pinned = &mut self.pinned[k * nu..(k + 1) * nu];
+            match extras.pinned {
+                Some(pn) => pinned.copy_from_slice(&pn[k]),
+                None => pinned.fill(false),
+            }
+            for (i, &pin) in pinned.iter().enumerate() {
+                if pin {
+                    let r = nx + i;
+                    for j in 0..nw {
+                        qw[j * nw + r] = 0.0;
+                        qw[r * nw + j] = 0.0;
+                    }
+                    qw[r * nw + r] = 1.0;
+                }
+            }
+            let quu = &mut self.quu_l[k * nu * nu..(k + 1) * nu * nu];
+            for j in 0..nu {
+                for i in 0..nu {
+                    quu[j * nu + i] = qw[(nx + j) * nw + nx + i];
+                }
+            }
+            if !cholesky(nu, quu) {
+                return Err(FactorError::Inertia(k));
+            }
+            // K_fb = −Q_uu⁻¹ Q_ux, Q_xu = Q_uxᵀ (column j of Q_ux: rows nx.. of column j)
+            let kfb = &mut self.kfb[k * nu * nx..(k + 1) * nu * nx];
+            let qxu = &mut self.qxu[k * nx * nu..(k + 1) * nx * nu];
+            for j in 0..nx {
+                let col = &mut kfb[j * nu..(j + 1) * nu];
+                for i in 0..nu {
+                    col[i] = -qw[j * nw + nx + i];
+                    qxu[i * nx + j] = qw[j * nw + nx + i];
+                }
+                cholesky_solve(nu, quu, col);
+            }
+            // P_k = Q_xx + Q_xu K_fb, symmetrised
+            for j in 0..nx {
+                for i in 0..nx {
+                    self.pk[j * nx + i] = qw[j * nw + i];
+                }
+            }
+            gemm_nn(nx, nx, nu, 1.0, qxu, kfb, 1.0, &mut self.pk);
+            for j in 0..nx {
+                for i in 0..j {
+                    let v = 0.5 * (self.pk[j * nx + i] + self.pk[i * nx + j]);
+                    self.pk[j * nx + i] = v;
+                    self.pk[i * nx + j] = v;
+                }
+            }
         }
-        Ok(Self {
-            stages: stages.into_iter().map(|s| s.expect("filled")).collect(),
-            p_mats,
-        })
+        Ok(())
     }
 
     /// Solves the QP for a right-hand side (one linear pass back, one forward).
     pub fn solve(&self, p: &MpcProblem, pt: &MpcSolution, rhs: &Rhs) -> Step {
+        let mut out = Step::zeros(p);
+        self.solve_into(p, pt, rhs, &mut out);
+        out
+    }
+
+    /// [`KktFactor::solve`] into a step of the problem's sizes.
+    pub fn solve_into(&self, p: &MpcProblem, pt: &MpcSolution, rhs: &Rhs, out: &mut Step) {
+        use crate::dense::{cholesky_solve, gemv_n, gemv_t};
         let l = &p.lcs;
-        let (h, nx, nu, nl) = (p.horizon, p.nx(), p.nu(), p.nl());
-        let zero_l = DVector::zeros(nl);
-        let get = |v: &Option<Vec<DVector<f64>>>, k: usize| -> DVector<f64> {
-            v.as_ref().map_or_else(|| zero_l.clone(), |v| v[k].clone())
-        };
-        // Per stage: kλ, ks, ā, the linear terms of Δw.
-        let mut klam = Vec::with_capacity(h);
-        let mut ks = Vec::with_capacity(h);
-        let mut abar = Vec::with_capacity(h);
-        let mut kff = vec![DVector::zeros(nu); h];
-        let mut pvec = rhs.g_x[h - 1].clone();
-        let mut p_vecs = vec![DVector::zeros(0); h];
+        let (h, nx, nu, nl) = (self.h, self.nx, self.nu, self.nl);
+        let nw = nx + nu;
+        let (fm, cm) = (l.f.as_slice(), l.c.as_slice());
+        let get =
+            |v: &Option<&[DVector<f64>]>, k: usize, i: usize| -> f64 { v.map_or(0.0, |v| v[k][i]) };
+        // Per stage: kλ, ks, ā, the feedforward of Δu, p_{k+1}.
+        let mut klam = vec![0.0; h * nl];
+        let mut ks = vec![0.0; h * nl];
+        let mut abar = vec![0.0; h * nx];
+        let mut kff = vec![0.0; h * nu];
+        let mut p_vecs = vec![0.0; h * nx];
+        let mut pvec = rhs.g_x[h - 1].as_slice().to_vec();
+        let mut t_l = vec![0.0; nl];
+        let mut glh = vec![0.0; nl];
+        let mut gsh = vec![0.0; nl];
+        let mut qwv = vec![0.0; nw];
+        let mut t_x = vec![0.0; nx];
         for k in (0..h).rev() {
-            p_vecs[k] = pvec.clone();
-            let st = &self.stages[k];
+            p_vecs[k * nx..(k + 1) * nx].copy_from_slice(&pvec);
             let (lam, zeta) = (&pt.lam[k], &pt.zeta[k]);
-            let r_s = get(&rhs.r_sdef, k);
-            let r_c = get(&rhs.r_comp, k);
+            let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
+            let (kmat, smat) = (
+                &self.k[k * nl * nw..(k + 1) * nl * nw],
+                &self.s[k * nl * nw..(k + 1) * nl * nw],
+            );
+            let g = &self.g[k * nx * nw..(k + 1) * nx * nw];
             // kλ = −M⁻¹(λ∘r_s + r_c), ks = F kλ + r_s, ā = C kλ + r_dyn
-            let kl = -(&st.minv * (lam.component_mul(&r_s) + r_c));
-            let ksk = &l.f * &kl + &r_s;
-            let mut ab = &l.c * &kl;
-            if let Some(rd) = &rhs.r_dyn {
-                ab += &rd[k];
+            for i in 0..nl {
+                t_l[i] = lam[i] * get(&rhs.r_sdef, k, i) + get(&rhs.r_comp, k, i);
             }
-            // linear term: [g_x; g_u] + Kᵀ(Z ks + g_λ) + Sᵀ(Z kλ + g_s)
-            let glh = zeta.component_mul(&ksk) + get(&rhs.g_lam, k);
-            let gsh = zeta.component_mul(&kl) + get(&rhs.g_s, k);
-            let mut qw = st.k.tr_mul(&glh) + st.s.tr_mul(&gsh);
+            let kl = &mut klam[k * nl..(k + 1) * nl];
+            gemv_n(nl, nl, -1.0, minv, &t_l, 0.0, kl);
+            let ksk = &mut ks[k * nl..(k + 1) * nl];
+            for i in 0..nl {
+                ksk[i] = get(&rhs.r_sdef, k, i);
+            }
+            gemv_n(nl, nl, 1.0, fm, kl, 1.0, ksk);
+            let ab = &mut abar[k * nx..(k + 1) * nx];
+            for i in 0..nx {
+                ab[i] = get(&rhs.r_dyn, k, i);
+            }
+            gemv_n(nx, nl, 1.0, cm, kl, 1.0, ab);
+            // linear term: [g_x; g_u] + Kᵀ(Z ks + g_λ) + Sᵀ(Z kλ + g_s) + Gᵀ(P ā + p)
+            for i in 0..nl {
+                glh[i] = zeta[i] * ksk[i] + get(&rhs.g_lam, k, i);
+                gsh[i] = zeta[i] * kl[i] + get(&rhs.g_s, k, i);
+            }
+            gemv_t(nl, nw, 1.0, kmat, &glh, 0.0, &mut qwv);
+            gemv_t(nl, nw, 1.0, smat, &gsh, 1.0, &mut qwv);
             if k > 0 {
-                qw.rows_mut(0, nx).add_assign(&rhs.g_x[k - 1]);
-            }
-            qw.rows_mut(nx, nu).add_assign(&rhs.g_u[k]);
-            qw += st.g.tr_mul(&(&self.p_mats[k] * &ab + &pvec));
-            let mut qu = qw.rows(nx, nu).into_owned();
-            for (i, &pin) in st.pinned.iter().enumerate() {
-                if pin {
-                    qu[i] = 0.0;
+                for i in 0..nx {
+                    qwv[i] += rhs.g_x[k - 1][i];
                 }
             }
-            let kf = -st.quu_chol.solve(&qu);
-            pvec = qw.rows(0, nx).into_owned() + &st.qxu * &kf;
-            kff[k] = kf;
-            klam.push(kl);
-            ks.push(ksk);
-            abar.push(ab);
+            for i in 0..nu {
+                qwv[nx + i] += rhs.g_u[k][i];
+            }
+            t_x.copy_from_slice(&pvec);
+            gemv_n(
+                nx,
+                nx,
+                1.0,
+                &self.p_mats[k * nx * nx..(k + 1) * nx * nx],
+                ab,
+                1.0,
+                &mut t_x,
+            );
+            gemv_t(nx, nw, 1.0, g, &t_x, 1.0, &mut qwv);
+            let kf = &mut kff[k * nu..(k + 1) * nu];
+            for i in 0..nu {
+                kf[i] = if self.pinned[k * nu + i] {
+                    0.0
+                } else {
+                    -qwv[nx + i]
+                };
+            }
+            cholesky_solve(nu, &self.quu_l[k * nu * nu..(k + 1) * nu * nu], kf);
+            pvec.copy_from_slice(&qwv[..nx]);
+            gemv_n(
+                nx,
+                nu,
+                1.0,
+                &self.qxu[k * nx * nu..(k + 1) * nx * nu],
+                kf,
+                1.0,
+                &mut pvec,
+            );
         }
-        klam.reverse();
-        ks.reverse();
-        abar.reverse();
         // Forward pass.
-        let mut out = Step {
-            du: Vec::with_capacity(h),
-            dlam: Vec::with_capacity(h),
-            ds: Vec::with_capacity(h),
-            dx: Vec::with_capacity(h),
-            nu: Vec::with_capacity(h),
-            eta: Vec::with_capacity(h),
-            zeta: Vec::with_capacity(h),
-        };
-        let mut dx = DVector::zeros(nx);
-        let mut dw = DVector::zeros(nx + nu);
+        let mut dx = vec![0.0; nx];
+        let mut dw = vec![0.0; nw];
+        let mut zdl_gs = vec![0.0; nl];
+        let mut rhs_z = vec![0.0; nl];
         for k in 0..h {
-            let st = &self.stages[k];
-            let du = &st.kfb * &dx + &kff[k];
-            dw.rows_mut(0, nx).copy_from(&dx);
-            dw.rows_mut(nx, nu).copy_from(&du);
-            let dlam = &st.k * &dw + &klam[k];
-            let ds = &st.s * &dw + &ks[k];
-            let dx_next = &st.g * &dw + &abar[k];
+            let (lam, zeta) = (&pt.lam[k], &pt.zeta[k]);
+            let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
+            let kfb = &self.kfb[k * nu * nx..(k + 1) * nu * nx];
+            let du = out.du[k].as_mut_slice();
+            du.copy_from_slice(&kff[k * nu..(k + 1) * nu]);
+            gemv_n(nu, nx, 1.0, kfb, &dx, 1.0, du);
+            dw[..nx].copy_from_slice(&dx);
+            dw[nx..].copy_from_slice(du);
+            let dlam = out.dlam[k].as_mut_slice();
+            dlam.copy_from_slice(&klam[k * nl..(k + 1) * nl]);
+            gemv_n(
+                nl,
+                nw,
+                1.0,
+                &self.k[k * nl * nw..(k + 1) * nl * nw],
+                &dw,
+                1.0,
+                dlam,
+            );
+            let ds = out.ds[k].as_mut_slice();
+            ds.copy_from_slice(&ks[k * nl..(k + 1) * nl]);
+            gemv_n(
+                nl,
+                nw,
+                1.0,
+                &self.s[k * nl * nw..(k + 1) * nl * nw],
+                &dw,
+                1.0,
+                ds,
+            );
+            let dxn = out.dx[k].as_mut_slice();
+            dxn.copy_from_slice(&abar[k * nx..(k + 1) * nx]);
+            gemv_n(
+                nx,
+                nw,
+                1.0,
+                &self.g[k * nx * nw..(k + 1) * nx * nw],
+                &dw,
+                1.0,
+                dxn,
+            );
             // ν_k = P_{k+1} Δx_{k+1} + p_{k+1}
-            let nu_k = &self.p_mats[k] * &dx_next + &p_vecs[k];
-            let (lam, s, zeta) = (&pt.lam[k], &pt.s[k], &pt.zeta[k]);
-            let gs = get(&rhs.g_s, k);
+            let nu_k = out.nu[k].as_mut_slice();
+            nu_k.copy_from_slice(&p_vecs[k * nx..(k + 1) * nx]);
+            gemv_n(
+                nx,
+                nx,
+                1.0,
+                &self.p_mats[k * nx * nx..(k + 1) * nx * nx],
+                dxn,
+                1.0,
+                nu_k,
+            );
             // s-stationarity: η = Z Δλ + g_s + λ∘ζ⁺; λ-stationarity then gives
             // Mᵀζ⁺ = −(Z Δs + g_λ + Cᵀν + Fᵀ(Z Δλ + g_s))
-            let zdl_gs = zeta.component_mul(&dlam) + gs;
-            let rhs_z = zeta.component_mul(&ds)
-                + get(&rhs.g_lam, k)
-                + l.c.tr_mul(&nu_k)
-                + l.f.tr_mul(&zdl_gs);
-            let zeta_new = -st.minv.tr_mul(&rhs_z);
-            let eta_new = zdl_gs + lam.component_mul(&zeta_new);
-            let _ = s;
-            out.du.push(du);
-            out.dlam.push(dlam);
-            out.ds.push(ds);
-            out.dx.push(dx_next.clone());
-            out.nu.push(nu_k);
-            out.eta.push(eta_new);
-            out.zeta.push(zeta_new);
-            dx = dx_next;
+            for i in 0..nl {
+                zdl_gs[i] = zeta[i] * dlam[i] + get(&rhs.g_s, k, i);
+                rhs_z[i] = zeta[i] * ds[i] + get(&rhs.g_lam, k, i);
+            }
+            gemv_t(nx, nl, 1.0, cm, nu_k, 1.0, &mut rhs_z);
+            gemv_t(nl, nl, 1.0, fm, &zdl_gs, 1.0, &mut rhs_z);
+            let zn = out.zeta[k].as_mut_slice();
+            gemv_t(nl, nl, -1.0, minv, &rhs_z, 0.0, zn);
+            let en = out.eta[k].as_mut_slice();
+            for i in 0..nl {
+                en[i] = zdl_gs[i] + lam[i] * zn[i];
+            }
+            dx.copy_from_slice(dxn);
         }
-        out
     }
 }
 
@@ -436,6 +681,7 @@ impl KktFactor {
 mod tests {
     use super::*;
     use crate::instances::random_problem;
+    use nalgebra::DMatrix;
     use rand::{Rng, SeedableRng};
 
     /// The Riccati solve against a dense LU solve of the full KKT system
@@ -462,14 +708,24 @@ mod tests {
         let pinned: Vec<Vec<bool>> = (0..h)
             .map(|k| (0..nu).map(|i| k == 1 && i == 0).collect())
             .collect();
+        let blocks = |n: usize,
+                      rv: &mut dyn FnMut(usize, f64, f64) -> DVector<f64>|
+         -> Vec<DVector<f64>> { (0..h).map(|_| rv(n, -1.0, 1.0)).collect() };
+        let (g_u, g_x) = (blocks(nu, &mut rv), blocks(nx, &mut rv));
+        let (g_lam, g_s) = (blocks(nl, &mut rv), blocks(nl, &mut rv));
+        let (r_dyn, r_sdef, r_comp) = (
+            blocks(nx, &mut rv),
+            blocks(nl, &mut rv),
+            blocks(nl, &mut rv),
+        );
         let rhs = Rhs {
-            g_u: (0..h).map(|_| rv(nu, -1.0, 1.0)).collect(),
-            g_x: (0..h).map(|_| rv(nx, -1.0, 1.0)).collect(),
-            g_lam: Some((0..h).map(|_| rv(nl, -1.0, 1.0)).collect()),
-            g_s: Some((0..h).map(|_| rv(nl, -1.0, 1.0)).collect()),
-            r_dyn: Some((0..h).map(|_| rv(nx, -1.0, 1.0)).collect()),
-            r_sdef: Some((0..h).map(|_| rv(nl, -1.0, 1.0)).collect()),
-            r_comp: Some((0..h).map(|_| rv(nl, -1.0, 1.0)).collect()),
+            g_u: &g_u,
+            g_x: &g_x,
+            g_lam: Some(&g_lam),
+            g_s: Some(&g_s),
+            r_dyn: Some(&r_dyn),
+            r_sdef: Some(&r_sdef),
+            r_comp: Some(&r_comp),
         };
         let extras = HessianExtras {
             sigma_u: Some(&sigma),

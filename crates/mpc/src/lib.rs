@@ -28,6 +28,7 @@
 //! `--no-default-features` builds everything else without it.
 
 pub mod bench;
+pub mod dense;
 pub mod instances;
 #[cfg(feature = "ipopt")]
 pub mod ipopt;
@@ -37,7 +38,7 @@ pub mod planner;
 pub mod problem;
 pub mod sens;
 
-pub use native::{NativeOptions, NativeSolver};
+pub use native::{NativeOptions, NativeSolver, WarmEntry};
 pub use planner::{Fallback, Plan, PlanSource, Planner};
 pub use problem::{
     x_ref_for_goal, KktResiduals, MpcProblem, MpcSolution, QuadCost, SolveStatus, TrifingerWeights,

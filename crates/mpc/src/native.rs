@@ -29,9 +29,49 @@ pub struct NativeOptions {
     pub max_iter: usize,
     /// Initial barrier parameter for cold starts.
     pub mu_init: f64,
-    /// Initial barrier parameter for warm starts.
+    /// Initial barrier parameter for warm starts (with [`WarmEntry::Recentre`]: the target
+    /// τ at which λ∘s is re-centred).
     pub mu_init_warm: f64,
+    /// How a warm start re-enters the barrier path.
+    pub warm_entry: WarmEntry,
 }
+
+/// How a warm start (the previous plan, shifted) re-enters the interior-point path.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum WarmEntry {
+    /// IPOPT's: re-enter at μ = `mu_init_warm` and follow the monotone barrier path down
+    /// (μ ← min(κ_μ μ, μ^θ) once the barrier problem is solved to κ_ε μ; κ_ε = 10, κ_μ = 0.2,
+    /// θ = 1.5). From μ = 0.1 that is about 20 Newton steps on learned models.
+    Path,
+    /// Re-centre the contact variables on λ∘s = `mu_init_warm` (the previous contact mode
+    /// relaxed, not kept), move each bounded input μ/z inside its bound (z its previous dual:
+    /// z·slack ≈ μ instead of a slack of ~0 and a dual of μ/slack), then lower the barrier as
+    /// fast as the iterate allows (κ_ε = 1e4, κ_μ = 0.1, θ = 2). On learned models (`lcsrl
+    /// bench mpc`) 7–11 Newton steps from `mu_init_warm` = 1e-3, and closed-loop success at
+    /// least that of `Path` from 0.1.
+    #[default]
+    Recentre,
+}
+
+/// IPOPT's monotone barrier rule: (κ_ε, κ_μ, θ_μ).
+#[derive(Clone, Copy)]
+struct Schedule {
+    kappa_eps: f64,
+    kappa_mu: f64,
+    theta_mu: f64,
+}
+
+const MONOTONE: Schedule = Schedule {
+    kappa_eps: 10.0,
+    kappa_mu: 0.2,
+    theta_mu: 1.5,
+};
+const FAST: Schedule = Schedule {
+    kappa_eps: 1e4,
+    kappa_mu: 0.1,
+    theta_mu: 2.0,
+};
 
 impl Default for NativeOptions {
     fn default() -> Self {
@@ -41,6 +81,7 @@ impl Default for NativeOptions {
             max_iter: 100,
             mu_init: 0.1,
             mu_init_warm: 1e-7,
+            warm_entry: WarmEntry::default(),
         }
     }
 }
@@ -113,9 +154,6 @@ impl MpcSolver for NativeSolver {
     }
 }
 
-const KAPPA_EPS: f64 = 10.0;
-const KAPPA_MU: f64 = 0.2;
-const THETA_MU: f64 = 1.5;
 const KAPPA_SIGMA: f64 = 1e10;
 const ARMIJO: f64 = 1e-4;
 
@@ -264,12 +302,52 @@ pub(crate) fn cold_start(p: &MpcProblem, tau: f64, mu: f64) -> MpcSolution {
     sol
 }
 
-fn warm_start(p: &MpcProblem, w: &MpcSolution, mu: f64) -> Result<MpcSolution, MpcError> {
+/// Moves each bounded input of a warm start at least μ/z from its bound (z its previous
+/// dual; at most 5% of the bounds' width), so that z·slack ≈ μ at re-entry instead of a
+/// slack of ~0 meeting z = μ/slack (a huge dual and a huge stationarity residual).
+fn center_bounds(
+    p: &MpcProblem,
+    u: &mut DVector<f64>,
+    z_lo: &DVector<f64>,
+    z_hi: &DVector<f64>,
+    mu: f64,
+) {
+    for i in 0..u.len() {
+        let (lo, hi) = (p.u_lo[i], p.u_hi[i]);
+        let cap = if lo.is_finite() && hi.is_finite() {
+            0.05 * (hi - lo)
+        } else {
+            f64::INFINITY
+        };
+        if lo.is_finite() && z_lo[i] > 0.0 {
+            let want = (mu / z_lo[i]).min(cap);
+            if u[i] - lo < want {
+                u[i] = lo + want;
+            }
+        }
+        if hi.is_finite() && z_hi[i] > 0.0 {
+            let want = (mu / z_hi[i]).min(cap);
+            if hi - u[i] < want {
+                u[i] = hi - want;
+            }
+        }
+    }
+}
+
+fn warm_start(
+    p: &MpcProblem,
+    w: &MpcSolution,
+    mu: f64,
+    entry: WarmEntry,
+) -> Result<MpcSolution, MpcError> {
     w.check_fits(p)?;
     let mut sol = w.clone();
     sol.x[0] = p.x0.clone();
     let l = &p.lcs;
     for k in 0..p.horizon {
+        if entry == WarmEntry::Recentre {
+            center_bounds(p, &mut sol.u[k], &sol.z_lo[k], &sol.z_hi[k], mu);
+        }
         push_inside(p, &mut sol.u[k], 1e-8);
         // Roll the warm inputs out from the new x0 on the central path λ∘s = ε (a primal
         // feasible start); ζ = η/λ keeps the s-stationarity of the shifted multipliers.
@@ -309,6 +387,7 @@ fn barrier_error(
     pt: &MpcSolution,
     st: &kkt::Stationarity,
     cons: &kkt::Constraints,
+    shift: f64,
     mu: f64,
 ) -> (f64, f64, f64) {
     let amax = |v: &Vec<DVector<f64>>| v.iter().map(|e| e.amax()).fold(0.0, f64::max);
@@ -318,30 +397,34 @@ fn barrier_error(
         .max(amax(&st.x));
     let mut compl: f64 = 0.0;
     for k in 0..p.horizon {
-        let (sl, sh) = slacks(p, &pt.u[k]);
         for i in 0..p.nu() {
-            if sl[i].is_finite() {
-                compl = compl.max((pt.z_lo[k][i] * sl[i] - mu).abs());
+            let u = pt.u[k][i];
+            if p.u_lo[i].is_finite() {
+                compl = compl.max((pt.z_lo[k][i] * (u - p.u_lo[i]) - mu).abs());
             }
-            if sh[i].is_finite() {
-                compl = compl.max((pt.z_hi[k][i] * sh[i] - mu).abs());
+            if p.u_hi[i].is_finite() {
+                compl = compl.max((pt.z_hi[k][i] * (p.u_hi[i] - u) - mu).abs());
             }
         }
     }
-    (cons.amax(), dual, compl)
+    (cons.amax_shifted(shift), dual, compl)
 }
 
 /// f − μ Σ log(slacks), or +∞ outside the bounds.
 fn barrier_objective(p: &MpcProblem, pt: &MpcSolution, mu: f64) -> f64 {
     let mut f = p.objective(&pt.x, &pt.u);
     for u in &pt.u {
-        let (sl, sh) = slacks(p, u);
-        for v in sl.iter().chain(sh.iter()) {
-            if v.is_finite() {
-                if *v <= 0.0 {
-                    return f64::INFINITY;
+        for i in 0..u.len() {
+            for (finite, v) in [
+                (p.u_lo[i].is_finite(), u[i] - p.u_lo[i]),
+                (p.u_hi[i].is_finite(), p.u_hi[i] - u[i]),
+            ] {
+                if finite {
+                    if v <= 0.0 {
+                        return f64::INFINITY;
+                    }
+                    f -= mu * v.ln();
                 }
-                f -= mu * v.ln();
             }
         }
     }
@@ -362,11 +445,23 @@ fn solve_native(
         Some(w) => (
             mu0,
             f64::INFINITY,
-            warm_start(p, w, mu0).map_err(|e| (0, e))?,
+            warm_start(p, w, mu0, o.warm_entry).map_err(|e| (0, e))?,
         ),
         None => (mu0, f64::INFINITY, cold_start(p, eps.max(mu0), mu0)),
     };
     let mut stalled = 0;
+    let sched = match (warm.is_some(), o.warm_entry) {
+        (true, WarmEntry::Recentre) => FAST,
+        _ => MONOTONE,
+    };
+    // Buffers reused by every Newton step: the factorisation, the step, the trial point.
+    let mut factor_buf: Option<KktFactor> = None;
+    let mut step_buf: Option<kkt::Step> = None;
+    let mut trial = pt.clone();
+    let mut st = kkt::stationarity(p, &pt);
+    let mut cons_eps = kkt::Constraints::zeros(p);
+    let mut cons = kkt::Constraints::zeros(p);
+    let mut cons_trial = kkt::Constraints::zeros(p);
     let tau_of = |mu: f64| eps.max(mu.min(tau_cap));
     let mut rho: f64 = 0.0;
     let mut delta_last: f64 = 0.0;
@@ -393,8 +488,8 @@ fn solve_native(
             let res = kkt::kkt_residuals(p, &pt);
             return Err(not_conv(iter, "non-finite iterate".into(), &res));
         }
-        let st = kkt::stationarity(p, &pt);
-        let cons_eps = kkt::constraints(p, &pt, eps);
+        kkt::stationarity_into(p, &pt, &mut st);
+        kkt::constraints_into(p, &pt, eps, &mut cons_eps);
         let res = kkt::residuals_from(p, &pt, &st, &cons_eps);
         let err = res.max();
         if err <= o.tol {
@@ -408,17 +503,15 @@ fn solve_native(
         }
         // Barrier update (IPOPT's monotone rule).
         loop {
-            let cons = cons_eps.shift_comp(eps - tau_of(mu));
-            let (pr, du, co) = barrier_error(p, &pt, &st, &cons, mu);
-            if pr.max(du).max(co) > KAPPA_EPS * mu || mu <= mu_min {
+            let (pr, du, co) = barrier_error(p, &pt, &st, &cons_eps, eps - tau_of(mu), mu);
+            if pr.max(du).max(co) > sched.kappa_eps * mu || mu <= mu_min {
                 break;
             }
-            mu = mu_min.max((KAPPA_MU * mu).min(mu.powf(THETA_MU)));
+            mu = mu_min.max((sched.kappa_mu * mu).min(mu.powf(sched.theta_mu)));
         }
         let tau = tau_of(mu);
         let e_mu = {
-            let cons = cons_eps.shift_comp(eps - tau);
-            let (pr, du, co) = barrier_error(p, &pt, &st, &cons, mu);
+            let (pr, du, co) = barrier_error(p, &pt, &st, &cons_eps, eps - tau, mu);
             pr.max(du).max(co)
         };
         if debug() {
@@ -454,7 +547,8 @@ fn solve_native(
                 2.0 * w * (&pt.x[k] - &p.cost.x_ref)
             })
             .collect();
-        let cons = cons_eps.shift_comp(eps - tau);
+        cons_eps.shift_comp_into(eps - tau, &mut cons);
+        let cons = &cons;
 
         // Factorise with inertia correction.
         let mut delta = 0.0;
@@ -464,8 +558,14 @@ fn solve_native(
                 delta_u: delta,
                 pinned: None,
             };
-            match KktFactor::new(p, &pt, &extras) {
-                Ok(f) => break f,
+            let done = match &mut factor_buf {
+                Some(f) => f.refactor(p, &pt, &extras),
+                None => KktFactor::new(p, &pt, &extras).map(|f| {
+                    factor_buf = Some(f);
+                }),
+            };
+            match done {
+                Ok(()) => break factor_buf.as_ref().expect("factorised"),
                 Err(FactorError::Inertia(_)) => {
                     delta = if delta == 0.0 {
                         if delta_last == 0.0 {
@@ -495,15 +595,20 @@ fn solve_native(
             delta_last = delta;
         }
         let rhs = Rhs {
-            g_u: g_u.clone(),
-            g_x: g_x.clone(),
+            g_u: &g_u,
+            g_x: &g_x,
             g_lam: None,
             g_s: None,
-            r_dyn: Some(cons.dyn_.clone()),
-            r_sdef: Some(cons.sdef.clone()),
-            r_comp: Some(cons.comp.clone()),
+            r_dyn: Some(&cons.dyn_),
+            r_sdef: Some(&cons.sdef),
+            r_comp: Some(&cons.comp),
         };
-        let step = factor.solve(p, &pt, &rhs);
+        let step = match &mut step_buf {
+            Some(st) => st,
+            None => step_buf.insert(kkt::Step::zeros(p)),
+        };
+        factor.solve_into(p, &pt, &rhs, step);
+        let step = &*step;
 
         // Bound-dual steps: z∘slack = μ linearised.
         let mut dz_lo = Vec::with_capacity(h);
@@ -568,11 +673,10 @@ fn solve_native(
         let dphi = gtd - rho * c1;
         let phi0 = barrier_objective(p, &pt, mu) + rho * c1;
         let mut alpha = a_pr;
-        let mut trial;
         loop {
-            trial = take_step(p, &pt, &step, &dz_lo, &dz_hi, alpha, a_du);
-            let phi =
-                barrier_objective(p, &trial, mu) + rho * kkt::constraints(p, &trial, tau).norm1();
+            take_step(p, &pt, step, &dz_lo, &dz_hi, alpha, a_du, &mut trial);
+            kkt::constraints_into(p, &trial, tau, &mut cons_trial);
+            let phi = barrier_objective(p, &trial, mu) + rho * cons_trial.norm1();
             // Armijo, with room for the merit's own rounding error near the solution.
             let roundoff = 10.0 * f64::EPSILON * phi0.abs().max(1.0);
             if phi <= phi0 + ARMIJO * alpha * dphi + roundoff {
@@ -583,8 +687,7 @@ fn solve_native(
             // accepted instead.
             if alpha == a_pr && cons.amax() <= 1e-9 {
                 let st_t = kkt::stationarity(p, &trial);
-                let cons_t = kkt::constraints(p, &trial, tau);
-                let (pr_t, du_t, co_t) = barrier_error(p, &trial, &st_t, &cons_t, mu);
+                let (pr_t, du_t, co_t) = barrier_error(p, &trial, &st_t, &cons_trial, 0.0, mu);
                 if pr_t.max(du_t).max(co_t) <= 0.9 * e_mu {
                     break;
                 }
@@ -621,7 +724,7 @@ fn solve_native(
         if debug() {
             eprintln!("      delta {delta:.1e} a_pr {a_pr:.2e} alpha {alpha:.2e} a_du {a_du:.2e}");
         }
-        pt = trial;
+        std::mem::swap(&mut pt, &mut trial);
     }
     let res = kkt::kkt_residuals(p, &pt);
     if let Some((_, b)) = best {
@@ -636,6 +739,8 @@ fn debug() -> bool {
     *D.get_or_init(|| std::env::var_os("MPC_DEBUG").is_some())
 }
 
+/// trial = pt + (α on the primal and the equality multipliers, α_z on the bound duals) × step.
+#[allow(clippy::too_many_arguments)]
 fn take_step(
     p: &MpcProblem,
     pt: &MpcSolution,
@@ -644,10 +749,22 @@ fn take_step(
     dz_hi: &[DVector<f64>],
     a: f64,
     a_du: f64,
-) -> MpcSolution {
-    let mut t = pt.clone();
+    t: &mut MpcSolution,
+) {
+    let lin = |out: &mut DVector<f64>, base: &DVector<f64>, d: &DVector<f64>, a: f64| {
+        for ((o, b), d) in out.iter_mut().zip(base.iter()).zip(d.iter()) {
+            *o = b + a * d;
+        }
+    };
+    // Multipliers move towards the QP's: y + α (y⁺ − y).
+    let toward = |out: &mut DVector<f64>, base: &DVector<f64>, y: &DVector<f64>, a: f64| {
+        for ((o, b), y) in out.iter_mut().zip(base.iter()).zip(y.iter()) {
+            *o = b + a * (y - b);
+        }
+    };
+    t.x[0].copy_from(&pt.x[0]);
     for k in 0..pt.u.len() {
-        t.u[k] += a * &st.du[k];
+        lin(&mut t.u[k], &pt.u[k], &st.du[k], a);
         // Fraction to the boundary keeps u inside its bounds in exact arithmetic; in floating
         // point a slack of 1e-20 rounds to zero. Keep a margin of a few ulps.
         for i in 0..t.u[k].len() {
@@ -659,16 +776,15 @@ fn take_step(
                 t.u[k][i] = t.u[k][i].min(hi - 1e-15 * hi.abs().max(1.0));
             }
         }
-        t.lam[k] += a * &st.dlam[k];
-        t.s[k] += a * &st.ds[k];
-        t.x[k + 1] += a * &st.dx[k];
-        t.nu[k] += a * (&st.nu[k] - &pt.nu[k]);
-        t.eta[k] += a * (&st.eta[k] - &pt.eta[k]);
-        t.zeta[k] += a * (&st.zeta[k] - &pt.zeta[k]);
-        t.z_lo[k] += a_du * &dz_lo[k];
-        t.z_hi[k] += a_du * &dz_hi[k];
+        lin(&mut t.lam[k], &pt.lam[k], &st.dlam[k], a);
+        lin(&mut t.s[k], &pt.s[k], &st.ds[k], a);
+        lin(&mut t.x[k + 1], &pt.x[k + 1], &st.dx[k], a);
+        toward(&mut t.nu[k], &pt.nu[k], &st.nu[k], a);
+        toward(&mut t.eta[k], &pt.eta[k], &st.eta[k], a);
+        toward(&mut t.zeta[k], &pt.zeta[k], &st.zeta[k], a);
+        lin(&mut t.z_lo[k], &pt.z_lo[k], &dz_lo[k], a_du);
+        lin(&mut t.z_hi[k], &pt.z_hi[k], &dz_hi[k], a_du);
     }
-    t
 }
 
 fn finish(

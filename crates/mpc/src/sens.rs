@@ -82,9 +82,10 @@ impl<'a> Sensitivity<'a> {
         }
         let mut g_u = vec![DVector::zeros(nu); h];
         g_u[0] = -w;
+        let g_x = vec![DVector::zeros(nx); h];
         let rhs = Rhs {
-            g_u,
-            g_x: vec![DVector::zeros(nx); h],
+            g_u: &g_u,
+            g_x: &g_x,
             g_lam: None,
             g_s: None,
             r_dyn: None,

@@ -165,3 +165,60 @@ fn fallback_solver_uses_ipopt_only_on_failure() {
     assert_eq!(starved.fallbacks, 1);
     assert!(s.residuals.max() < 1e-6);
 }
+
+/// Warm starts re-centred (`WarmEntry::Recentre`, the default) along a closed loop whose
+/// input bounds are narrow and often active (the warm-up's trust region is like this): every
+/// solve converges, and IPOPT warm-started from its solution stays there (same u₀, same
+/// objective), so re-centring only changes the path, not what a converged point is.
+#[test]
+fn recentred_warm_starts_are_kkt_points_ipopt_confirms() {
+    use mpc::instances::{trifinger_initial_state, trifinger_like_params, trifinger_problem};
+    use mpc::WarmEntry;
+    use rand::SeedableRng;
+    let params = trifinger_like_params(0.02, 4);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+    let mut native = NativeSolver::new(NativeOptions {
+        mu_init_warm: 1e-3,
+        warm_entry: WarmEntry::Recentre,
+        ..NativeOptions::default()
+    });
+    let mut ipopt = IpoptSolver::default();
+    let (mut checked, mut at_bound) = (0, 0);
+    for (goal, yaw) in [([0.05, -0.03], 0.3), ([-0.04, 0.05], -0.4)] {
+        let mut x = trifinger_initial_state(&mut rng);
+        let mut warm: Option<MpcSolution> = None;
+        for _ in 0..12 {
+            let mut p = trifinger_problem(&params, x.clone(), goal, yaw, 5);
+            // Narrow, off-centre bounds (±3 mm around ±2 mm), as a trust region is.
+            for i in 0..6 {
+                let c = if i % 2 == 0 { 0.002 } else { -0.002 };
+                p.u_lo[i] = c - 0.003;
+                p.u_hi[i] = c + 0.003;
+            }
+            let a = native
+                .solve(&p, warm.as_ref().map(|w| w.shifted()).as_ref())
+                .expect("re-centred warm solve");
+            assert!(a.residuals.max() <= 1e-6, "residuals {:?}", a.residuals);
+            let b = ipopt.solve(&p, Some(&a)).expect("ipopt solve");
+            let du = (&a.u[0] - &b.u[0]).amax();
+            let df = (a.objective - b.objective).abs() / b.objective.abs().max(1e-12);
+            assert!(
+                du <= 1e-6 && df <= 1e-6,
+                "|Δu₀| {du:e}, objective gap {df:e}"
+            );
+            at_bound += (0..6)
+                .filter(|&i| (a.u[0][i] - p.u_lo[i]).min(p.u_hi[i] - a.u[0][i]) < 1e-6)
+                .count();
+            let q = p.lcs.lcp_offset(&x, &a.u[0]);
+            let (lam, _) = mpc::native::central_lcp(&p.lcs.f, &q, 1e-12);
+            x = p.lcs.step_with(&x, &a.u[0], &lam);
+            warm = Some(a);
+            checked += 1;
+        }
+    }
+    assert_eq!(checked, 24);
+    assert!(
+        at_bound >= 10,
+        "only {at_bound} first-action components at a bound"
+    );
+}

@@ -1,6 +1,7 @@
-//! `lcsrl bench mpc`: LCS-MPC solve time per solver (median, p90, iterations) and the VJP
-//! time, along a closed-loop sequence of states with warm starts (H = 5, nx = 9, nu = 6,
-//! nλ = 5, a TriFinger-like LCS).
+//! `lcsrl bench mpc`: LCS-MPC solve time per solver (median, p90, iterations, failures), the
+//! objective reached, closed-loop success, and the VJP time — on learned models along their
+//! own closed-loop states (`learn::mpcbench`; by default the models of `fixtures/bench/`,
+//! real runs' `model.json`), and on a synthetic TriFinger-like LCS (`mpc::bench`).
 
 use std::path::PathBuf;
 
@@ -32,6 +33,147 @@ pub struct MpcArgs {
     /// Write the results as JSON to this file.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// A learned model to benchmark on (repeatable; its bounds: the run folder's policy.json,
+    /// else the task's ±action_bound) [default: the three models of crates/lcsrl/fixtures/bench].
+    #[arg(long, value_name = "FILE")]
+    pub model: Vec<PathBuf>,
+    /// The task of the --model files (NAME or FILE).
+    #[arg(long, default_value = "cube", value_name = "NAME|FILE")]
+    pub task: String,
+    /// Episodes per learned model whose closed-loop states are re-solved by every solver.
+    #[arg(long, default_value_t = 10, value_parser = crate::opts::count(1, crate::opts::MAX_COUNT))]
+    pub loop_episodes: usize,
+    /// Goals of the closed-loop success test per learned model and solver (0: skip).
+    #[arg(long, default_value_t = 100, value_parser = crate::opts::count(0, crate::opts::MAX_COUNT))]
+    pub success_goals: usize,
+    /// Timing replays per learned-model row, interleaved across the rows.
+    #[arg(long, default_value_t = 3, value_parser = crate::opts::count(1, 100))]
+    pub repeat: usize,
+    /// Also a native row re-centred at this τ on warm starts (repeatable).
+    #[arg(long, value_name = "MU")]
+    pub mu_warm: Vec<f64>,
+    /// Skip the learned models (only the synthetic LCS).
+    #[arg(long)]
+    pub no_learned: bool,
+    /// Skip the synthetic LCS.
+    #[arg(long)]
+    pub no_synthetic: bool,
+}
+
+/// The default learned models: (name, model.json, bounds).
+const FIXTURES: [(&str, &str, &str); 3] = [
+    (
+        "cube-warmup-seed1",
+        include_str!("../../fixtures/bench/cube-warmup-seed1.model.json"),
+        include_str!("../../fixtures/bench/cube-warmup-seed1.bounds.json"),
+    ),
+    (
+        "cube-lcsrl-seed1",
+        include_str!("../../fixtures/bench/cube-lcsrl-seed1.model.json"),
+        include_str!("../../fixtures/bench/cube-lcsrl-seed1.bounds.json"),
+    ),
+    (
+        "cube-lcsrl-weak",
+        include_str!("../../fixtures/bench/cube-lcsrl-weak.model.json"),
+        include_str!("../../fixtures/bench/cube-lcsrl-weak.bounds.json"),
+    ),
+];
+
+/// The learned models to run on, checked before any work.
+fn learned_models(a: &MpcArgs) -> anyhow::Result<Vec<learn::mpcbench::LoopModel>> {
+    use learn::mpcbench::LoopModel;
+    if a.model.is_empty() {
+        let task = trifinger::Task::builtin("cube")?;
+        return FIXTURES
+            .iter()
+            .map(|(name, model, bounds)| {
+                Ok(LoopModel {
+                    name: name.to_string(),
+                    params: lcs::LcsParams::from_json(model)
+                        .with_context(|| format!("fixture {name}"))?,
+                    bounds: super::eval::parse_bounds(bounds, &format!("fixture {name}"))?,
+                    task: task.clone(),
+                })
+            })
+            .collect();
+    }
+    let task = super::train::load_task(&a.task)?;
+    a.model
+        .iter()
+        .map(|p| {
+            anyhow::ensure!(p.is_file(), "--model {}: no such file", p.display());
+            let params = lcs::LcsParams::load(p)?;
+            let policy = p.parent().map(|d| d.join("policy.json"));
+            let bounds = match policy.filter(|f| f.is_file()) {
+                Some(f) => {
+                    let text = std::fs::read_to_string(&f)
+                        .with_context(|| format!("reading {}", f.display()))?;
+                    super::eval::parse_bounds(&text, &format!("bounds file {}", f.display()))?
+                }
+                None => learn::policy::Bounds::symmetric(trifinger::NU, task.action_bound),
+            };
+            Ok(LoopModel {
+                name: p.display().to_string(),
+                params,
+                bounds,
+                task: task.clone(),
+            })
+        })
+        .collect()
+}
+
+/// The solver rows: training's and evaluation's own settings first (they drive the recorded
+/// episodes), the native solver as it was before issue 15 (the barrier path re-entered at
+/// μ = 0.1), the extra re-centring parameters, then IPOPT (the objective's reference).
+fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>, usize)> {
+    use learn::config::MpcSettings;
+    use learn::mpcbench::LoopSolver;
+    let base = MpcSettings::default();
+    let mut out = vec![
+        LoopSolver {
+            label: format!("native τw={:e}", base.native_mu_warm),
+            settings: base.clone(),
+        },
+        LoopSolver {
+            label: "native path 0.1".into(),
+            settings: MpcSettings {
+                native_mu_warm: 0.1,
+                native_warm: mpc::WarmEntry::Path,
+                ..base.clone()
+            },
+        },
+    ];
+    for &mu in &a.mu_warm {
+        anyhow::ensure!(
+            mu.is_finite() && mu > 0.0 && mu <= 10.0,
+            "--mu-warm {mu}: must be in (0, 10]"
+        );
+        out.push(LoopSolver {
+            label: format!("native τw={mu:e}"),
+            settings: MpcSettings {
+                native_mu_warm: mu,
+                ..base.clone()
+            },
+        });
+    }
+    let mut reference = 0;
+    if !a.no_ipopt && mpc::bench::BenchConfig::default().ipopt {
+        reference = out.len();
+        out.push(LoopSolver {
+            label: "ipopt".into(),
+            settings: MpcSettings {
+                solver: "ipopt".into(),
+                ..base
+            },
+        });
+    }
+    Ok((out, reference))
+}
+
+#[derive(serde::Serialize)]
+struct Output {
+    learned: Option<learn::mpcbench::LoopReport>,
+    synthetic: Option<mpc::bench::Report>,
 }
 
 pub fn run(a: MpcArgs) -> anyhow::Result<()> {
@@ -43,18 +185,105 @@ pub fn run(a: MpcArgs) -> anyhow::Result<()> {
         a.episodes > 0 && a.steps > 0,
         "--episodes and --steps must be positive"
     );
-    let cfg = mpc::bench::BenchConfig {
-        horizon: a.horizon,
-        episodes: a.episodes,
-        steps: a.steps,
-        seed: a.seed,
-        noise: a.noise,
-        ipopt: !a.no_ipopt && mpc::bench::BenchConfig::default().ipopt,
-        cold: !a.no_cold,
+    anyhow::ensure!(
+        !(a.no_learned && a.no_synthetic),
+        "--no-learned and --no-synthetic together leave nothing to measure"
+    );
+    let mut out = Output {
+        learned: None,
+        synthetic: None,
     };
-    let r = mpc::bench::run(&cfg).context("MPC benchmark")?;
+    if !a.no_learned {
+        let models = learned_models(&a)?;
+        let (solvers, reference) = loop_solvers(&a)?;
+        let cfg = learn::mpcbench::LoopBenchConfig {
+            episodes: a.loop_episodes,
+            success_goals: a.success_goals,
+            seed: 100,
+            solvers,
+            reference,
+            repeat: a.repeat,
+        };
+        let r = learn::mpcbench::run(&cfg, &models, |msg| eprintln!("  {msg}"))
+            .context("MPC benchmark on learned models")?;
+        print_learned(&r);
+        out.learned = Some(r);
+    }
+    if !a.no_synthetic {
+        let cfg = mpc::bench::BenchConfig {
+            horizon: a.horizon,
+            episodes: a.episodes,
+            steps: a.steps,
+            seed: a.seed,
+            noise: a.noise,
+            ipopt: !a.no_ipopt && mpc::bench::BenchConfig::default().ipopt,
+            cold: !a.no_cold,
+        };
+        let r = mpc::bench::run(&cfg).context("MPC benchmark")?;
+        print_synthetic(&cfg, &r);
+        out.synthetic = Some(r);
+    }
+    if let Some(path) = &a.json {
+        let text = serde_json::to_string_pretty(&out)?;
+        lcs::io::write_atomic(path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+fn print_learned(r: &learn::mpcbench::LoopReport) {
     println!(
-        "LCS-MPC: H = {}, nx = 9, nu = 6, nλ = 5, {} closed-loop states ({} episodes x {} steps), one thread",
+        "LCS-MPC on learned models, along their closed-loop states ({} episodes each, warm-started \
+         as in the loop; success on {} goals, seed {}); times: one thread",
+        r.config.episodes, r.config.success_goals, r.config.seed
+    );
+    println!(
+        "{:<18} {:<15} {:>9} {:>8} {:>7} {:>7} {:>6} {:>9} {:>7} {:>7} {:>8}",
+        "model",
+        "solver",
+        "median ms",
+        "p90 ms",
+        "iters",
+        "it p90",
+        "fails",
+        "Δf/f med",
+        "worse",
+        "better",
+        "success"
+    );
+    for row in &r.rows {
+        println!(
+            "{:<18} {:<15} {:>9.3} {:>8.3} {:>7.1} {:>7.1} {:>6} {:>9.1e} {:>6.1}% {:>6.1}% {:>7.1}%",
+            row.model,
+            row.solver,
+            row.median_ms,
+            row.p90_ms,
+            row.iterations_median,
+            row.iterations_p90,
+            row.failures,
+            row.objective_excess_median,
+            100.0 * row.objective_worse_fraction,
+            100.0 * row.objective_better_fraction,
+            100.0 * row.success_rate
+        );
+    }
+    for v in &r.vjp {
+        println!(
+            "VJP wᵀdμ/dΘ on {:<18} median {:.3} ms (p90 {:.3}), {} products, {} failed",
+            v.model, v.median_ms, v.p90_ms, v.count, v.failures
+        );
+    }
+    println!(
+        "(Δf/f, worse, better: the objective reached against {}'s on the same state; iterations and \
+         failures of the first replay, times of all {})",
+        r.config.solvers[r.config.reference].label, r.config.repeat
+    );
+}
+
+fn print_synthetic(cfg: &mpc::bench::BenchConfig, r: &mpc::bench::Report) {
+    println!(
+        "LCS-MPC on a synthetic TriFinger-like LCS: H = {}, nx = 9, nu = 6, nλ = 5, {} closed-loop states ({} episodes x {} steps), one thread",
         cfg.horizon,
         cfg.episodes * cfg.steps,
         cfg.episodes,
@@ -81,11 +310,4 @@ pub fn run(a: MpcArgs) -> anyhow::Result<()> {
             100.0 * r.agree_fraction
         );
     }
-    if let Some(path) = &a.json {
-        let text = serde_json::to_string_pretty(&r)?;
-        lcs::io::write_atomic(path, text.as_bytes())
-            .with_context(|| format!("writing {}", path.display()))?;
-        println!("wrote {}", path.display());
-    }
-    Ok(())
 }

@@ -349,22 +349,19 @@ fn bounds_file(args: &EvalArgs, prov: &Provenance) -> (Option<PathBuf>, String) 
 /// A bounds file: lo and hi of the task's action size, finite, lo ≤ hi.
 fn read_bounds(p: &Path) -> Result<Bounds> {
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-    let b: Bounds = serde_json::from_str(&text)
-        .with_context(|| format!("malformed bounds file {}", p.display()))?;
+    parse_bounds(&text, &format!("bounds file {}", p.display()))
+}
+
+/// [`read_bounds`] of a text; `what` names its source in errors.
+pub(crate) fn parse_bounds(text: &str, what: &str) -> Result<Bounds> {
+    let b: Bounds = serde_json::from_str(text).with_context(|| format!("malformed {what}"))?;
     if b.lo.len() != trifinger::NU || b.hi.len() != trifinger::NU {
-        bail!(
-            "bounds file {}: lo and hi need {} entries each",
-            p.display(),
-            trifinger::NU
-        );
+        bail!("{what}: lo and hi need {} entries each", trifinger::NU);
     }
     if b.lo.iter().chain(&b.hi).any(|v| !v.is_finite())
         || b.lo.iter().zip(&b.hi).any(|(l, h)| l > h)
     {
-        bail!(
-            "bounds file {}: lo and hi must be finite numbers with lo ≤ hi",
-            p.display()
-        );
+        bail!("{what}: lo and hi must be finite numbers with lo ≤ hi");
     }
     Ok(b)
 }

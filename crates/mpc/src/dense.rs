@@ -1,0 +1,280 @@
+//! Small dense kernels on column-major slices, without allocation.
+//!
+//! The stage blocks of the LCS-MPC's KKT system are 5–15 wide: a blocked GEMM's packing
+//! costs more than it saves there, and every temporary matrix an allocation. These loops run
+//! over the caller's buffers (element (i, j) of an r × c matrix at `j * r + i`).
+
+#![allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+
+/// C (m × n) = β C + α A B, A m × k, B k × n.
+pub fn gemm_nn(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+) {
+    debug_assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    for j in 0..n {
+        let cj = &mut c[j * m..(j + 1) * m];
+        if beta == 0.0 {
+            cj.fill(0.0);
+        } else if beta != 1.0 {
+            cj.iter_mut().for_each(|v| *v *= beta);
+        }
+        for p in 0..k {
+            let f = alpha * b[j * k + p];
+            if f != 0.0 {
+                let ap = &a[p * m..(p + 1) * m];
+                for (ci, ai) in cj.iter_mut().zip(ap) {
+                    *ci += f * ai;
+                }
+            }
+        }
+    }
+}
+
+/// C (m × n) = β C + α Aᵀ B, A k × m, B k × n.
+pub fn gemm_tn(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+) {
+    debug_assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    for j in 0..n {
+        let bj = &b[j * k..(j + 1) * k];
+        for i in 0..m {
+            let ai = &a[i * k..(i + 1) * k];
+            let d: f64 = ai.iter().zip(bj).map(|(x, y)| x * y).sum();
+            let ci = &mut c[j * m + i];
+            *ci = if beta == 0.0 {
+                alpha * d
+            } else {
+                beta * *ci + alpha * d
+            };
+        }
+    }
+}
+
+/// The upper triangle (i ≤ j) of C (n × n) += α Aᵀ B, A and B k × n (for a symmetric
+/// product such as GᵀPG; mirror with [`mirror_upper`]).
+pub fn gemm_tn_upper(n: usize, k: usize, alpha: f64, a: &[f64], b: &[f64], c: &mut [f64]) {
+    debug_assert!(a.len() >= k * n && b.len() >= k * n && c.len() >= n * n);
+    for j in 0..n {
+        let bj = &b[j * k..(j + 1) * k];
+        for i in 0..=j {
+            let ai = &a[i * k..(i + 1) * k];
+            let d: f64 = ai.iter().zip(bj).map(|(x, y)| x * y).sum();
+            c[j * n + i] += alpha * d;
+        }
+    }
+}
+
+/// Copies the upper triangle of the n × n matrix `c` onto its lower one.
+pub fn mirror_upper(n: usize, c: &mut [f64]) {
+    for j in 0..n {
+        for i in j + 1..n {
+            c[j * n + i] = c[i * n + j];
+        }
+    }
+}
+
+/// y (m) = β y + α A x, A m × n.
+pub fn gemv_n(m: usize, n: usize, alpha: f64, a: &[f64], x: &[f64], beta: f64, y: &mut [f64]) {
+    gemm_nn(m, 1, n, alpha, a, x, beta, y);
+}
+
+/// y (n) = β y + α Aᵀ x, A m × n.
+pub fn gemv_t(m: usize, n: usize, alpha: f64, a: &[f64], x: &[f64], beta: f64, y: &mut [f64]) {
+    gemm_tn(n, 1, m, alpha, a, x, beta, y);
+}
+
+/// In-place Cholesky factor L (lower triangle; the upper one is left as it was) of the
+/// n × n symmetric matrix in `a`. `false` if a pivot is not positive (not positive definite).
+pub fn cholesky(n: usize, a: &mut [f64]) -> bool {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for p in 0..j {
+            d -= a[p * n + j] * a[p * n + j];
+        }
+        if !(d.is_finite() && d > 0.0) {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut v = a[j * n + i];
+            for p in 0..j {
+                v -= a[p * n + i] * a[p * n + j];
+            }
+            a[j * n + i] = v / d;
+        }
+    }
+    true
+}
+
+/// Solves L Lᵀ x = b in place (`l` from [`cholesky`]).
+pub fn cholesky_solve(n: usize, l: &[f64], b: &mut [f64]) {
+    for i in 0..n {
+        let mut v = b[i];
+        for p in 0..i {
+            v -= l[p * n + i] * b[p];
+        }
+        b[i] = v / l[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut v = b[i];
+        for p in i + 1..n {
+            v -= l[i * n + p] * b[p];
+        }
+        b[i] = v / l[i * n + i];
+    }
+}
+
+/// The inverse of the n × n matrix `a` into `inv`, by Gauss–Jordan elimination with partial
+/// pivoting (`a` is overwritten). `false` if a pivot is zero or not finite (singular).
+pub fn invert(n: usize, a: &mut [f64], inv: &mut [f64]) -> bool {
+    inv[..n * n].fill(0.0);
+    for i in 0..n {
+        inv[i * n + i] = 1.0;
+    }
+    for c in 0..n {
+        let mut piv = c;
+        let mut best = a[c * n + c].abs();
+        for r in c + 1..n {
+            let v = a[c * n + r].abs();
+            if v > best {
+                best = v;
+                piv = r;
+            }
+        }
+        if !(best.is_finite() && best > 0.0) {
+            return false;
+        }
+        if piv != c {
+            for j in 0..n {
+                a.swap(j * n + c, j * n + piv);
+                inv.swap(j * n + c, j * n + piv);
+            }
+        }
+        let d = 1.0 / a[c * n + c];
+        for j in 0..n {
+            a[j * n + c] *= d;
+            inv[j * n + c] *= d;
+        }
+        for r in 0..n {
+            if r == c {
+                continue;
+            }
+            let f = a[c * n + r];
+            if f != 0.0 {
+                for j in 0..n {
+                    a[j * n + r] -= f * a[j * n + c];
+                    inv[j * n + r] -= f * inv[j * n + c];
+                }
+            }
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::DMatrix;
+    use rand::{Rng, SeedableRng};
+
+    fn rand_mat(r: usize, c: usize, rng: &mut rand_chacha::ChaCha8Rng) -> DMatrix<f64> {
+        DMatrix::from_fn(r, c, |_, _| rng.random_range(-1.0..1.0))
+    }
+
+    fn close(a: &[f64], b: &[f64]) {
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() < 1e-12 * (1.0 + y.abs()), "{x} vs {y}");
+        }
+    }
+
+    /// Every kernel against nalgebra on the same random matrices.
+    #[test]
+    fn kernels_match_nalgebra() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for (m, n, k) in [(5, 15, 5), (9, 15, 9), (1, 1, 1), (6, 9, 6), (15, 15, 9)] {
+            let a = rand_mat(m, k, &mut rng);
+            let b = rand_mat(k, n, &mut rng);
+            let mut c = rand_mat(m, n, &mut rng);
+            let want = 0.5 * &c + 2.0 * &a * &b;
+            gemm_nn(
+                m,
+                n,
+                k,
+                2.0,
+                a.as_slice(),
+                b.as_slice(),
+                0.5,
+                c.as_mut_slice(),
+            );
+            close(c.as_slice(), want.as_slice());
+            let at = rand_mat(k, m, &mut rng);
+            let mut c = rand_mat(m, n, &mut rng);
+            let want = -1.0 * &c + 3.0 * at.transpose() * &b;
+            gemm_tn(
+                m,
+                n,
+                k,
+                3.0,
+                at.as_slice(),
+                b.as_slice(),
+                -1.0,
+                c.as_mut_slice(),
+            );
+            close(c.as_slice(), want.as_slice());
+        }
+        for (n, k) in [(15, 9), (15, 5), (1, 3)] {
+            let a = rand_mat(k, n, &mut rng);
+            let b = rand_mat(k, n, &mut rng);
+            let sym = rand_mat(n, n, &mut rng);
+            let mut c = &sym + sym.transpose();
+            let prod = a.transpose() * &b;
+            let want = &c + 2.0 * (&prod + prod.transpose());
+            // (AᵀB + BᵀA) through the upper triangles of both products.
+            gemm_tn_upper(n, k, 2.0, a.as_slice(), b.as_slice(), c.as_mut_slice());
+            gemm_tn_upper(n, k, 2.0, b.as_slice(), a.as_slice(), c.as_mut_slice());
+            mirror_upper(n, c.as_mut_slice());
+            close(c.as_slice(), want.as_slice());
+        }
+        for n in [1, 5, 6, 9] {
+            let x = rand_mat(n, n, &mut rng);
+            let spd = &x * x.transpose() + DMatrix::identity(n, n) * 0.1;
+            let mut l = spd.clone();
+            assert!(cholesky(n, l.as_mut_slice()));
+            let b = rand_mat(n, 1, &mut rng);
+            let mut sol = b.clone();
+            cholesky_solve(n, l.as_slice(), sol.as_mut_slice());
+            close(
+                sol.as_slice(),
+                spd.clone().cholesky().unwrap().solve(&b).as_slice(),
+            );
+            let mut a = x.clone();
+            let mut inv = DMatrix::zeros(n, n);
+            assert!(invert(n, a.as_mut_slice(), inv.as_mut_slice()));
+            let want = x.clone().try_inverse().unwrap();
+            for (p, q) in inv.iter().zip(want.iter()) {
+                assert!((p - q).abs() < 1e-9 * (1.0 + q.abs()));
+            }
+        }
+        // Not positive definite, singular.
+        let mut indef = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        assert!(!cholesky(2, indef.as_mut_slice()));
+        let mut sing = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 4.0]);
+        let mut inv = DMatrix::zeros(2, 2);
+        assert!(!invert(2, sing.as_mut_slice(), inv.as_mut_slice()));
+    }
+}
