@@ -47,6 +47,9 @@ pub struct LcpSolution {
     pub pivots: usize,
     /// max(‖min(z, 0)‖∞, ‖min(w, 0)‖∞, max_i |z_i w_i|) of the returned solution.
     pub residual: f64,
+    /// Found by [`solve_lcp`]'s fallback, the enumeration of the complementary bases, after
+    /// Lemke's method failed (an ill-conditioned M: its pivots lost the basis to rounding).
+    pub enumerated: bool,
 }
 
 /// Complementarity residual of (z, w): the worst violation of z >= 0, w >= 0, z_i w_i = 0.
@@ -58,9 +61,68 @@ pub fn lcp_residual(z: &DVector<f64>, w: &DVector<f64>) -> f64 {
     r
 }
 
-/// Solves LCP(M, q) by Lemke's method with default options.
+/// Largest n for which [`solve_lcp`] falls back to enumerating the 2ⁿ complementary bases.
+pub const ENUMERATION_MAX_N: usize = 12;
+
+/// Solves LCP(M, q) by Lemke's method with default options; if that fails (ray termination
+/// or a residual above tolerance, which on ill-conditioned P-matrices is rounding in the
+/// pivots, not a missing solution) and n ≤ [`ENUMERATION_MAX_N`], by enumerating the
+/// complementary bases α (M_αα z_α = −q_α by LU with a step of iterative refinement) and
+/// keeping the one of least residual — a P-matrix LCP's unique solution is one of them. The
+/// returned solution says which method found it ([`LcpSolution::enumerated`]).
 pub fn solve_lcp(m: &DMatrix<f64>, q: &DVector<f64>) -> Result<LcpSolution, LcsError> {
-    lemke(m, q, &LemkeOptions::default())
+    match lemke(m, q, &LemkeOptions::default()) {
+        Err(LcsError::Lcp(why)) if q.len() <= ENUMERATION_MAX_N => {
+            enumerate(m, q).ok_or_else(|| {
+                LcsError::Lcp(format!(
+                    "{why}; enumerating the {} complementary bases found no solution within \
+                     tolerance either",
+                    1usize << q.len()
+                ))
+            })
+        }
+        other => other,
+    }
+}
+
+/// The complementary basis solution of least residual, if it is within tolerance.
+fn enumerate(m: &DMatrix<f64>, q: &DVector<f64>) -> Option<LcpSolution> {
+    let n = q.len();
+    let mut best: Option<(f64, DVector<f64>, DVector<f64>)> = None;
+    for mask in 0u32..(1 << n) {
+        let alpha: Vec<usize> = (0..n).filter(|i| mask >> i & 1 == 1).collect();
+        let Some(mut z) = polish(m, q, &alpha) else {
+            continue;
+        };
+        // One step of iterative refinement on the basis' system.
+        if !alpha.is_empty() {
+            let r = m * &z + q;
+            let k = alpha.len();
+            let maa = DMatrix::from_fn(k, k, |i, j| m[(alpha[i], alpha[j])]);
+            let ra = DVector::from_fn(k, |i, _| -r[alpha[i]]);
+            if let Some(dz) = maa.lu().solve(&ra) {
+                for (i, &a) in alpha.iter().enumerate() {
+                    if dz[i].is_finite() {
+                        z[a] = (z[a] + dz[i]).max(0.0);
+                    }
+                }
+            }
+        }
+        let w = m * &z + q;
+        let res = lcp_residual(&z, &w);
+        if best.as_ref().is_none_or(|b| res < b.0) {
+            best = Some((res, z, w));
+        }
+    }
+    let (residual, z, w) = best?;
+    let scale = 1.0 + q.amax() + z.amax() * m.amax();
+    (residual <= 1e-8 * scale).then_some(LcpSolution {
+        z,
+        w,
+        pivots: 0,
+        residual,
+        enumerated: true,
+    })
 }
 
 /// Solves LCP(M, q) by Lemke's method (covering vector e = 1, lexicographic ratio test).
@@ -99,6 +161,7 @@ pub fn lemke(
             residual: lcp_residual(&z, q),
             z,
             pivots: 0,
+            enumerated: false,
         });
     }
 
@@ -241,6 +304,7 @@ pub fn lemke(
         w,
         pivots,
         residual,
+        enumerated: false,
     })
 }
 
@@ -441,6 +505,44 @@ mod tests {
         }
         assert!(nontrivial > 300, "{nontrivial}");
         assert!(max_res <= 1e-9);
+    }
+
+    /// Ill-conditioned P-matrices of the LCS's form, G Gᵀ + s I + (H − Hᵀ), G's singular
+    /// values spread over 10^(−e/2)..1 and s = 10^(−e), q of magnitudes 1e-3..1e3: every LCP
+    /// is solved within tolerance up to cond ≈ 1e10 (Lemke, or its enumeration fallback where
+    /// rounding lost Lemke's basis; the fallback is exercised). Beyond, z ~ q/s is so large
+    /// that z∘w cannot be computed to tolerance in f64, and the error says so.
+    #[test]
+    fn ill_conditioned_p_matrix_lcps_are_solved() {
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut enumerated = 0;
+        for e in [4, 6, 8, 10] {
+            for _ in 0..200 {
+                let n = rng.random_range(2..=8);
+                let orth = |rng: &mut ChaCha8Rng| {
+                    DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0))
+                        .qr()
+                        .q()
+                };
+                let (u, v) = (orth(&mut rng), orth(&mut rng));
+                let sv = DVector::from_fn(n, |i, _| {
+                    10f64.powf(-(e as f64) / 2.0 * i as f64 / (n - 1) as f64)
+                });
+                let g = &u * DMatrix::from_diagonal(&sv) * v.transpose();
+                let h = DMatrix::from_fn(n, n, |_, _| rng.random_range(-1e-3..1e-3));
+                let m = &g * g.transpose() + DMatrix::identity(n, n) * 10f64.powi(-e) + &h
+                    - h.transpose();
+                let scale = 10f64.powf(rng.random_range(-3.0..3.0));
+                let q = DVector::from_fn(n, |_, _| scale * rng.random_range(-1.0..1.0));
+                let sol =
+                    solve_lcp(&m, &q).unwrap_or_else(|err| panic!("cond 1e{e}, n = {n}: {err}"));
+                let w = &m * &sol.z + &q;
+                let tol = 1e-8 * (1.0 + q.amax() + sol.z.amax() * m.amax());
+                assert!(lcp_residual(&sol.z, &w) <= tol, "cond 1e{e}: residual");
+                enumerated += sol.enumerated as usize;
+            }
+        }
+        assert!(enumerated >= 1, "the enumeration fallback was never needed");
     }
 
     #[test]

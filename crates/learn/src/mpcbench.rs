@@ -68,7 +68,11 @@ pub struct LoopRow {
     pub iterations_median: f64,
     pub iterations_p90: f64,
     pub solves: usize,
+    /// Solves that failed (the policy acted with the previous plan's next input, counted).
     pub failures: usize,
+    /// Solves whose warm start failed and a cold restart converged (the solver's own
+    /// fallback chain; IPOPT has none).
+    pub restarted: usize,
     /// Median over states of (f − f_ref)/|f_ref|, f the objective reached, f_ref the
     /// reference row's on the same state (0 for the reference itself).
     pub objective_excess_median: f64,
@@ -142,6 +146,7 @@ struct Replay {
     iters: Vec<f64>,
     objs: Vec<f64>,
     failures: usize,
+    restarted: usize,
     t_vjp: Vec<f64>,
     vjp_fail: usize,
 }
@@ -165,6 +170,7 @@ fn replay(
             match sol {
                 Some(sol) if pol.failures == before => {
                     r.iters.push(sol.iterations as f64);
+                    r.restarted += (sol.restarts > 0) as usize;
                     r.objs.push(sol.objective);
                     if with_vjp {
                         // PPO's per-sample VJP, with a weight of unit scale on μ.
@@ -292,6 +298,7 @@ pub fn run(
                 iterations_p90: percentile(&r.iters, 90.0),
                 solves: r.objs.len(),
                 failures: r.failures,
+                restarted: r.restarted,
                 objective_excess_median: percentile(&excess, 50.0),
                 objective_worse_fraction: frac(worse),
                 objective_better_fraction: frac(better),

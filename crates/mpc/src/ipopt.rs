@@ -669,6 +669,7 @@ impl MpcSolver for IpoptSolver {
             z_hi: (0..lay.h).map(|k| bound_dual(&zu, &p.u_hi, k)).collect(),
             status: SolveStatus::Optimal,
             iterations: ctx.iterations,
+            restarts: 0,
             objective: result.obj_val,
             residuals: Default::default(),
         };

@@ -123,10 +123,11 @@ impl MpcSolver for NativeSolver {
         }
         let mut spent = 0;
         let mut last_err = None;
-        for (w, mu0) in starts {
+        for (start, (w, mu0)) in starts.into_iter().enumerate() {
             match solve_native(p, w, mu0, &self.opts) {
                 Ok(mut sol) => {
                     sol.iterations += spent;
+                    sol.restarts = start;
                     return Ok(sol);
                 }
                 Err((it, e)) => {
@@ -280,6 +281,7 @@ pub(crate) fn cold_start(p: &MpcProblem, tau: f64, mu: f64) -> MpcSolution {
         z_hi: Vec::with_capacity(h),
         status: SolveStatus::Optimal,
         iterations: 0,
+        restarts: 0,
         objective: f64::NAN,
         residuals: KktResiduals::default(),
     };

@@ -307,6 +307,11 @@ pub struct MpcSolution {
     pub z_hi: Vec<DVector<f64>>,
     pub status: SolveStatus,
     pub iterations: usize,
+    /// The solver's fallback chain: how many of its starting points failed before this
+    /// solution (native: 0 = the warm start or the first cold start converged; k = the k-th
+    /// of its cold restarts did).
+    #[serde(default)]
+    pub restarts: usize,
     pub objective: f64,
     pub residuals: KktResiduals,
 }

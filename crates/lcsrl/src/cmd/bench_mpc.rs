@@ -239,7 +239,7 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
         r.config.episodes, r.config.success_goals, r.config.seed
     );
     println!(
-        "{:<18} {:<15} {:>9} {:>8} {:>7} {:>7} {:>6} {:>9} {:>7} {:>7} {:>8}",
+        "{:<18} {:<15} {:>9} {:>8} {:>6} {:>6} {:>6} {:>6} {:>9} {:>7} {:>7} {:>8}",
         "model",
         "solver",
         "median ms",
@@ -247,6 +247,7 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
         "iters",
         "it p90",
         "fails",
+        "restrt",
         "Δf/f med",
         "worse",
         "better",
@@ -254,7 +255,7 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
     );
     for row in &r.rows {
         println!(
-            "{:<18} {:<15} {:>9.3} {:>8.3} {:>7.1} {:>7.1} {:>6} {:>9.1e} {:>6.1}% {:>6.1}% {:>7.1}%",
+            "{:<18} {:<15} {:>9.3} {:>8.3} {:>6.1} {:>6.1} {:>6} {:>6} {:>9.1e} {:>6.1}% {:>6.1}% {:>7.1}%",
             row.model,
             row.solver,
             row.median_ms,
@@ -262,6 +263,7 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
             row.iterations_median,
             row.iterations_p90,
             row.failures,
+            row.restarted,
             row.objective_excess_median,
             100.0 * row.objective_worse_fraction,
             100.0 * row.objective_better_fraction,
@@ -275,8 +277,9 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
         );
     }
     println!(
-        "(Δf/f, worse, better: the objective reached against {}'s on the same state; iterations and \
-         failures of the first replay, times of all {})",
+        "(Δf/f, worse, better: the objective reached against {}'s on the same state; fails: solves \
+         that failed (the previous plan's next input acted); restrt: warm starts that failed where a \
+         cold restart converged; iterations and counts of the first replay, times of all {})",
         r.config.solvers[r.config.reference].label, r.config.repeat
     );
 }
