@@ -18,6 +18,29 @@ pub fn gemm_nn(
     c: &mut [f64],
 ) {
     debug_assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    // The inner loop runs over m: with m a constant (the LCS's sizes) it is unrolled and
+    // vectorised.
+    match m {
+        5 => gemm_nn_impl(5, n, k, alpha, a, b, beta, c),
+        6 => gemm_nn_impl(6, n, k, alpha, a, b, beta, c),
+        9 => gemm_nn_impl(9, n, k, alpha, a, b, beta, c),
+        15 => gemm_nn_impl(15, n, k, alpha, a, b, beta, c),
+        _ => gemm_nn_impl(m, n, k, alpha, a, b, beta, c),
+    }
+}
+
+#[inline(always)]
+fn gemm_nn_impl(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+) {
+    let (a, b, c) = (&a[..m * k], &b[..k * n], &mut c[..m * n]);
     for j in 0..n {
         let cj = &mut c[j * m..(j + 1) * m];
         if beta == 0.0 {
@@ -27,11 +50,9 @@ pub fn gemm_nn(
         }
         for p in 0..k {
             let f = alpha * b[j * k + p];
-            if f != 0.0 {
-                let ap = &a[p * m..(p + 1) * m];
-                for (ci, ai) in cj.iter_mut().zip(ap) {
-                    *ci += f * ai;
-                }
+            let ap = &a[p * m..(p + 1) * m];
+            for (ci, ai) in cj.iter_mut().zip(ap) {
+                *ci += f * ai;
             }
         }
     }
@@ -49,11 +70,37 @@ pub fn gemm_tn(
     c: &mut [f64],
 ) {
     debug_assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
+    // The inner loop is a dot product of length k (see `gemm_nn`).
+    match k {
+        5 => gemm_tn_impl(m, n, 5, alpha, a, b, beta, c),
+        6 => gemm_tn_impl(m, n, 6, alpha, a, b, beta, c),
+        9 => gemm_tn_impl(m, n, 9, alpha, a, b, beta, c),
+        15 => gemm_tn_impl(m, n, 15, alpha, a, b, beta, c),
+        _ => gemm_tn_impl(m, n, k, alpha, a, b, beta, c),
+    }
+}
+
+#[inline(always)]
+fn dot(x: &[f64], y: &[f64]) -> f64 {
+    x.iter().zip(y).map(|(a, b)| a * b).sum()
+}
+
+#[inline(always)]
+fn gemm_tn_impl(
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    beta: f64,
+    c: &mut [f64],
+) {
+    let (a, b, c) = (&a[..k * m], &b[..k * n], &mut c[..m * n]);
     for j in 0..n {
         let bj = &b[j * k..(j + 1) * k];
         for i in 0..m {
-            let ai = &a[i * k..(i + 1) * k];
-            let d: f64 = ai.iter().zip(bj).map(|(x, y)| x * y).sum();
+            let d = dot(&a[i * k..(i + 1) * k], bj);
             let ci = &mut c[j * m + i];
             *ci = if beta == 0.0 {
                 alpha * d
@@ -68,12 +115,20 @@ pub fn gemm_tn(
 /// product such as GᵀPG; mirror with [`mirror_upper`]).
 pub fn gemm_tn_upper(n: usize, k: usize, alpha: f64, a: &[f64], b: &[f64], c: &mut [f64]) {
     debug_assert!(a.len() >= k * n && b.len() >= k * n && c.len() >= n * n);
+    match k {
+        5 => gemm_tn_upper_impl(n, 5, alpha, a, b, c),
+        9 => gemm_tn_upper_impl(n, 9, alpha, a, b, c),
+        _ => gemm_tn_upper_impl(n, k, alpha, a, b, c),
+    }
+}
+
+#[inline(always)]
+fn gemm_tn_upper_impl(n: usize, k: usize, alpha: f64, a: &[f64], b: &[f64], c: &mut [f64]) {
+    let (a, b, c) = (&a[..k * n], &b[..k * n], &mut c[..n * n]);
     for j in 0..n {
         let bj = &b[j * k..(j + 1) * k];
         for i in 0..=j {
-            let ai = &a[i * k..(i + 1) * k];
-            let d: f64 = ai.iter().zip(bj).map(|(x, y)| x * y).sum();
-            c[j * n + i] += alpha * d;
+            c[j * n + i] += alpha * dot(&a[i * k..(i + 1) * k], bj);
         }
     }
 }

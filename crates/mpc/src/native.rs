@@ -464,6 +464,13 @@ fn solve_native(
     let mut cons_eps = kkt::Constraints::zeros(p);
     let mut cons = kkt::Constraints::zeros(p);
     let mut cons_trial = kkt::Constraints::zeros(p);
+    let nx = p.nx();
+    let mut sigma = vec![DVector::zeros(nu); h];
+    let mut g_u = vec![DVector::zeros(nu); h];
+    let mut g_x = vec![DVector::zeros(nx); h];
+    let mut dz_lo = vec![DVector::zeros(nu); h];
+    let mut dz_hi = vec![DVector::zeros(nu); h];
+    let (mut ex, mut wu) = (vec![0.0; nx], vec![0.0; nu]);
     let tau_of = |mu: f64| eps.max(mu.min(tau_cap));
     let mut rho: f64 = 0.0;
     let mut delta_last: f64 = 0.0;
@@ -524,31 +531,47 @@ fn solve_native(
         }
 
         // The Newton QP: gradient of the barrier objective, residuals of the constraints.
-        let mut sigma = Vec::with_capacity(h);
-        let mut g_u = Vec::with_capacity(h);
         for k in 0..h {
-            let (sl, sh) = slacks(p, &pt.u[k]);
-            let mut sg = DVector::zeros(nu);
-            let mut g = 2.0 * &p.cost.r * &pt.u[k];
+            let (sg, g) = (&mut sigma[k], &mut g_u[k]);
+            crate::dense::gemv_n(
+                nu,
+                nu,
+                2.0,
+                p.cost.r.as_slice(),
+                pt.u[k].as_slice(),
+                0.0,
+                g.as_mut_slice(),
+            );
+            sg.fill(0.0);
             for i in 0..nu {
-                if sl[i].is_finite() {
-                    sg[i] += pt.z_lo[k][i] / sl[i];
-                    g[i] -= mu / sl[i];
+                let u = pt.u[k][i];
+                if p.u_lo[i].is_finite() {
+                    let sl = u - p.u_lo[i];
+                    sg[i] += pt.z_lo[k][i] / sl;
+                    g[i] -= mu / sl;
                 }
-                if sh[i].is_finite() {
-                    sg[i] += pt.z_hi[k][i] / sh[i];
-                    g[i] += mu / sh[i];
+                if p.u_hi[i].is_finite() {
+                    let sh = p.u_hi[i] - u;
+                    sg[i] += pt.z_hi[k][i] / sh;
+                    g[i] += mu / sh;
                 }
             }
-            sigma.push(sg);
-            g_u.push(g);
         }
-        let g_x: Vec<DVector<f64>> = (1..=h)
-            .map(|k| {
-                let w = if k == h { &p.cost.q_f } else { &p.cost.q };
-                2.0 * w * (&pt.x[k] - &p.cost.x_ref)
-            })
-            .collect();
+        for k in 1..=h {
+            let w = if k == h { &p.cost.q_f } else { &p.cost.q };
+            for i in 0..nx {
+                ex[i] = pt.x[k][i] - p.cost.x_ref[i];
+            }
+            crate::dense::gemv_n(
+                nx,
+                nx,
+                2.0,
+                w.as_slice(),
+                &ex,
+                0.0,
+                g_x[k - 1].as_mut_slice(),
+            );
+        }
         cons_eps.shift_comp_into(eps - tau, &mut cons);
         let cons = &cons;
 
@@ -613,30 +636,33 @@ fn solve_native(
         let step = &*step;
 
         // Bound-dual steps: z∘slack = μ linearised.
-        let mut dz_lo = Vec::with_capacity(h);
-        let mut dz_hi = Vec::with_capacity(h);
+        let frac = (1.0 - mu).max(0.99);
+        let mut a_pr: f64 = 1.0;
         for k in 0..h {
-            let (sl, sh) = slacks(p, &pt.u[k]);
             let du = &step.du[k];
-            dz_lo.push(DVector::from_fn(nu, |i, _| {
-                if sl[i].is_finite() {
-                    (mu - pt.z_lo[k][i] * sl[i] - pt.z_lo[k][i] * du[i]) / sl[i]
-                } else {
-                    0.0
+            for i in 0..nu {
+                let u = pt.u[k][i];
+                dz_lo[k][i] = 0.0;
+                dz_hi[k][i] = 0.0;
+                if p.u_lo[i].is_finite() {
+                    let sl = u - p.u_lo[i];
+                    dz_lo[k][i] = (mu - pt.z_lo[k][i] * sl - pt.z_lo[k][i] * du[i]) / sl;
+                    // fraction to the boundary on the slack
+                    if du[i] < 0.0 {
+                        a_pr = a_pr.min(-frac * sl / du[i]);
+                    }
                 }
-            }));
-            dz_hi.push(DVector::from_fn(nu, |i, _| {
-                if sh[i].is_finite() {
-                    (mu - pt.z_hi[k][i] * sh[i] + pt.z_hi[k][i] * du[i]) / sh[i]
-                } else {
-                    0.0
+                if p.u_hi[i].is_finite() {
+                    let sh = p.u_hi[i] - u;
+                    dz_hi[k][i] = (mu - pt.z_hi[k][i] * sh + pt.z_hi[k][i] * du[i]) / sh;
+                    if du[i] > 0.0 {
+                        a_pr = a_pr.min(frac * sh / du[i]);
+                    }
                 }
-            }));
+            }
         }
 
         // Fraction to the boundary.
-        let frac = (1.0 - mu).max(0.99);
-        let mut a_pr: f64 = 1.0;
         let mut a_du: f64 = 1.0;
         for k in 0..h {
             a_pr = a_pr.min(ftb(&pt.lam[k], &step.dlam[k], frac)).min(ftb(
@@ -644,10 +670,6 @@ fn solve_native(
                 &step.ds[k],
                 frac,
             ));
-            let (sl, sh) = slacks(p, &pt.u[k]);
-            a_pr = a_pr
-                .min(ftb(&sl, &step.du[k], frac))
-                .min(ftb(&sh, &(-&step.du[k]), frac));
             a_du =
                 a_du.min(ftb(&pt.z_lo[k], &dz_lo[k], frac))
                     .min(ftb(&pt.z_hi[k], &dz_hi[k], frac));
@@ -658,13 +680,29 @@ fn solve_native(
         let mut gtd = 0.0;
         let mut dwd = 0.0;
         for k in 0..h {
-            gtd += g_u[k].dot(&step.du[k]) + g_x[k].dot(&step.dx[k]);
-            let wu = (2.0 * &p.cost.r) * &step.du[k]
-                + sigma[k].add_scalar(delta).component_mul(&step.du[k]);
+            let (du, dx) = (&step.du[k], &step.dx[k]);
+            gtd += g_u[k].dot(du) + g_x[k].dot(dx);
+            // ΔuᵀW_uΔu = Δuᵀ(2R + Σ + δ)Δu, ΔxᵀW_xΔx = 2ΔxᵀQΔx, the λ–s cross terms 2Δλᵀ Z Δs
+            crate::dense::gemv_n(
+                nu,
+                nu,
+                2.0,
+                p.cost.r.as_slice(),
+                du.as_slice(),
+                0.0,
+                &mut wu,
+            );
             let wx = if k + 1 == h { &p.cost.q_f } else { &p.cost.q };
-            dwd += step.du[k].dot(&wu)
-                + 2.0 * step.dx[k].dot(&(wx * &step.dx[k]))
-                + 2.0 * step.dlam[k].dot(&pt.zeta[k].component_mul(&step.ds[k]));
+            crate::dense::gemv_n(nx, nx, 2.0, wx.as_slice(), dx.as_slice(), 0.0, &mut ex);
+            for i in 0..nu {
+                dwd += du[i] * (wu[i] + (sigma[k][i] + delta) * du[i]);
+            }
+            for i in 0..nx {
+                dwd += dx[i] * ex[i];
+            }
+            for i in 0..p.nl() {
+                dwd += 2.0 * step.dlam[k][i] * pt.zeta[k][i] * step.ds[k][i];
+            }
         }
         if c1 > 1e-14 {
             let need = (gtd + 0.5 * dwd.max(0.0)) / (0.9 * c1);
@@ -703,14 +741,14 @@ fn solve_native(
         }
         // Keep the bound duals near the central path (IPOPT's κ_Σ safeguard).
         for k in 0..h {
-            let (sl, sh) = slacks(p, &trial.u[k]);
             for i in 0..nu {
-                if sl[i].is_finite() {
-                    let c = mu / sl[i];
+                let u = trial.u[k][i];
+                if p.u_lo[i].is_finite() {
+                    let c = mu / (u - p.u_lo[i]);
                     trial.z_lo[k][i] = trial.z_lo[k][i].clamp(c / KAPPA_SIGMA, c * KAPPA_SIGMA);
                 }
-                if sh[i].is_finite() {
-                    let c = mu / sh[i];
+                if p.u_hi[i].is_finite() {
+                    let c = mu / (p.u_hi[i] - u);
                     trial.z_hi[k][i] = trial.z_hi[k][i].clamp(c / KAPPA_SIGMA, c * KAPPA_SIGMA);
                 }
             }

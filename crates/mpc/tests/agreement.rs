@@ -222,3 +222,27 @@ fn recentred_warm_starts_are_kkt_points_ipopt_confirms() {
         "only {at_bound} first-action components at a bound"
     );
 }
+
+/// The native solver's fallback chain on the agreement instances (well-posed or not), every
+/// stage counted: a solve converges from its first start, or after `restarts` failed starts
+/// (cold restarts at μ = 1e-3, 1, 1e-2, 0.3), or fails with an error the caller counts. On
+/// these 150 instances no solve fails, and the restarts stay rare.
+#[test]
+fn cold_starts_converge_every_restart_counted() {
+    let mut native = NativeSolver::default();
+    let (mut restarted, mut total) = (0, 0);
+    for seed in 0..150 {
+        let (_, p) = random_problem(DIMS, 5, 0.5, 0.05, seed);
+        let sol = native
+            .solve(&p, None)
+            .unwrap_or_else(|e| panic!("seed {seed}: {e}"));
+        assert!(sol.restarts <= 4, "seed {seed}: restarts {}", sol.restarts);
+        restarted += (sol.restarts > 0) as usize;
+        total += 1;
+    }
+    println!("{restarted} of {total} cold solves needed a restart");
+    assert!(
+        restarted <= 8,
+        "{restarted} of {total} cold solves needed a restart"
+    );
+}
