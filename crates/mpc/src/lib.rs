@@ -77,4 +77,6 @@ pub enum MpcError {
     },
     #[error("sensitivity undefined: {0}")]
     Sensitivity(String),
+    #[error("invalid solver settings: {0}")]
+    Settings(String),
 }

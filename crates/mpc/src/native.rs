@@ -86,6 +86,38 @@ impl Default for NativeOptions {
     }
 }
 
+impl NativeOptions {
+    /// Every option in its range (checked before each solve).
+    pub fn validate(&self) -> Result<(), MpcError> {
+        let pos = |name: &str, v: f64, hi: f64| {
+            if v.is_finite() && v > 0.0 && v <= hi {
+                Ok(())
+            } else {
+                Err(MpcError::Settings(format!(
+                    "{name} = {v}: must be in (0, {hi}]"
+                )))
+            }
+        };
+        pos("tol", self.tol, 1.0)?;
+        pos("acceptable_tol", self.acceptable_tol, 1.0)?;
+        pos("mu_init", self.mu_init, 1e3)?;
+        pos("mu_init_warm", self.mu_init_warm, 1e3)?;
+        if self.acceptable_tol < self.tol {
+            return Err(MpcError::Settings(format!(
+                "acceptable_tol = {} is below tol = {}",
+                self.acceptable_tol, self.tol
+            )));
+        }
+        if self.max_iter == 0 || self.max_iter > 100_000 {
+            return Err(MpcError::Settings(format!(
+                "max_iter = {}: must be in [1, 100000]",
+                self.max_iter
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// The structure-exploiting interior-point solver.
 #[derive(Clone, Debug, Default)]
 pub struct NativeSolver {
@@ -108,6 +140,7 @@ impl MpcSolver for NativeSolver {
         p: &MpcProblem,
         warm: Option<&MpcSolution>,
     ) -> Result<MpcSolution, MpcError> {
+        self.opts.validate()?;
         p.validate()?;
         if let Some(w) = warm {
             w.check_fits(p)?;

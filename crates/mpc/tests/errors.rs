@@ -208,3 +208,55 @@ fn solves_are_bit_for_bit_reproducible() {
         .unwrap();
     assert_eq!(wa, wb);
 }
+
+/// Out-of-range native solver settings are refused before any work, naming the setting.
+#[test]
+fn bad_native_settings_are_rejected() {
+    use mpc::NativeOptions;
+    let p = base();
+    for (opts, needle) in [
+        (
+            NativeOptions {
+                tol: 0.0,
+                ..Default::default()
+            },
+            "tol = 0",
+        ),
+        (
+            NativeOptions {
+                tol: f64::NAN,
+                ..Default::default()
+            },
+            "tol = NaN",
+        ),
+        (
+            NativeOptions {
+                mu_init_warm: -1.0,
+                ..Default::default()
+            },
+            "mu_init_warm = -1",
+        ),
+        (
+            NativeOptions {
+                max_iter: 0,
+                ..Default::default()
+            },
+            "max_iter = 0",
+        ),
+        (
+            NativeOptions {
+                tol: 1e-6,
+                acceptable_tol: 1e-8,
+                ..Default::default()
+            },
+            "acceptable_tol = 0.00000001 is below tol",
+        ),
+    ] {
+        let e = NativeSolver::new(opts)
+            .solve(&p, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("invalid solver settings: "), "{e}");
+        assert!(e.contains(needle), "{e} lacks {needle}");
+    }
+}
