@@ -20,12 +20,25 @@ pub fn gemm_nn(
     debug_assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
     // The inner loop runs over m: with m a constant (the LCS's sizes) it is unrolled and
     // vectorised.
-    match m {
-        5 => gemm_nn_impl(5, n, k, alpha, a, b, beta, c),
-        6 => gemm_nn_impl(6, n, k, alpha, a, b, beta, c),
-        9 => gemm_nn_impl(9, n, k, alpha, a, b, beta, c),
-        15 => gemm_nn_impl(15, n, k, alpha, a, b, beta, c),
-        _ => gemm_nn_impl(m, n, k, alpha, a, b, beta, c),
+    // The Riccati factorisation's products at TriFinger's sizes (nx 9, nu 6, nλ 5) with every
+    // dimension constant, then by the inner length alone.
+    match (m, n, k) {
+        (5, 15, 5) => gemm_nn_impl(5, 15, 5, alpha, a, b, beta, c),
+        (9, 15, 5) => gemm_nn_impl(9, 15, 5, alpha, a, b, beta, c),
+        (9, 15, 9) => gemm_nn_impl(9, 15, 9, alpha, a, b, beta, c),
+        (9, 9, 6) => gemm_nn_impl(9, 9, 6, alpha, a, b, beta, c),
+        (5, 1, 5) => gemm_nn_impl(5, 1, 5, alpha, a, b, beta, c),
+        (9, 1, 9) => gemm_nn_impl(9, 1, 9, alpha, a, b, beta, c),
+        (5, 1, 15) => gemm_nn_impl(5, 1, 15, alpha, a, b, beta, c),
+        (9, 1, 15) => gemm_nn_impl(9, 1, 15, alpha, a, b, beta, c),
+        (6, 1, 9) => gemm_nn_impl(6, 1, 9, alpha, a, b, beta, c),
+        (_, _, _) => match m {
+            5 => gemm_nn_impl(5, n, k, alpha, a, b, beta, c),
+            6 => gemm_nn_impl(6, n, k, alpha, a, b, beta, c),
+            9 => gemm_nn_impl(9, n, k, alpha, a, b, beta, c),
+            15 => gemm_nn_impl(15, n, k, alpha, a, b, beta, c),
+            _ => gemm_nn_impl(m, n, k, alpha, a, b, beta, c),
+        },
     }
 }
 
@@ -115,9 +128,11 @@ fn gemm_tn_impl(
 /// product such as GᵀPG; mirror with [`mirror_upper`]).
 pub fn gemm_tn_upper(n: usize, k: usize, alpha: f64, a: &[f64], b: &[f64], c: &mut [f64]) {
     debug_assert!(a.len() >= k * n && b.len() >= k * n && c.len() >= n * n);
-    match k {
-        5 => gemm_tn_upper_impl(n, 5, alpha, a, b, c),
-        9 => gemm_tn_upper_impl(n, 9, alpha, a, b, c),
+    match (n, k) {
+        (15, 5) => gemm_tn_upper_impl(15, 5, alpha, a, b, c),
+        (15, 9) => gemm_tn_upper_impl(15, 9, alpha, a, b, c),
+        (_, 5) => gemm_tn_upper_impl(n, 5, alpha, a, b, c),
+        (_, 9) => gemm_tn_upper_impl(n, 9, alpha, a, b, c),
         _ => gemm_tn_upper_impl(n, k, alpha, a, b, c),
     }
 }
