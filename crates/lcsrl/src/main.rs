@@ -42,6 +42,9 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    // Diagnostics of the libraries (e.g. the native MPC solver's iterations:
+    // RUST_LOG=mpc=trace) go to stderr; silent unless RUST_LOG asks.
+    env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("off")).init();
     let cli = Cli::parse();
     match cli.command {
         Command::Bench(b) => cmd::bench::run(b),

@@ -20,6 +20,8 @@
 //! factorisation (the backward pass over the matrices) is a block LDLᵀ of the reduced Hessian:
 //! a failed Cholesky of some Q_uu means W is not positive definite on the null space of J.
 
+#![allow(clippy::needless_range_loop)] // index loops over the stage blocks read like the equations
+
 use nalgebra::DVector;
 
 use crate::problem::{KktResiduals, MpcProblem, MpcSolution};

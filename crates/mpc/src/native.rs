@@ -467,105 +467,210 @@ fn barrier_objective(p: &MpcProblem, pt: &MpcSolution, mu: f64) -> f64 {
 }
 
 /// One interior-point run from one starting point; on failure, the iterations spent.
+///
+/// Each iteration: [`Ipm::residuals`] (converged?), [`Ipm::update_barrier`],
+/// [`Ipm::newton_rhs`], [`Ipm::factorise`], [`Ipm::solve_step`],
+/// [`Ipm::fraction_to_boundary`], [`Ipm::line_search`], [`Ipm::accept`].
 fn solve_native(
     p: &MpcProblem,
     warm: Option<&MpcSolution>,
     mu0: f64,
     o: &NativeOptions,
 ) -> Result<MpcSolution, (usize, MpcError)> {
-    let (h, nu) = (p.horizon, p.nu());
-    let eps = p.eps;
-    let mu_min = o.tol / 10.0;
-    let (mut mu, tau_cap, mut pt) = match warm {
-        Some(w) => (
-            mu0,
-            f64::INFINITY,
-            warm_start(p, w, mu0, o.warm_entry).map_err(|e| (0, e))?,
-        ),
-        None => (mu0, f64::INFINITY, cold_start(p, eps.max(mu0), mu0)),
-    };
-    let mut stalled = 0;
-    let sched = match (warm.is_some(), o.warm_entry) {
-        (true, WarmEntry::Recentre) => FAST,
-        _ => MONOTONE,
-    };
-    // Buffers reused by every Newton step: the factorisation, the step, the trial point.
-    let mut factor_buf: Option<KktFactor> = None;
-    let mut step_buf: Option<kkt::Step> = None;
-    let mut trial = pt.clone();
-    let mut st = kkt::stationarity(p, &pt);
-    let mut cons_eps = kkt::Constraints::zeros(p);
-    let mut cons = kkt::Constraints::zeros(p);
-    let mut cons_trial = kkt::Constraints::zeros(p);
-    let nx = p.nx();
-    let mut sigma = vec![DVector::zeros(nu); h];
-    let mut g_u = vec![DVector::zeros(nu); h];
-    let mut g_x = vec![DVector::zeros(nx); h];
-    let mut dz_lo = vec![DVector::zeros(nu); h];
-    let mut dz_hi = vec![DVector::zeros(nu); h];
-    let (mut ex, mut wu) = (vec![0.0; nx], vec![0.0; nu]);
-    let tau_of = |mu: f64| eps.max(mu.min(tau_cap));
-    let mut rho: f64 = 0.0;
-    let mut delta_last: f64 = 0.0;
+    let mut ipm = Ipm::new(p, warm, mu0, o).map_err(|e| (0, e))?;
     let mut best: Option<(f64, MpcSolution)> = None;
-    let not_conv = |it: usize, reason: String, r: &KktResiduals| {
-        (
-            it,
-            MpcError::NotConverged {
-                solver: "native",
-                iterations: it,
-                reason,
-                primal: r.primal,
-                dual: r.dual,
-            },
-        )
-    };
     for iter in 0..=o.max_iter {
-        let finite = [
-            &pt.u, &pt.x, &pt.lam, &pt.s, &pt.nu, &pt.eta, &pt.zeta, &pt.z_lo, &pt.z_hi,
-        ]
-        .iter()
-        .all(|g| g.iter().all(|e| e.iter().all(|v| v.is_finite())));
-        if !finite {
-            let res = kkt::kkt_residuals(p, &pt);
-            return Err(not_conv(iter, "non-finite iterate".into(), &res));
+        if !ipm.finite() {
+            let res = kkt::kkt_residuals(p, &ipm.pt);
+            return Err(not_converged(iter, "non-finite iterate".into(), &res));
         }
-        kkt::stationarity_into(p, &pt, &mut st);
-        kkt::constraints_into(p, &pt, eps, &mut cons_eps);
-        let res = kkt::residuals_from(p, &pt, &st, &cons_eps);
+        let res = ipm.residuals();
         let err = res.max();
         if err <= o.tol {
-            return Ok(finish(p, pt, iter, SolveStatus::Optimal, res));
+            return Ok(finish(p, ipm.pt, iter, SolveStatus::Optimal, res));
         }
         if err <= o.acceptable_tol && best.as_ref().is_none_or(|(e, _)| err < *e) {
-            best = Some((err, pt.clone()));
+            best = Some((err, ipm.pt.clone()));
         }
         if iter == o.max_iter {
             break;
         }
-        // Barrier update (IPOPT's monotone rule).
+        let e_mu = ipm.update_barrier();
+        log::trace!(
+            "it {iter:3} mu {:.1e} tau {:.1e} pr {:.2e} du {:.2e} co {:.2e} rho {:.1e} dlast {:.1e}",
+            ipm.mu,
+            ipm.tau(),
+            res.primal,
+            res.dual,
+            res.complementarity,
+            ipm.rho,
+            ipm.delta_last
+        );
+        ipm.newton_rhs();
+        let delta = ipm
+            .factorise()
+            .map_err(|reason| not_converged(iter, reason, &res))?;
+        ipm.solve_step();
+        let (a_pr, a_du) = ipm.fraction_to_boundary();
+        let alpha = ipm.line_search(delta, a_pr, a_du, e_mu);
+        log::trace!("      delta {delta:.1e} a_pr {a_pr:.2e} alpha {alpha:.2e} a_du {a_du:.2e}");
+        ipm.accept(alpha)
+            .map_err(|reason| not_converged(iter, reason, &res))?;
+    }
+    let res = kkt::kkt_residuals(p, &ipm.pt);
+    if let Some((_, b)) = best {
+        let r = kkt::kkt_residuals(p, &b);
+        return Ok(finish(p, b, o.max_iter, SolveStatus::Acceptable, r));
+    }
+    Err(not_converged(
+        o.max_iter,
+        "iteration limit reached".into(),
+        &res,
+    ))
+}
+
+fn not_converged(it: usize, reason: String, r: &KktResiduals) -> (usize, MpcError) {
+    (
+        it,
+        MpcError::NotConverged {
+            solver: "native",
+            iterations: it,
+            reason,
+            primal: r.primal,
+            dual: r.dual,
+        },
+    )
+}
+
+/// The state of one interior-point run: the iterate, the barrier and merit parameters, and
+/// the buffers every Newton step reuses.
+struct Ipm<'a> {
+    p: &'a MpcProblem,
+    sched: Schedule,
+    mu_min: f64,
+    /// μ: the bound barrier; τ = max(ε, μ) the complementarity target.
+    mu: f64,
+    /// ℓ1 merit penalty ρ, the last inertia correction δ.
+    rho: f64,
+    delta_last: f64,
+    /// Consecutive iterations whose step collapsed below 1e-8.
+    stalled: usize,
+    pt: MpcSolution,
+    trial: MpcSolution,
+    st: kkt::Stationarity,
+    /// Constraints at target ε, at τ, at the trial point.
+    cons_eps: kkt::Constraints,
+    cons: kkt::Constraints,
+    cons_trial: kkt::Constraints,
+    /// Σ (the bound barrier's Hessian on u), the barrier objective's gradient on u and x.
+    sigma: Vec<DVector<f64>>,
+    g_u: Vec<DVector<f64>>,
+    g_x: Vec<DVector<f64>>,
+    dz_lo: Vec<DVector<f64>>,
+    dz_hi: Vec<DVector<f64>>,
+    ex: Vec<f64>,
+    wu: Vec<f64>,
+    factor: Option<KktFactor>,
+    step: kkt::Step,
+}
+
+impl<'a> Ipm<'a> {
+    fn new(
+        p: &'a MpcProblem,
+        warm: Option<&MpcSolution>,
+        mu0: f64,
+        o: &NativeOptions,
+    ) -> Result<Self, MpcError> {
+        let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
+        let pt = match warm {
+            Some(w) => warm_start(p, w, mu0, o.warm_entry)?,
+            None => cold_start(p, p.eps.max(mu0), mu0),
+        };
+        let sched = match (warm.is_some(), o.warm_entry) {
+            (true, WarmEntry::Recentre) => FAST,
+            _ => MONOTONE,
+        };
+        Ok(Self {
+            p,
+            sched,
+            mu_min: o.tol / 10.0,
+            mu: mu0,
+            rho: 0.0,
+            delta_last: 0.0,
+            stalled: 0,
+            trial: pt.clone(),
+            st: kkt::stationarity(p, &pt),
+            pt,
+            cons_eps: kkt::Constraints::zeros(p),
+            cons: kkt::Constraints::zeros(p),
+            cons_trial: kkt::Constraints::zeros(p),
+            sigma: vec![DVector::zeros(nu); h],
+            g_u: vec![DVector::zeros(nu); h],
+            g_x: vec![DVector::zeros(nx); h],
+            dz_lo: vec![DVector::zeros(nu); h],
+            dz_hi: vec![DVector::zeros(nu); h],
+            ex: vec![0.0; nx],
+            wu: vec![0.0; nu],
+            factor: None,
+            step: kkt::Step::zeros(p),
+        })
+    }
+
+    fn tau_of(&self, mu: f64) -> f64 {
+        self.p.eps.max(mu)
+    }
+
+    fn tau(&self) -> f64 {
+        self.tau_of(self.mu)
+    }
+
+    fn finite(&self) -> bool {
+        let pt = &self.pt;
+        [
+            &pt.u, &pt.x, &pt.lam, &pt.s, &pt.nu, &pt.eta, &pt.zeta, &pt.z_lo, &pt.z_hi,
+        ]
+        .iter()
+        .all(|g| g.iter().all(|e| e.iter().all(|v| v.is_finite())))
+    }
+
+    /// The exact NLP's KKT residuals at the iterate (stationarity and constraints kept).
+    fn residuals(&mut self) -> KktResiduals {
+        kkt::stationarity_into(self.p, &self.pt, &mut self.st);
+        kkt::constraints_into(self.p, &self.pt, self.p.eps, &mut self.cons_eps);
+        kkt::residuals_from(self.p, &self.pt, &self.st, &self.cons_eps)
+    }
+
+    /// IPOPT's monotone rule: μ ← max(μ_min, min(κ_μ μ, μ^θ)) while the barrier problem is
+    /// solved to κ_ε μ. Returns the barrier problem's error at the new μ.
+    fn update_barrier(&mut self) -> f64 {
+        let (p, eps) = (self.p, self.p.eps);
         loop {
-            let (pr, du, co) = barrier_error(p, &pt, &st, &cons_eps, eps - tau_of(mu), mu);
-            if pr.max(du).max(co) > sched.kappa_eps * mu || mu <= mu_min {
+            let shift = eps - self.tau_of(self.mu);
+            let (pr, du, co) = barrier_error(p, &self.pt, &self.st, &self.cons_eps, shift, self.mu);
+            if pr.max(du).max(co) > self.sched.kappa_eps * self.mu || self.mu <= self.mu_min {
                 break;
             }
-            mu = mu_min.max((sched.kappa_mu * mu).min(mu.powf(sched.theta_mu)));
+            self.mu = self
+                .mu_min
+                .max((self.sched.kappa_mu * self.mu).min(self.mu.powf(self.sched.theta_mu)));
         }
-        let tau = tau_of(mu);
-        let e_mu = {
-            let (pr, du, co) = barrier_error(p, &pt, &st, &cons_eps, eps - tau, mu);
-            pr.max(du).max(co)
-        };
-        if debug() {
-            eprintln!(
-                "it {iter:3} mu {mu:.1e} tau {tau:.1e} pr {:.2e} du {:.2e} co {:.2e} rho {rho:.1e} dlast {delta_last:.1e}",
-                res.primal, res.dual, res.complementarity
-            );
-        }
+        let (pr, du, co) = barrier_error(
+            p,
+            &self.pt,
+            &self.st,
+            &self.cons_eps,
+            eps - self.tau(),
+            self.mu,
+        );
+        pr.max(du).max(co)
+    }
 
-        // The Newton QP: gradient of the barrier objective, residuals of the constraints.
+    /// The Newton QP's data: Σ, the barrier objective's gradient, the constraints at τ.
+    fn newton_rhs(&mut self) {
+        let (p, pt, mu) = (self.p, &self.pt, self.mu);
+        let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
         for k in 0..h {
-            let (sg, g) = (&mut sigma[k], &mut g_u[k]);
+            let (sg, g) = (&mut self.sigma[k], &mut self.g_u[k]);
             crate::dense::gemv_n(
                 nu,
                 nu,
@@ -593,93 +698,102 @@ fn solve_native(
         for k in 1..=h {
             let w = if k == h { &p.cost.q_f } else { &p.cost.q };
             for i in 0..nx {
-                ex[i] = pt.x[k][i] - p.cost.x_ref[i];
+                self.ex[i] = pt.x[k][i] - p.cost.x_ref[i];
             }
             crate::dense::gemv_n(
                 nx,
                 nx,
                 2.0,
                 w.as_slice(),
-                &ex,
+                &self.ex,
                 0.0,
-                g_x[k - 1].as_mut_slice(),
+                self.g_x[k - 1].as_mut_slice(),
             );
         }
-        cons_eps.shift_comp_into(eps - tau, &mut cons);
-        let cons = &cons;
+        self.cons_eps
+            .shift_comp_into(p.eps - self.tau(), &mut self.cons);
+    }
 
-        // Factorise with inertia correction.
+    /// The Riccati factorisation with inertia correction: δ·I on the u-block until every
+    /// Q_uu is positive definite. Returns δ.
+    fn factorise(&mut self) -> Result<f64, String> {
         let mut delta = 0.0;
-        let factor = loop {
+        loop {
             let extras = HessianExtras {
-                sigma_u: Some(&sigma),
+                sigma_u: Some(&self.sigma),
                 delta_u: delta,
                 pinned: None,
             };
-            let done = match &mut factor_buf {
-                Some(f) => f.refactor(p, &pt, &extras),
-                None => KktFactor::new(p, &pt, &extras).map(|f| {
-                    factor_buf = Some(f);
+            let done = match &mut self.factor {
+                Some(f) => f.refactor(self.p, &self.pt, &extras),
+                None => KktFactor::new(self.p, &self.pt, &extras).map(|f| {
+                    self.factor = Some(f);
                 }),
             };
             match done {
-                Ok(()) => break factor_buf.as_ref().expect("factorised"),
+                Ok(()) => break,
                 Err(FactorError::Inertia(_)) => {
                     delta = if delta == 0.0 {
-                        if delta_last == 0.0 {
+                        if self.delta_last == 0.0 {
                             1e-4
                         } else {
-                            (delta_last / 3.0).max(1e-20)
+                            (self.delta_last / 3.0).max(1e-20)
                         }
-                    } else if delta_last == 0.0 {
+                    } else if self.delta_last == 0.0 {
                         100.0 * delta
                     } else {
                         8.0 * delta
                     };
                     if delta > 1e40 {
-                        return Err(not_conv(iter, "inertia correction failed".into(), &res));
+                        return Err("inertia correction failed".into());
                     }
                 }
                 Err(FactorError::Singular(k)) => {
-                    return Err(not_conv(
-                        iter,
-                        format!("singular complementarity block at stage {k}"),
-                        &res,
-                    ))
+                    return Err(format!("singular complementarity block at stage {k}"))
                 }
             }
-        };
-        if delta > 0.0 {
-            delta_last = delta;
         }
+        if delta > 0.0 {
+            self.delta_last = delta;
+        }
+        Ok(delta)
+    }
+
+    /// The Newton step: the QP with the barrier gradient and the constraints at τ.
+    fn solve_step(&mut self) {
         let rhs = Rhs {
-            g_u: &g_u,
-            g_x: &g_x,
+            g_u: &self.g_u,
+            g_x: &self.g_x,
             g_lam: None,
             g_s: None,
-            r_dyn: Some(&cons.dyn_),
-            r_sdef: Some(&cons.sdef),
-            r_comp: Some(&cons.comp),
+            r_dyn: Some(&self.cons.dyn_),
+            r_sdef: Some(&self.cons.sdef),
+            r_comp: Some(&self.cons.comp),
         };
-        let step = match &mut step_buf {
-            Some(st) => st,
-            None => step_buf.insert(kkt::Step::zeros(p)),
-        };
-        factor.solve_into(p, &pt, &rhs, step);
-        let step = &*step;
+        self.factor.as_ref().expect("factorised").solve_into(
+            self.p,
+            &self.pt,
+            &rhs,
+            &mut self.step,
+        );
+    }
 
-        // Bound-dual steps: z∘slack = μ linearised.
+    /// The bound duals' step (z∘slack = μ linearised) and the fraction-to-the-boundary step
+    /// sizes (primal, bound duals).
+    fn fraction_to_boundary(&mut self) -> (f64, f64) {
+        let (p, pt, step, mu) = (self.p, &self.pt, &self.step, self.mu);
+        let (h, nu) = (p.horizon, p.nu());
         let frac = (1.0 - mu).max(0.99);
         let mut a_pr: f64 = 1.0;
         for k in 0..h {
             let du = &step.du[k];
             for i in 0..nu {
                 let u = pt.u[k][i];
-                dz_lo[k][i] = 0.0;
-                dz_hi[k][i] = 0.0;
+                self.dz_lo[k][i] = 0.0;
+                self.dz_hi[k][i] = 0.0;
                 if p.u_lo[i].is_finite() {
                     let sl = u - p.u_lo[i];
-                    dz_lo[k][i] = (mu - pt.z_lo[k][i] * sl - pt.z_lo[k][i] * du[i]) / sl;
+                    self.dz_lo[k][i] = (mu - pt.z_lo[k][i] * sl - pt.z_lo[k][i] * du[i]) / sl;
                     // fraction to the boundary on the slack
                     if du[i] < 0.0 {
                         a_pr = a_pr.min(-frac * sl / du[i]);
@@ -687,15 +801,13 @@ fn solve_native(
                 }
                 if p.u_hi[i].is_finite() {
                     let sh = p.u_hi[i] - u;
-                    dz_hi[k][i] = (mu - pt.z_hi[k][i] * sh + pt.z_hi[k][i] * du[i]) / sh;
+                    self.dz_hi[k][i] = (mu - pt.z_hi[k][i] * sh + pt.z_hi[k][i] * du[i]) / sh;
                     if du[i] > 0.0 {
                         a_pr = a_pr.min(frac * sh / du[i]);
                     }
                 }
             }
         }
-
-        // Fraction to the boundary.
         let mut a_du: f64 = 1.0;
         for k in 0..h {
             a_pr = a_pr.min(ftb(&pt.lam[k], &step.dlam[k], frac)).min(ftb(
@@ -703,18 +815,29 @@ fn solve_native(
                 &step.ds[k],
                 frac,
             ));
-            a_du =
-                a_du.min(ftb(&pt.z_lo[k], &dz_lo[k], frac))
-                    .min(ftb(&pt.z_hi[k], &dz_hi[k], frac));
+            a_du = a_du.min(ftb(&pt.z_lo[k], &self.dz_lo[k], frac)).min(ftb(
+                &pt.z_hi[k],
+                &self.dz_hi[k],
+                frac,
+            ));
         }
+        (a_pr, a_du)
+    }
 
-        // ℓ1 merit: penalty large enough for a descent direction (Nocedal & Wright 18.36).
+    /// Armijo backtracking on the ℓ1 merit f_μ + ρ‖c‖₁ from α = `a_pr`, the penalty raised
+    /// for a descent direction first (Nocedal & Wright 18.36). Leaves the accepted point in
+    /// `trial` and returns its α.
+    fn line_search(&mut self, delta: f64, a_pr: f64, a_du: f64, e_mu: f64) -> f64 {
+        let (p, mu, tau) = (self.p, self.mu, self.tau());
+        let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
+        let (pt, step) = (&self.pt, &self.step);
+        let cons = &self.cons;
         let c1 = cons.norm1();
         let mut gtd = 0.0;
         let mut dwd = 0.0;
         for k in 0..h {
             let (du, dx) = (&step.du[k], &step.dx[k]);
-            gtd += g_u[k].dot(du) + g_x[k].dot(dx);
+            gtd += self.g_u[k].dot(du) + self.g_x[k].dot(dx);
             // ΔuᵀW_uΔu = Δuᵀ(2R + Σ + δ)Δu, ΔxᵀW_xΔx = 2ΔxᵀQΔx, the λ–s cross terms 2Δλᵀ Z Δs
             crate::dense::gemv_n(
                 nu,
@@ -723,15 +846,15 @@ fn solve_native(
                 p.cost.r.as_slice(),
                 du.as_slice(),
                 0.0,
-                &mut wu,
+                &mut self.wu,
             );
             let wx = if k + 1 == h { &p.cost.q_f } else { &p.cost.q };
-            crate::dense::gemv_n(nx, nx, 2.0, wx.as_slice(), dx.as_slice(), 0.0, &mut ex);
+            crate::dense::gemv_n(nx, nx, 2.0, wx.as_slice(), dx.as_slice(), 0.0, &mut self.ex);
             for i in 0..nu {
-                dwd += du[i] * (wu[i] + (sigma[k][i] + delta) * du[i]);
+                dwd += du[i] * (self.wu[i] + (self.sigma[k][i] + delta) * du[i]);
             }
             for i in 0..nx {
-                dwd += dx[i] * ex[i];
+                dwd += dx[i] * self.ex[i];
             }
             for i in 0..p.nl() {
                 dwd += 2.0 * step.dlam[k][i] * pt.zeta[k][i] * step.ds[k][i];
@@ -739,17 +862,27 @@ fn solve_native(
         }
         if c1 > 1e-14 {
             let need = (gtd + 0.5 * dwd.max(0.0)) / (0.9 * c1);
-            if rho < need {
-                rho = need + 1.0;
+            if self.rho < need {
+                self.rho = need + 1.0;
             }
         }
+        let rho = self.rho;
         let dphi = gtd - rho * c1;
-        let phi0 = barrier_objective(p, &pt, mu) + rho * c1;
+        let phi0 = barrier_objective(p, pt, mu) + rho * c1;
         let mut alpha = a_pr;
         loop {
-            take_step(p, &pt, step, &dz_lo, &dz_hi, alpha, a_du, &mut trial);
-            kkt::constraints_into(p, &trial, tau, &mut cons_trial);
-            let phi = barrier_objective(p, &trial, mu) + rho * cons_trial.norm1();
+            take_step(
+                p,
+                pt,
+                step,
+                &self.dz_lo,
+                &self.dz_hi,
+                alpha,
+                a_du,
+                &mut self.trial,
+            );
+            kkt::constraints_into(p, &self.trial, tau, &mut self.cons_trial);
+            let phi = barrier_objective(p, &self.trial, mu) + rho * self.cons_trial.norm1();
             // Armijo, with room for the merit's own rounding error near the solution.
             let roundoff = 10.0 * f64::EPSILON * phi0.abs().max(1.0);
             if phi <= phi0 + ARMIJO * alpha * dphi + roundoff {
@@ -759,8 +892,9 @@ fn solve_native(
             // residuals); then a full step that reduces the barrier problem's KKT error is
             // accepted instead.
             if alpha == a_pr && cons.amax() <= 1e-9 {
-                let st_t = kkt::stationarity(p, &trial);
-                let (pr_t, du_t, co_t) = barrier_error(p, &trial, &st_t, &cons_trial, 0.0, mu);
+                let st_t = kkt::stationarity(p, &self.trial);
+                let (pr_t, du_t, co_t) =
+                    barrier_error(p, &self.trial, &st_t, &self.cons_trial, 0.0, mu);
                 if pr_t.max(du_t).max(co_t) <= 0.9 * e_mu {
                     break;
                 }
@@ -772,9 +906,16 @@ fn solve_native(
                 break;
             }
         }
-        // Keep the bound duals near the central path (IPOPT's κ_Σ safeguard).
-        for k in 0..h {
-            for i in 0..nu {
+        alpha
+    }
+
+    /// Makes the trial point the iterate, its bound duals kept near the central path
+    /// (IPOPT's κ_Σ safeguard); an error once the steps have collapsed three times running.
+    fn accept(&mut self, alpha: f64) -> Result<(), String> {
+        let (p, mu) = (self.p, self.mu);
+        let trial = &mut self.trial;
+        for k in 0..p.horizon {
+            for i in 0..p.nu() {
                 let u = trial.u[k][i];
                 if p.u_lo[i].is_finite() {
                     let c = mu / (u - p.u_lo[i]);
@@ -786,30 +927,13 @@ fn solve_native(
                 }
             }
         }
-        stalled = if alpha < 1e-8 { stalled + 1 } else { 0 };
-        if stalled >= 3 {
-            return Err(not_conv(
-                iter,
-                "step sizes collapsed (jamming)".into(),
-                &res,
-            ));
+        self.stalled = if alpha < 1e-8 { self.stalled + 1 } else { 0 };
+        if self.stalled >= 3 {
+            return Err("step sizes collapsed (jamming)".into());
         }
-        if debug() {
-            eprintln!("      delta {delta:.1e} a_pr {a_pr:.2e} alpha {alpha:.2e} a_du {a_du:.2e}");
-        }
-        std::mem::swap(&mut pt, &mut trial);
+        std::mem::swap(&mut self.pt, &mut self.trial);
+        Ok(())
     }
-    let res = kkt::kkt_residuals(p, &pt);
-    if let Some((_, b)) = best {
-        let r = kkt::kkt_residuals(p, &b);
-        return Ok(finish(p, b, o.max_iter, SolveStatus::Acceptable, r));
-    }
-    Err(not_conv(o.max_iter, "iteration limit reached".into(), &res))
-}
-
-fn debug() -> bool {
-    static D: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *D.get_or_init(|| std::env::var_os("MPC_DEBUG").is_some())
 }
 
 /// trial = pt + (α on the primal and the equality multipliers, α_z on the bound duals) × step.
