@@ -86,6 +86,10 @@ pub struct PpoSettings {
     pub group_size: usize,
     /// How A_t is estimated (see [`Advantage`]).
     pub advantage: Advantage,
+    /// μ_s > 0: take PPO's gradient through the barrier problem at μ_s (the bounds as a
+    /// log-barrier, solved from each sample's MPC solution) instead of the exact MPC, whose
+    /// first-action components at an active bound have zero sensitivity. 0: off.
+    pub grad_barrier: f64,
 }
 
 /// The advantage estimator of the main phase.
@@ -157,6 +161,7 @@ impl Default for PpoSettings {
             reuse_iters: 0,
             group_size: 1,
             advantage: Advantage::Gae,
+            grad_barrier: 0.0,
         }
     }
 }
@@ -230,6 +235,11 @@ impl PpoSettings {
             "ppo.resolve_mu_warm",
             self.resolve_mu_warm,
             Range::closed(0.0, 1e3),
+        )?;
+        check_real(
+            "ppo.grad_barrier",
+            self.grad_barrier,
+            Range::closed(0.0, 1.0),
         )?;
         check_int("ppo.group_size", self.group_size, 1, self.rollouts_per_iter)?;
         if !self.rollouts_per_iter.is_multiple_of(self.group_size) {
@@ -345,6 +355,9 @@ pub struct MpcContext<'a> {
     pub eps: f64,
     pub bounds: &'a Bounds,
     pub make_solver: &'a (dyn Fn() -> Box<dyn MpcSolver> + Sync),
+    /// μ_s > 0: PPO's gradient dμ/dΘ is that of the barrier problem at μ_s, solved from each
+    /// sample's MPC solution (`ppo.grad_barrier`); 0: the exact MPC's, pinned at active bounds.
+    pub grad_barrier: f64,
 }
 
 impl MpcContext<'_> {
@@ -509,7 +522,14 @@ pub fn ppo_loss_with(
                 let d_theta = if with_grad && dl_dlogp != 0.0 {
                     // dL/dΘ = (dL/dμ)ᵀ dμ/dΘ: one VJP through the MPC's KKT system.
                     let w = DVector::from_iterator(nu, dlogp_dmu.iter().map(|g| dl_dlogp * g));
-                    Some(mpc::vjp_theta(&p, &sol, params, &w).ok()?)
+                    if ctx.grad_barrier > 0.0 {
+                        let bar = mpc::NativeSolver::default()
+                            .solve_barrier(&p, &sol, ctx.grad_barrier)
+                            .ok()?;
+                        Some(mpc::vjp_theta_barrier(&p, &bar, params, &w).ok()?)
+                    } else {
+                        Some(mpc::vjp_theta(&p, &sol, params, &w).ok()?)
+                    }
                 } else {
                     None
                 };

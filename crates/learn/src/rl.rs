@@ -393,6 +393,7 @@ impl RlRun {
             eps: self.cfg.mpc.epsilon,
             bounds: &bounds,
             make_solver: &make,
+            grad_barrier: s.grad_barrier,
         };
         let points: Vec<(Vec<f64>, [f64; 3])> = episodes
             .iter()

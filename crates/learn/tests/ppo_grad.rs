@@ -57,6 +57,7 @@ fn check_gradient(warm: bool, reused: bool) {
         eps: 1e-5,
         bounds: &bounds,
         make_solver: &make,
+        grad_barrier: 0.0,
     };
     let lcs = params.to_lcs();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
@@ -174,6 +175,7 @@ fn clipped_samples_carry_no_gradient() {
         eps: 1e-5,
         bounds: &bounds,
         make_solver: &make,
+        grad_barrier: 0.0,
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let x = trifinger_initial_state(&mut rng);

@@ -184,6 +184,7 @@ fn ppo_through_the_mpc_raises_the_return_of_a_misspecified_model() {
         eps: 1e-5,
         bounds: &bounds,
         make_solver: &make,
+        grad_barrier: 0.0,
     };
 
     // 1. The problem is real.

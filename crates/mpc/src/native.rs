@@ -86,6 +86,35 @@ impl Default for NativeOptions {
     }
 }
 
+impl NativeSolver {
+    /// The solution of the barrier problem at a fixed μ_s > 0,
+    /// min f − μ_s Σ log(slacks of u's bounds) s.t. the LCS-MPC's constraints with λ∘s = ε,
+    /// by Newton steps from `from`, a converged solution of the same problem (its bounded
+    /// inputs moved μ_s/z inside first). Strictly inside its bounds, this solution — and its
+    /// first input — is a smooth function of Θ where the exact one is pinned at active bounds;
+    /// [`crate::sens::Sensitivity::barrier`] differentiates it.
+    pub fn solve_barrier(
+        &mut self,
+        p: &MpcProblem,
+        from: &MpcSolution,
+        mu_s: f64,
+    ) -> Result<MpcSolution, MpcError> {
+        self.opts.validate()?;
+        p.validate()?;
+        from.check_fits(p)?;
+        if !(mu_s.is_finite() && mu_s > 0.0 && mu_s <= 1.0) {
+            return Err(MpcError::Settings(format!(
+                "barrier parameter μ_s = {mu_s}: must be in (0, 1]"
+            )));
+        }
+        let o = NativeOptions {
+            warm_entry: WarmEntry::Recentre,
+            ..self.opts.clone()
+        };
+        run_ipm(p, Some(from), mu_s, &o, Some(mu_s)).map_err(|(_, e)| e)
+    }
+}
+
 impl NativeOptions {
     /// Every option in its range (checked before each solve).
     pub fn validate(&self) -> Result<(), MpcError> {
@@ -373,6 +402,7 @@ fn warm_start(
     p: &MpcProblem,
     w: &MpcSolution,
     mu: f64,
+    tau: f64,
     entry: WarmEntry,
 ) -> Result<MpcSolution, MpcError> {
     w.check_fits(p)?;
@@ -388,13 +418,7 @@ fn warm_start(
         // feasible start); ζ = η/λ keeps the s-stationarity of the shifted multipliers.
         let q = l.lcp_offset(&sol.x[k], &sol.u[k]);
         let guess = |v: &DVector<f64>| v.map(|x| x.max(1e-3 * p.eps.sqrt()));
-        let (lam, s) = central_lcp_from(
-            &l.f,
-            &q,
-            p.eps.max(mu),
-            guess(&sol.lam[k]),
-            guess(&sol.s[k]),
-        );
+        let (lam, s) = central_lcp_from(&l.f, &q, tau, guess(&sol.lam[k]), guess(&sol.s[k]));
         sol.x[k + 1] = l.step_with(&sol.x[k], &sol.u[k], &lam);
         sol.zeta[k] = sol.eta[k].component_div(&lam);
         sol.lam[k] = lam;
@@ -477,7 +501,19 @@ fn solve_native(
     mu0: f64,
     o: &NativeOptions,
 ) -> Result<MpcSolution, (usize, MpcError)> {
-    let mut ipm = Ipm::new(p, warm, mu0, o).map_err(|e| (0, e))?;
+    run_ipm(p, warm, mu0, o, None)
+}
+
+/// [`solve_native`], or with `barrier = Some(μ_s)` the barrier problem at fixed μ_s (τ = ε,
+/// converged when the barrier problem's KKT error is below `tol`).
+fn run_ipm(
+    p: &MpcProblem,
+    warm: Option<&MpcSolution>,
+    mu0: f64,
+    o: &NativeOptions,
+    barrier: Option<f64>,
+) -> Result<MpcSolution, (usize, MpcError)> {
+    let mut ipm = Ipm::new(p, warm, mu0, o, barrier).map_err(|e| (0, e))?;
     let mut best: Option<(f64, MpcSolution)> = None;
     for iter in 0..=o.max_iter {
         if !ipm.finite() {
@@ -485,7 +521,10 @@ fn solve_native(
             return Err(not_converged(iter, "non-finite iterate".into(), &res));
         }
         let res = ipm.residuals();
-        let err = res.max();
+        let err = match barrier {
+            Some(_) => ipm.barrier_problem_error(),
+            None => res.max(),
+        };
         if err <= o.tol {
             return Ok(finish(p, ipm.pt, iter, SolveStatus::Optimal, res));
         }
@@ -548,6 +587,8 @@ struct Ipm<'a> {
     p: &'a MpcProblem,
     sched: Schedule,
     mu_min: f64,
+    /// τ = ε whatever μ (the barrier problem at fixed μ).
+    fixed_tau: bool,
     /// μ: the bound barrier; τ = max(ε, μ) the complementarity target.
     mu: f64,
     /// ℓ1 merit penalty ρ, the last inertia correction δ.
@@ -580,11 +621,16 @@ impl<'a> Ipm<'a> {
         warm: Option<&MpcSolution>,
         mu0: f64,
         o: &NativeOptions,
+        barrier: Option<f64>,
     ) -> Result<Self, MpcError> {
         let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
+        let (mu0, tau0) = match barrier {
+            Some(mu_s) => (mu_s, p.eps),
+            None => (mu0, p.eps.max(mu0)),
+        };
         let pt = match warm {
-            Some(w) => warm_start(p, w, mu0, o.warm_entry)?,
-            None => cold_start(p, p.eps.max(mu0), mu0),
+            Some(w) => warm_start(p, w, mu0, tau0, o.warm_entry)?,
+            None => cold_start(p, tau0, mu0),
         };
         let sched = match (warm.is_some(), o.warm_entry) {
             (true, WarmEntry::Recentre) => FAST,
@@ -593,7 +639,8 @@ impl<'a> Ipm<'a> {
         Ok(Self {
             p,
             sched,
-            mu_min: o.tol / 10.0,
+            mu_min: barrier.unwrap_or(o.tol / 10.0),
+            fixed_tau: barrier.is_some(),
             mu: mu0,
             rho: 0.0,
             delta_last: 0.0,
@@ -617,7 +664,19 @@ impl<'a> Ipm<'a> {
     }
 
     fn tau_of(&self, mu: f64) -> f64 {
-        self.p.eps.max(mu)
+        if self.fixed_tau {
+            self.p.eps
+        } else {
+            self.p.eps.max(mu)
+        }
+    }
+
+    /// The barrier problem's KKT error at μ (after [`Ipm::residuals`]).
+    fn barrier_problem_error(&self) -> f64 {
+        let shift = self.p.eps - self.tau();
+        let (pr, du, co) =
+            barrier_error(self.p, &self.pt, &self.st, &self.cons_eps, shift, self.mu);
+        pr.max(du).max(co)
     }
 
     fn tau(&self) -> f64 {

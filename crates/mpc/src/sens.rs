@@ -67,6 +67,51 @@ impl<'a> Sensitivity<'a> {
         Ok(Self { p, sol, factor })
     }
 
+    /// Factorises K at a solution of the barrier problem ([`crate::NativeSolver::solve_barrier`]):
+    /// the bounds enter through the barrier's Hessian Σ = z_lo/(u − u_lo) + z_hi/(u_hi − u)
+    /// on the u-block instead of pinning the active components, so every component of u₀
+    /// has a sensitivity.
+    pub fn barrier(p: &'a MpcProblem, sol: &'a MpcSolution) -> Result<Self, MpcError> {
+        p.validate()?;
+        sol.check_fits(p)
+            .map_err(|e| MpcError::Sensitivity(format!("solution does not fit: {e}")))?;
+        let mut sigma = Vec::with_capacity(p.horizon);
+        for k in 0..p.horizon {
+            let mut sg = DVector::zeros(p.nu());
+            for i in 0..p.nu() {
+                let u = sol.u[k][i];
+                for (finite, slack, z) in [
+                    (p.u_lo[i].is_finite(), u - p.u_lo[i], sol.z_lo[k][i]),
+                    (p.u_hi[i].is_finite(), p.u_hi[i] - u, sol.z_hi[k][i]),
+                ] {
+                    if finite {
+                        if !(slack > 0.0) {
+                            return Err(MpcError::Sensitivity(format!(
+                                "u[{k}][{i}] is not strictly inside its bounds: not a barrier solution"
+                            )));
+                        }
+                        sg[i] += z / slack;
+                    }
+                }
+            }
+            sigma.push(sg);
+        }
+        let extras = HessianExtras {
+            sigma_u: Some(&sigma),
+            delta_u: 0.0,
+            pinned: None,
+        };
+        let factor = KktFactor::new(p, sol, &extras).map_err(|e| match e {
+            FactorError::Inertia(k) => MpcError::Sensitivity(format!(
+                "the barrier problem's reduced Hessian is not positive definite (stage {k})"
+            )),
+            FactorError::Singular(k) => {
+                MpcError::Sensitivity(format!("singular complementarity block at stage {k}"))
+            }
+        })?;
+        Ok(Self { p, sol, factor })
+    }
+
     /// wᵀ du₀*/d(A, B, C, d, D, E, F, c).
     pub fn vjp(&self, w: &DVector<f64>) -> Result<LcsGrad, MpcError> {
         let (p, sol) = (self.p, self.sol);
@@ -149,6 +194,17 @@ pub fn vjp_theta(
 ) -> Result<Vec<f64>, MpcError> {
     check_params(p, params)?;
     Ok(params.pullback(&vjp(p, sol, w)?))
+}
+
+/// wᵀ du₀/dΘ of the barrier problem's solution `sol` ([`Sensitivity::barrier`]).
+pub fn vjp_theta_barrier(
+    p: &MpcProblem,
+    sol: &MpcSolution,
+    params: &LcsParams,
+    w: &DVector<f64>,
+) -> Result<Vec<f64>, MpcError> {
+    check_params(p, params)?;
+    Ok(params.pullback(&Sensitivity::barrier(p, sol)?.vjp(w)?))
 }
 
 /// du₀*/d(A, B, C, d, D, E, F, c): one [`LcsGrad`] per component of u₀.
