@@ -56,15 +56,7 @@ impl<'a> Sensitivity<'a> {
             delta_u: 0.0,
             pinned: Some(&pinned),
         };
-        let factor = KktFactor::new(p, sol, &extras).map_err(|e| match e {
-            FactorError::Inertia(k) => MpcError::Sensitivity(format!(
-                "the reduced Hessian is not positive definite (stage {k}): no strict local minimum"
-            )),
-            FactorError::Singular(k) => {
-                MpcError::Sensitivity(format!("singular complementarity block at stage {k}"))
-            }
-        })?;
-        Ok(Self { p, sol, factor })
+        Self::factorised(p, sol, &extras, "the reduced Hessian")
     }
 
     /// Factorises K at a solution of the barrier problem ([`crate::NativeSolver::solve_barrier`]):
@@ -101,9 +93,19 @@ impl<'a> Sensitivity<'a> {
             delta_u: 0.0,
             pinned: None,
         };
-        let factor = KktFactor::new(p, sol, &extras).map_err(|e| match e {
+        Self::factorised(p, sol, &extras, "the barrier problem's reduced Hessian")
+    }
+
+    /// K factorised with `extras`; its failures named (`hessian`: which reduced Hessian).
+    fn factorised(
+        p: &'a MpcProblem,
+        sol: &'a MpcSolution,
+        extras: &HessianExtras,
+        hessian: &str,
+    ) -> Result<Self, MpcError> {
+        let factor = KktFactor::new(p, sol, extras).map_err(|e| match e {
             FactorError::Inertia(k) => MpcError::Sensitivity(format!(
-                "the barrier problem's reduced Hessian is not positive definite (stage {k})"
+                "{hessian} is not positive definite (stage {k}): no strict local minimum"
             )),
             FactorError::Singular(k) => {
                 MpcError::Sensitivity(format!("singular complementarity block at stage {k}"))
