@@ -35,6 +35,13 @@ pub struct PpoSettings {
     pub minibatch: usize,
     /// Adam's learning rate η̄ for Θ (entries of the LCS are ~1e-2..1).
     pub lr: f64,
+    /// Per-block learning rates overriding `lr` for the named blocks of Θ (A, B, C, d, D, E,
+    /// G, H, c), e.g. `{ d = 1e-4 }`: Adam moves every entry by about its rate per step,
+    /// whatever the block's scale (d ~1e-2, the others ~0.2–0.8).
+    pub lr_blocks: std::collections::BTreeMap<String, f64>,
+    /// Anneal the learning rates of Θ linearly to 0 over the main phase (by data: the rate at
+    /// an iteration is lr × the fraction of the main phase's data still to come).
+    pub lr_anneal: bool,
     /// Adam's learning rate for log σ (`sigma_mode = "learned"`).
     pub log_std_lr: f64,
     /// γ and ζ (GAE λ) of eq. 5.
@@ -139,6 +146,8 @@ impl Default for PpoSettings {
             epochs: 10,
             minibatch: 50,
             lr: 1e-4,
+            lr_blocks: Default::default(),
+            lr_anneal: false,
             log_std_lr: 3e-3,
             gamma: 0.99,
             gae_lambda: 0.95,
@@ -216,6 +225,18 @@ impl PpoSettings {
             ("ppo.sigma_floor", self.sigma_floor, 1.0),
         ] {
             check_real(k, v, Range::open_closed(0.0, hi))?;
+        }
+        for (name, &v) in &self.lr_blocks {
+            if !lcs::BLOCKS.contains(&name.as_str()) {
+                return bad(
+                    "lr_blocks",
+                    &format!(
+                        "unknown block {name:?}; the blocks of Θ are {}",
+                        lcs::BLOCKS.join(", ")
+                    ),
+                );
+            }
+            check_real(&format!("ppo.lr_blocks.{name}"), v, Range::open_closed(0.0, 1.0))?;
         }
         for (k, v) in [
             ("ppo.gamma", self.gamma),
@@ -616,6 +637,20 @@ pub fn clip_grad_norm(parts: &mut [&mut [f64]], max_norm: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn lr_blocks_names_unknown_blocks_and_bad_rates() {
+        let mut s = PpoSettings::default();
+        s.lr_blocks.insert("d".into(), 3e-5);
+        assert!(s.validate().is_ok());
+        s.lr_blocks.insert("Q".into(), 1e-4);
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("ppo.lr_blocks") && e.contains("\"Q\""), "{e}");
+        s.lr_blocks.remove("Q");
+        s.lr_blocks.insert("A".into(), 0.0);
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("ppo.lr_blocks.A"), "{e}");
+    }
 
     #[test]
     fn gae_matches_a_hand_computed_case() {

@@ -334,6 +334,28 @@ impl RlRun {
         let bounds = self.main_phase_bounds(task, self.main_iter + 1);
         let mut params = self.params().clone();
         let log_std = self.current_log_std();
+        // Adam's rate per entry of Θ: `lr`, or the block's `lr_blocks` entry, times the
+        // fraction of the main phase's data still to come (`lr_anneal`), from before this
+        // iteration's rollouts.
+        let anneal = if s.lr_anneal {
+            let start = match self.cfg.method {
+                Method::LcsRl => steps_of(s.warmup_minutes),
+                _ => 0,
+            };
+            let total = steps_of(s.total_minutes);
+            let left = total.saturating_sub(self.env_steps) as f64;
+            (left / total.saturating_sub(start).max(1) as f64).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        let lr_theta: Vec<f64> = params
+            .block_lens()
+            .into_iter()
+            .flat_map(|(name, len)| {
+                let lr = s.lr_blocks.get(name).copied().unwrap_or(s.lr);
+                std::iter::repeat_n(anneal * lr, len)
+            })
+            .collect();
 
         // Algorithm 2 line 2: N̄ new rollouts of π_θk (eq. 6).
         let lcs_now = params.to_lcs();
@@ -625,7 +647,7 @@ impl RlRun {
                     SigmaMode::Learned => r.d_log_std.iter().map(|g| s.beta * g).collect(),
                 };
                 ppo::clip_grad_norm(&mut [&mut g_theta, &mut g_ls], s.max_grad_norm);
-                self.theta_adam.step(&mut theta, &g_theta);
+                self.theta_adam.step_with(&mut theta, &g_theta, &lr_theta);
                 params.set_theta(&theta)?;
                 if s.sigma_mode == SigmaMode::Learned {
                     self.log_std_adam.step(&mut ls, &g_ls);

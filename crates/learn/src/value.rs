@@ -45,7 +45,14 @@ impl AdamState {
 
     /// p ← p − lr · m̂ / (√v̂ + ε).
     pub fn step(&mut self, p: &mut [f64], g: &[f64]) {
+        let lr = vec![self.lr; p.len()];
+        self.step_with(p, g, &lr);
+    }
+
+    /// [`AdamState::step`] with a learning rate per entry (`lr[i]` instead of `self.lr`).
+    pub fn step_with(&mut self, p: &mut [f64], g: &[f64], lr: &[f64]) {
         assert_eq!(p.len(), self.m.len(), "Adam: parameter length");
+        assert_eq!(lr.len(), self.m.len(), "Adam: learning-rate length");
         assert_eq!(g.len(), self.m.len(), "Adam: gradient length");
         self.t += 1;
         let c1 = 1.0 - self.beta1.powi(self.t as i32);
@@ -53,7 +60,7 @@ impl AdamState {
         for i in 0..p.len() {
             self.m[i] = self.beta1 * self.m[i] + (1.0 - self.beta1) * g[i];
             self.v[i] = self.beta2 * self.v[i] + (1.0 - self.beta2) * g[i] * g[i];
-            p[i] -= self.lr * (self.m[i] / c1) / ((self.v[i] / c2).sqrt() + self.eps);
+            p[i] -= lr[i] * (self.m[i] / c1) / ((self.v[i] / c2).sqrt() + self.eps);
         }
     }
 }
@@ -240,6 +247,25 @@ impl ValueNet {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn adam_with_a_rate_per_entry_scales_each_step() {
+        // Adam's first step is lr · sign(g) (m̂/√v̂ = g/|g|): each entry moves by its own rate.
+        let mut a = AdamState::new(3, 1.0);
+        let mut p = [0.0; 3];
+        a.step_with(&mut p, &[2.0, -5.0, 1e-3], &[0.1, 0.01, 1e-4]);
+        for (x, e) in p.iter().zip([-0.1, 0.01, -1e-4]) {
+            assert!((x - e).abs() < 1e-4 * e.abs(), "{p:?}"); // ε = 1e-8 against |g|
+        }
+        // A uniform rate is `step` itself.
+        let (mut b, mut c) = (AdamState::new(2, 0.3), AdamState::new(2, 0.3));
+        let (mut pb, mut pc) = ([1.0, 2.0], [1.0, 2.0]);
+        for g in [[0.5, -1.0], [0.2, 0.7]] {
+            b.step(&mut pb, &g);
+            c.step_with(&mut pc, &g, &[0.3, 0.3]);
+        }
+        assert_eq!(pb, pc);
+    }
 
     #[test]
     fn mse_gradient_matches_finite_differences() {
