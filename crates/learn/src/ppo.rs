@@ -8,7 +8,7 @@
 //! their order, so results are thread-count free. Samples of earlier iterations can join an
 //! update (GePPO's sample reuse, `ppo.reuse_iters`), their clip range centred at π_θk/π_old.
 
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -97,6 +97,26 @@ pub struct PpoSettings {
     /// log-barrier, solved from each sample's MPC solution) instead of the exact MPC, whose
     /// first-action components at an active bound have zero sensitivity. 0: off.
     pub grad_barrier: f64,
+    /// How Θ is updated from L_PPO's gradient (see [`Optimizer`]).
+    pub optimizer: Optimizer,
+    /// `optimizer = "natural"`: δ, the KL(π_θk ‖ π_θ) of one step (mean over the batch).
+    pub natural_kl: f64,
+    /// `optimizer = "natural"`: the Fisher matrix's damping, relative to the mean of its
+    /// diagonal.
+    pub natural_damping: f64,
+}
+
+/// How the main phase updates Θ.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Optimizer {
+    /// PPO's own: `epochs` passes of Adam over minibatches of the clipped surrogate.
+    Adam,
+    /// One natural-gradient step per iteration (NPG/TRPO): Δ = −F⁻¹g scaled to
+    /// ½ΔᵀFΔ = `natural_kl`, F the Fisher matrix of π_Θ at Θ_k, E[Jᵀ Σ⁻¹ J] with J = dμ/dΘ
+    /// (the MPC's Jacobian), g the surrogate's gradient; halved until the surrogate improves
+    /// and the batch's KL stays within 1.5 δ. Invariant to how Θ's blocks are scaled.
+    Natural,
 }
 
 /// The advantage estimator of the main phase.
@@ -171,6 +191,9 @@ impl Default for PpoSettings {
             group_size: 1,
             advantage: Advantage::Gae,
             grad_barrier: 0.0,
+            optimizer: Optimizer::Adam,
+            natural_kl: 0.02,
+            natural_damping: 1e-3,
         }
     }
 }
@@ -286,6 +309,28 @@ impl PpoSettings {
         }
         // 0: off.
         check_real("ppo.target_kl", self.target_kl, Range::closed(0.0, 1e6))?;
+        check_real("ppo.natural_kl", self.natural_kl, Range::open_closed(0.0, 10.0))?;
+        check_real(
+            "ppo.natural_damping",
+            self.natural_damping,
+            Range::open_closed(0.0, 1e3),
+        )?;
+        if self.optimizer == Optimizer::Natural {
+            // The natural step is L_PPO's alone, on this iteration's samples, Σ fixed.
+            let why = |what: &str| format!("optimizer = \"natural\" needs {what}");
+            if self.beta != 1.0 {
+                return bad("beta", &why("beta = 1"));
+            }
+            if self.reuse_iters != 0 {
+                return bad("reuse_iters", &why("reuse_iters = 0"));
+            }
+            if self.sigma_mode != SigmaMode::Schedule {
+                return bad("sigma_mode", &why("sigma_mode = \"schedule\""));
+            }
+            if self.grad_barrier != 0.0 {
+                return bad("grad_barrier", &why("grad_barrier = 0"));
+            }
+        }
         Ok(())
     }
 }
@@ -450,6 +495,9 @@ pub struct PpoLoss {
     /// Mean over solved samples of the RMS of (μ_Θ(x) − μ_rollout) / σ per component: how far
     /// the re-solved mean is from the one the action was sampled around.
     pub mu_gap: f64,
+    /// Mean over solved samples of KL(N(μ_rollout, Σ) ‖ N(μ_Θ(x), Σ)) = ½ Σ_i ((μ_Θ(x) −
+    /// μ_rollout)_i / σ_i)²: the exact KL from the policy that acted (Σ unchanged).
+    pub kl_gauss: f64,
     /// Per sample, in order: log π_θ(u|x) and the solution it was computed from (`None`
     /// where the solve failed); only when requested.
     pub per_sample: Vec<Option<(f64, MpcSolution)>>,
@@ -465,6 +513,7 @@ struct PerSample {
     kl: f64,
     pinned: f64,
     gap: f64,
+    kl_gauss: f64,
 }
 
 /// An input component within this distance (m) of its bound counts as pinned.
@@ -509,15 +558,14 @@ pub fn ppo_loss_with(
                     .filter(|&i| mu[i] <= lo[i] + PINNED_TOL || mu[i] >= hi[i] - PINNED_TOL)
                     .count() as f64
                     / nu as f64;
-                let gap = if s.mu_rollout.len() == nu {
-                    ((0..nu)
+                let z2 = if s.mu_rollout.len() == nu {
+                    (0..nu)
                         .map(|i| ((mu[i] - s.mu_rollout[i]) / log_std[i].exp()).powi(2))
                         .sum::<f64>()
-                        / nu as f64)
-                        .sqrt()
                 } else {
                     0.0
                 };
+                let gap = (z2 / nu as f64).sqrt();
                 // h = π_θ(u|x) / π_θold(u|x) (eq. 4, 6)
                 // (log h clamped to ±50: a μ that jumps to another contact mode can make
                 // log h ~ 100, and an infinite h would turn the clipped gradient into NaN.)
@@ -565,6 +613,7 @@ pub fn ppo_loss_with(
                     kl: (r - 1.0) - r.ln(),
                     pinned,
                     gap,
+                    kl_gauss: 0.5 * z2,
                 })
             },
         )
@@ -584,6 +633,7 @@ pub fn ppo_loss_with(
         failures: 0,
         pinned_fraction: 0.0,
         mu_gap: 0.0,
+        kl_gauss: 0.0,
         per_sample: Vec::new(),
     };
     let solved = per.iter().filter(|r| r.is_some()).count().max(1) as f64;
@@ -600,6 +650,7 @@ pub fn ppo_loss_with(
         }
         out.pinned_fraction += r.pinned / solved;
         out.mu_gap += r.gap / solved;
+        out.kl_gauss += r.kl_gauss / solved;
         out.loss += r.loss / n;
         if let Some(g) = r.d_theta {
             for (o, gi) in out.d_theta.iter_mut().zip(&g) {
@@ -632,6 +683,104 @@ pub fn clip_grad_norm(parts: &mut [&mut [f64]], max_norm: f64) -> f64 {
         }
     }
     norm
+}
+
+/// The Fisher matrix of π_Θ and the surrogate's gradient at Θ (for the natural step).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Fisher {
+    /// F = (1/n) Σ_s J_sᵀ Σ⁻¹ J_s, J_s = dμ_Θ(x_s)/dΘ (nθ × nθ), over the solved samples.
+    pub f: DMatrix<f64>,
+    /// dL_PPO/dΘ (eq. 8), the same as [`ppo_loss`]'s.
+    pub g: Vec<f64>,
+    /// Samples whose solve or Jacobian failed (they contribute to neither).
+    pub failures: usize,
+}
+
+/// [`Fisher`] at `params`: every sample's MPC re-solved (from its warm start) and its full
+/// Jacobian dμ/dΘ (one factorisation, nu back-substitutions), in parallel, reduced in order.
+pub fn fisher(
+    ctx: &MpcContext<'_>,
+    params: &LcsParams,
+    log_std: &[f64],
+    samples: &[&Sample],
+    clip: f64,
+) -> Result<Fisher, LearnError> {
+    let lcs = params.to_lcs();
+    let nu = log_std.len();
+    let n_theta = params.n_params();
+    let inv_var: Vec<f64> = log_std.iter().map(|l| (-2.0 * l).exp()).collect();
+    let per: Vec<Option<(DMatrix<f64>, Vec<f64>)>> = samples
+        .par_iter()
+        .map_init(
+            || (ctx.make_solver)(),
+            |solver, s| {
+                let (p, sol) = ctx
+                    .solve(solver.as_mut(), &lcs, &s.x, &s.goal, s.warm.as_ref())
+                    .ok()?;
+                let j = mpc::jacobian_theta(&p, &sol, params).ok()?;
+                let mu = sol.u[0].as_slice();
+                // The gradient as in `ppo_loss`: −A h dlogπ/dμ · J where the clip is inactive.
+                let logp = gaussian::log_density(&s.u, mu, log_std);
+                let h = (logp - s.logp_old).clamp(-50.0, 50.0).exp();
+                let c = s
+                    .logp_k
+                    .map_or(1.0, |lk| (lk - s.logp_old).clamp(-50.0, 50.0).exp());
+                let active = if s.adv >= 0.0 {
+                    h <= c + clip
+                } else {
+                    h >= c - clip
+                };
+                let (dlogp_dmu, _) = gaussian::log_density_grads(&s.u, mu, log_std);
+                let mut g = vec![0.0; n_theta];
+                if active {
+                    for (i, d) in dlogp_dmu.iter().enumerate() {
+                        let w = -s.adv * h * d;
+                        for (gk, jk) in g.iter_mut().zip(j.row(i).iter()) {
+                            *gk += w * jk;
+                        }
+                    }
+                }
+                Some((j, g))
+            },
+        )
+        .collect();
+    let n = samples.len().max(1) as f64;
+    let solved = per.iter().filter(|r| r.is_some()).count();
+    let mut out = Fisher {
+        f: DMatrix::zeros(n_theta, n_theta),
+        g: vec![0.0; n_theta],
+        failures: samples.len() - solved,
+    };
+    for (j, g) in per.into_iter().flatten() {
+        // Jᵀ Σ⁻¹ J, one row of J at a time (F is symmetric: its upper triangle, mirrored).
+        for (i, w) in inv_var.iter().enumerate().take(nu) {
+            let r = j.row(i);
+            out.f.ger(*w / solved.max(1) as f64, &r.transpose(), &r.transpose(), 1.0);
+        }
+        for (o, gi) in out.g.iter_mut().zip(&g) {
+            *o += gi / n;
+        }
+    }
+    Ok(out)
+}
+
+/// The natural step Δ = −(F + λI)⁻¹ g scaled so that ½ΔᵀFΔ = δ (λ = `damping` × the mean
+/// of F's diagonal); `None` when g is zero or F + λI is not positive definite.
+pub fn natural_step(fisher: &Fisher, kl: f64, damping: f64) -> Option<Vec<f64>> {
+    let n = fisher.g.len();
+    let lambda = damping * fisher.f.trace() / n.max(1) as f64;
+    let mut m = fisher.f.clone();
+    for i in 0..n {
+        m[(i, i)] += lambda.max(1e-300);
+    }
+    let g = DVector::from_column_slice(&fisher.g);
+    let x = m.cholesky()?.solve(&g);
+    let quad = (&fisher.f * &x).dot(&x);
+    if !(quad.is_finite() && quad > 0.0) {
+        return None;
+    }
+    let scale = (2.0 * kl / quad).sqrt();
+    Some(x.iter().map(|v| -scale * v).collect())
 }
 
 #[cfg(test)]

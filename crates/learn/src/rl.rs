@@ -32,7 +32,7 @@ use crate::config::{Method, TrainConfig};
 use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
 use crate::policy::{mpc_weights, solver_for, Bounds};
-use crate::ppo::{self, Advantage, MpcContext, PpoSettings, Resolve, Sample};
+use crate::ppo::{self, Advantage, MpcContext, Optimizer, PpoSettings, Resolve, Sample};
 use crate::seeds::{self, Purpose};
 use crate::value::{value_features, AdamState, ValueNet};
 use crate::vio::{minutes_of_data, IterMetrics, VioRun};
@@ -41,6 +41,9 @@ use crate::LearnError;
 /// Steps per episode assumed for planning the iteration count (SPEC §6); the real count
 /// comes from the task once it has been seen.
 const DEFAULT_EPISODE_LEN: usize = 20;
+
+/// `optimizer = "natural"`: the step is halved at most this many times (then Θ stays).
+const NATURAL_BACKTRACKS: usize = 10;
 
 /// The whole state of an LCS-RL or PPO-only run between iterations.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -606,7 +609,42 @@ impl RlRun {
         let mut ls = self.log_std.clone();
         let (mut clip_fracs, mut kls, mut ppo_losses) = (Vec::new(), Vec::new(), Vec::new());
         let mut idx: Vec<usize> = (0..samples.len()).collect();
-        'epochs: for epoch in 0..s.epochs {
+        let mut natural_alpha = f64::NAN;
+        if s.optimizer == Optimizer::Natural {
+            // One natural step (NPG/TRPO) instead of the epochs: Δ with ½ΔᵀFΔ = δ, halved
+            // until L_PPO improves and the batch's KL stays within 1.5 δ.
+            let fisher = ppo::fisher(&ctx, &params, &log_std, &all, s.clip)?;
+            mpc_failures += fisher.failures;
+            let mut at = 0;
+            for (gn, (_, len)) in grad_norms.iter_mut().zip(&blocks) {
+                *gn = fisher.g[at..at + len].iter().map(|g| g * g).sum::<f64>().sqrt();
+                at += len;
+            }
+            n_grads = 1;
+            natural_alpha = 0.0;
+            if let Some(delta) = ppo::natural_step(&fisher, s.natural_kl, s.natural_damping) {
+                let mut trial = params.clone();
+                let mut alpha = 1.0;
+                for _ in 0..NATURAL_BACKTRACKS {
+                    let th: Vec<f64> = theta.iter().zip(&delta).map(|(t, d)| t + alpha * d).collect();
+                    trial.set_theta(&th)?;
+                    let r = ppo::ppo_loss(&ctx, &trial, &log_std, &all, s.clip, false)?;
+                    mpc_failures += r.failures;
+                    if r.loss < before.loss && r.kl_gauss <= 1.5 * s.natural_kl && r.failures == 0 {
+                        theta = th;
+                        params = trial;
+                        natural_alpha = alpha;
+                        break;
+                    }
+                    alpha *= 0.5;
+                }
+            }
+        }
+        let epochs = match s.optimizer {
+            Optimizer::Adam => s.epochs,
+            Optimizer::Natural => 0,
+        };
+        'epochs: for epoch in 0..epochs {
             idx.shuffle(&mut seeds::rng(
                 self.cfg.seed,
                 Purpose::Ppo,
@@ -667,6 +705,11 @@ impl RlRun {
             SigmaMode::Learned => ls.clone(),
         };
         let after = ppo::ppo_loss(&ctx, &params, &after_ls, &all, s.clip, false)?;
+        if s.optimizer == Optimizer::Natural {
+            ppo_losses.push(after.loss);
+            clip_fracs.push(after.clip_fraction);
+            kls.push(after.approx_kl);
+        }
         let explained_variance = explained_variance(&returns, &values_old);
         self.theta = theta;
         self.params = Some(params);
@@ -725,6 +768,8 @@ impl RlRun {
         put("clip_fraction_after", after.clip_fraction);
         put("mu_gap_before", before.mu_gap);
         put("mu_gap_after", after.mu_gap);
+        put("kl_gauss_after", after.kl_gauss);
+        put("natural_alpha", natural_alpha);
         put("pinned_fraction", before.pinned_fraction);
         put(
             "ppo_solve_failures",

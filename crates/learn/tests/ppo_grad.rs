@@ -201,3 +201,100 @@ fn clipped_samples_carry_no_gradient() {
     assert!(r.d_log_std.iter().all(|g| *g == 0.0));
     assert_eq!(r.clip_fraction, 1.0);
 }
+
+/// The natural step's pieces: [`fisher`]'s gradient is `ppo_loss`'s (eq. 8) at the same Θ,
+/// and its matrix F predicts the batch's exact KL from the policy that acted along any
+/// direction Δ, KL(Θ + tΔ) ≈ ½t²ΔᵀFΔ (a second-order finite difference); the natural step
+/// of size δ moves the batch by that KL and lowers the surrogate.
+#[test]
+fn fisher_matrix_predicts_the_kl_and_its_gradient_is_eq_8() {
+    use learn::ppo::{fisher, natural_step};
+    let params = trifinger_like_params(0.02, 11);
+    let bounds = Bounds::symmetric(6, 0.015);
+    let make = make_solver;
+    let ctx = MpcContext {
+        weights: TrifingerWeights::paper(),
+        horizon: 5,
+        eps: 1e-5,
+        bounds: &bounds,
+        make_solver: &make,
+        grad_barrier: 0.0,
+    };
+    let lcs = params.to_lcs();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let log_std = vec![0.004f64.ln(); 6];
+    let mut samples = Vec::new();
+    while samples.len() < 8 {
+        let x = trifinger_initial_state(&mut rng);
+        let goal = [
+            rng.random_range(-0.06..=0.06),
+            rng.random_range(-0.06..=0.06),
+            rng.random_range(-0.5..=0.5),
+        ];
+        let mut solver = make_solver();
+        let (p, sol) = ctx
+            .solve(solver.as_mut(), &lcs, x.as_slice(), &goal, None)
+            .unwrap();
+        if !strictly_complementary(&p, &sol) {
+            continue;
+        }
+        let mu = sol.u[0].as_slice().to_vec();
+        let u = gaussian::sample(&mu, &log_std, &mut rng);
+        samples.push(Sample {
+            x: x.as_slice().to_vec(),
+            goal,
+            logp_old: gaussian::log_density(&u, &mu, &log_std),
+            logp_k: None,
+            u,
+            adv: rng.random_range(-1.0..=1.0),
+            mu_rollout: mu,
+            warm: Some(sol),
+        });
+    }
+    let batch: Vec<&Sample> = samples.iter().collect();
+    let clip = 0.2;
+    let r = ppo_loss(&ctx, &params, &log_std, &batch, clip, true).unwrap();
+    let f = fisher(&ctx, &params, &log_std, &batch, clip).unwrap();
+    assert_eq!(f.failures, 0);
+    let g_norm = r.d_theta.iter().map(|g| g * g).sum::<f64>().sqrt();
+    assert!(g_norm > 1e-3, "{g_norm}");
+    for (a, b) in f.g.iter().zip(&r.d_theta) {
+        assert!((a - b).abs() <= 1e-9 * g_norm, "{a} against eq. 8's {b}");
+    }
+    // F symmetric positive semi-definite.
+    let n = f.g.len();
+    let asym = (&f.f - f.f.transpose()).abs().max();
+    assert!(asym <= 1e-12 * f.f.abs().max(), "asymmetry {asym}");
+    let theta0 = params.theta();
+    let kl_at = |th: &[f64]| {
+        let mut q = params.clone();
+        q.set_theta(th).unwrap();
+        let r = ppo_loss(&ctx, &q, &log_std, &batch, clip, false).unwrap();
+        assert_eq!(r.failures, 0);
+        (r.kl_gauss, r.loss)
+    };
+    // KL along random directions and along the natural step itself.
+    let step = natural_step(&f, 1e-4, 1e-6).expect("a natural step");
+    let mut dirs: Vec<Vec<f64>> = (0..3)
+        .map(|_| (0..n).map(|_| rng.random_range(-1.0..=1.0)).collect())
+        .collect();
+    dirs.push(step.clone());
+    for (k, d) in dirs.iter().enumerate() {
+        let fd = nalgebra::DVector::from_column_slice(d);
+        let pred = 0.5 * (&f.f * &fd).dot(&fd);
+        assert!(pred > 0.0, "direction {k}: ΔᵀFΔ = {pred}");
+        // t such that the predicted KL is 1e-6: small enough that no active set changes.
+        let t = (1e-6 / pred).sqrt();
+        let th: Vec<f64> = theta0.iter().zip(d).map(|(a, b)| a + t * b).collect();
+        let (kl, _) = kl_at(&th);
+        assert!(
+            (kl - 1e-6).abs() <= 0.02 * 1e-6,
+            "direction {k}: KL {kl:.6e} against ½t²ΔᵀFΔ = 1e-6"
+        );
+    }
+    // The natural step scaled to δ = 1e-4: KL ≈ δ, and the surrogate falls.
+    let th: Vec<f64> = theta0.iter().zip(&step).map(|(a, b)| a + b).collect();
+    let (kl, loss) = kl_at(&th);
+    assert!((kl - 1e-4).abs() <= 0.1 * 1e-4, "KL of the step {kl:.4e}");
+    assert!(loss < r.loss, "surrogate {loss} not below {}", r.loss);
+}
