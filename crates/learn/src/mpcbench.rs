@@ -110,13 +110,16 @@ fn percentile(xs: &[f64], p: f64) -> f64 {
     mpc::bench::percentile(xs, p)
 }
 
+/// An episode's goal and its states x_0 .. x_T.
+type GoalStates = (Goal, Vec<Vec<f64>>);
+
 /// The closed-loop states (x_t, goal) of `episodes` evaluation episodes under `settings`.
 fn recorded_states(
     m: &LoopModel,
     settings: &MpcSettings,
     seed: u64,
     episodes: usize,
-) -> Result<Vec<(Goal, Vec<Vec<f64>>)>, LearnError> {
+) -> Result<Vec<GoalStates>, LearnError> {
     let (_, eps) = evaluate_episodes(
         &m.task,
         &m.params.to_lcs(),

@@ -66,6 +66,9 @@ pub struct PpoSettings {
     pub value_lr: f64,
     pub value_epochs: usize,
     pub value_minibatch: usize,
+    /// `lcs-rl`: before the first main-phase iteration, fit V_φ for this many epochs to the
+    /// discounted returns-to-go of the warm-up's buffered rollouts (0: V_φ starts untrained).
+    pub value_pretrain_epochs: usize,
     /// Main phase: keep the warm-up's final trust-region bounds for the MPC (`lcs-rl`);
     /// `false` (default) uses the robot's bounds. The PPO-only baseline always uses the
     /// robot's. (On `cube`, seed 1, the trust region pinned many MPC actions to its narrow
@@ -183,6 +186,7 @@ impl Default for PpoSettings {
             value_lr: 1e-3,
             value_epochs: 20,
             value_minibatch: 50,
+            value_pretrain_epochs: 0,
             keep_warmup_bounds: false,
             bounds_widen_iters: 0,
             resolve: Resolve::Rollout,
@@ -225,6 +229,12 @@ impl PpoSettings {
         check_int("ppo.minibatch", self.minibatch, 1, 10 * MAX_COUNT)?;
         check_int("ppo.value_epochs", self.value_epochs, 0, MAX_COUNT)?;
         check_int(
+            "ppo.value_pretrain_epochs",
+            self.value_pretrain_epochs,
+            0,
+            MAX_COUNT,
+        )?;
+        check_int(
             "ppo.value_minibatch",
             self.value_minibatch,
             1,
@@ -259,7 +269,11 @@ impl PpoSettings {
                     ),
                 );
             }
-            check_real(&format!("ppo.lr_blocks.{name}"), v, Range::open_closed(0.0, 1.0))?;
+            check_real(
+                &format!("ppo.lr_blocks.{name}"),
+                v,
+                Range::open_closed(0.0, 1.0),
+            )?;
         }
         for (k, v) in [
             ("ppo.gamma", self.gamma),
@@ -309,7 +323,11 @@ impl PpoSettings {
         }
         // 0: off.
         check_real("ppo.target_kl", self.target_kl, Range::closed(0.0, 1e6))?;
-        check_real("ppo.natural_kl", self.natural_kl, Range::open_closed(0.0, 10.0))?;
+        check_real(
+            "ppo.natural_kl",
+            self.natural_kl,
+            Range::open_closed(0.0, 10.0),
+        )?;
         check_real(
             "ppo.natural_damping",
             self.natural_damping,
@@ -755,7 +773,12 @@ pub fn fisher(
         // Jᵀ Σ⁻¹ J, one row of J at a time (F is symmetric: its upper triangle, mirrored).
         for (i, w) in inv_var.iter().enumerate().take(nu) {
             let r = j.row(i);
-            out.f.ger(*w / solved.max(1) as f64, &r.transpose(), &r.transpose(), 1.0);
+            out.f.ger(
+                *w / solved.max(1) as f64,
+                &r.transpose(),
+                &r.transpose(),
+                1.0,
+            );
         }
         for (o, gi) in out.g.iter_mut().zip(&g) {
             *o += gi / n;
@@ -786,6 +809,26 @@ pub fn natural_step(fisher: &Fisher, kl: f64, damping: f64) -> Option<Vec<f64>> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_natural_step_refuses_what_it_does_not_do() {
+        let mut s = PpoSettings {
+            optimizer: Optimizer::Natural,
+            ..Default::default()
+        };
+        assert!(s.validate().is_ok());
+        s.beta = 0.5;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("ppo.beta") && e.contains("natural"), "{e}");
+        s.beta = 1.0;
+        s.reuse_iters = 2;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("ppo.reuse_iters"), "{e}");
+        s.reuse_iters = 0;
+        s.natural_kl = 0.0;
+        let e = s.validate().unwrap_err().to_string();
+        assert!(e.contains("ppo.natural_kl"), "{e}");
+    }
 
     #[test]
     fn lr_blocks_names_unknown_blocks_and_bad_rates() {

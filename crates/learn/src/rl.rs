@@ -324,6 +324,25 @@ impl RlRun {
             if let Some(mut v) = self.warmup.take() {
                 self.theta = v.theta.clone();
                 self.params = Some(v.params().clone());
+                let s = &self.cfg.ppo;
+                if s.value_pretrain_epochs > 0 {
+                    // V_φ from the warm-up's rollouts: Monte-Carlo returns-to-go R_t.
+                    let (mut feats, mut returns) = (Vec::new(), Vec::new());
+                    for e in &v.buffer.episodes {
+                        let g = ppo::returns_to_go(&e.rewards, s.gamma);
+                        for (t, r) in g.into_iter().enumerate() {
+                            feats.push(value_features(&e.states[t], &e.goal, t, task.episode_len));
+                            returns.push(r);
+                        }
+                    }
+                    self.value.fit(
+                        &feats,
+                        &returns,
+                        s.value_pretrain_epochs,
+                        s.value_minibatch,
+                        seeds::derive(self.cfg.seed, Purpose::Value, self.iter as u64, 1),
+                    );
+                }
             }
             self.main_bounds = Some(b);
         }
@@ -617,7 +636,11 @@ impl RlRun {
             mpc_failures += fisher.failures;
             let mut at = 0;
             for (gn, (_, len)) in grad_norms.iter_mut().zip(&blocks) {
-                *gn = fisher.g[at..at + len].iter().map(|g| g * g).sum::<f64>().sqrt();
+                *gn = fisher.g[at..at + len]
+                    .iter()
+                    .map(|g| g * g)
+                    .sum::<f64>()
+                    .sqrt();
                 at += len;
             }
             n_grads = 1;
@@ -626,7 +649,11 @@ impl RlRun {
                 let mut trial = params.clone();
                 let mut alpha = 1.0;
                 for _ in 0..NATURAL_BACKTRACKS {
-                    let th: Vec<f64> = theta.iter().zip(&delta).map(|(t, d)| t + alpha * d).collect();
+                    let th: Vec<f64> = theta
+                        .iter()
+                        .zip(&delta)
+                        .map(|(t, d)| t + alpha * d)
+                        .collect();
                     trial.set_theta(&th)?;
                     let r = ppo::ppo_loss(&ctx, &trial, &log_std, &all, s.clip, false)?;
                     mpc_failures += r.failures;

@@ -5,6 +5,16 @@
 //! Variables, stage by stage: [u_k, λ_k, s_k, x_{k+1}]; constraints: [dynamics (nx),
 //! s-definition (nλ), complementarity λ∘s (nλ, both bounds ε)]; bounds u_lo <= u <= u_hi,
 //! λ, s >= 0. Debian's MUMPS is not thread-safe, so every solve holds one global lock.
+//!
+//! # Safety
+//!
+//! Every `unsafe` block rests on the C interface's contract (ipopt-sys's `cnlp/src/c_api.h`
+//! and `nlp.cpp`): the user-data pointer passed to `cnlp_solve` is handed unchanged to every
+//! callback, and only during that call; each callback's array arguments point to IPOPT-owned
+//! arrays of exactly the length its size arguments give (`n` variables, `m` constraints,
+//! `nele` non-zeros), for the duration of the callback; and a solve's result points into
+//! arrays the problem handle owns (lengths n and m once the problem's sizes were queried),
+//! valid until the handle is freed. Callbacks never unwind into C: a panic there aborts.
 
 use std::ffi::CString;
 use std::os::raw::c_void;
@@ -189,7 +199,15 @@ struct Ctx<'a> {
     iterations: usize,
 }
 
+/// The solve's [`Ctx`] from IPOPT's user-data pointer.
+///
+/// # Safety
+///
+/// `user` must be the `&mut Ctx` that [`IpoptSolver::solve`] passed to `cnlp_solve`, called
+/// from within that solve (IPOPT calls back on the solving thread, one callback at a time, so
+/// the exclusive borrow is not aliased).
 unsafe fn ctx<'a>(user: *mut c_void) -> &'a mut Ctx<'a> {
+    // SAFETY: the caller's contract above; `user` is non-null and points to a live Ctx.
     unsafe { &mut *(user as *mut Ctx<'a>) }
 }
 
@@ -200,6 +218,7 @@ unsafe extern "C" fn cb_sizes(
     nnz_h: *mut sys::CNLP_Index,
     user: sys::CNLP_UserDataPtr,
 ) -> sys::CNLP_Bool {
+    // SAFETY: n, m, nnz_jac and nnz_h are IPOPT's out-parameters (valid for writes); `user` is the solve's Ctx.
     unsafe {
         let c = ctx(user);
         *n = c.lay.n() as i32;
@@ -222,6 +241,7 @@ unsafe extern "C" fn cb_init(
     lambda: *mut sys::CNLP_Number,
     user: sys::CNLP_UserDataPtr,
 ) -> sys::CNLP_Bool {
+    // SAFETY: x, z_l, z_u have n entries and lambda m (IPOPT's starting-point arrays, written only when asked for); `user` is the solve's Ctx.
     unsafe {
         let c = ctx(user);
         let lay = &c.lay;
@@ -267,6 +287,7 @@ unsafe extern "C" fn cb_bounds(
     g_u: *mut sys::CNLP_Number,
     user: sys::CNLP_UserDataPtr,
 ) -> sys::CNLP_Bool {
+    // SAFETY: x_l, x_u have n entries and g_l, g_u m; `user` is the solve's Ctx.
     unsafe {
         let c = ctx(user);
         let (lay, p) = (&c.lay, c.p);
@@ -304,6 +325,7 @@ unsafe extern "C" fn cb_f(
     obj: *mut sys::CNLP_Number,
     user: sys::CNLP_UserDataPtr,
 ) -> sys::CNLP_Bool {
+    // SAFETY: x has n entries and obj is an out-parameter; `user` is the solve's Ctx.
     unsafe {
         let c = ctx(user);
         let [u, _, _, xs] = c.lay.unpack(c.p, std::slice::from_raw_parts(x, n as usize));
@@ -319,6 +341,7 @@ unsafe extern "C" fn cb_grad_f(
     grad: *mut sys::CNLP_Number,
     user: sys::CNLP_UserDataPtr,
 ) -> sys::CNLP_Bool {
+    // SAFETY: x and grad have n entries; `user` is the solve's Ctx.
     unsafe {
         let c = ctx(user);
         let (lay, p) = (&c.lay, c.p);
@@ -348,6 +371,7 @@ unsafe extern "C" fn cb_g(
     g: *mut sys::CNLP_Number,
     user: sys::CNLP_UserDataPtr,
 ) -> sys::CNLP_Bool {
+    // SAFETY: x has n entries and g m; `user` is the solve's Ctx.
     unsafe {
         let c = ctx(user);
         let (lay, p) = (&c.lay, c.p);
@@ -378,6 +402,7 @@ unsafe extern "C" fn cb_jac_g(
     values: *mut sys::CNLP_Number,
     user: sys::CNLP_UserDataPtr,
 ) -> sys::CNLP_Bool {
+    // SAFETY: i_row, j_col (structure call, values null) or x (n) and values (nele = the structure's length) are IPOPT's arrays; `user` is the solve's Ctx.
     unsafe {
         let c = ctx(user);
         let (lay, p) = (&c.lay, c.p);
@@ -438,6 +463,7 @@ unsafe extern "C" fn cb_h(
     values: *mut sys::CNLP_Number,
     user: sys::CNLP_UserDataPtr,
 ) -> sys::CNLP_Bool {
+    // SAFETY: i_row, j_col (structure call, values null) or lambda (m) and values (nele) are IPOPT's arrays; `user` is the solve's Ctx.
     unsafe {
         let c = ctx(user);
         let (lay, p) = (&c.lay, c.p);
@@ -495,6 +521,7 @@ unsafe extern "C" fn cb_intermediate(
     _ls: sys::CNLP_Index,
     user: sys::CNLP_UserDataPtr,
 ) -> sys::CNLP_Bool {
+    // SAFETY: `user` is the solve's Ctx.
     unsafe {
         ctx(user).iterations = iter_count.max(0) as usize;
     }
@@ -528,6 +555,7 @@ struct Handle(sys::CNLP_ProblemPtr);
 
 impl Drop for Handle {
     fn drop(&mut self) {
+        // SAFETY: self.0 came from a successful cnlp_create_problem and is freed only here.
         unsafe { sys::cnlp_free_problem(self.0) }
     }
 }
@@ -535,6 +563,7 @@ impl Drop for Handle {
 impl Handle {
     fn str_opt(&self, k: &str, v: &str) -> Result<(), MpcError> {
         let (ck, cv) = (CString::new(k).unwrap(), CString::new(v).unwrap());
+        // SAFETY: a live handle and NUL-terminated strings that outlive the call.
         if unsafe { sys::cnlp_add_str_option(self.0, ck.as_ptr(), cv.as_ptr()) } == 0 {
             return Err(MpcError::Problem(format!(
                 "IPOPT rejected option {k} = {v}"
@@ -544,6 +573,7 @@ impl Handle {
     }
     fn num_opt(&self, k: &str, v: f64) -> Result<(), MpcError> {
         let ck = CString::new(k).unwrap();
+        // SAFETY: a live handle and NUL-terminated strings that outlive the call.
         if unsafe { sys::cnlp_add_num_option(self.0, ck.as_ptr(), v) } == 0 {
             return Err(MpcError::Problem(format!(
                 "IPOPT rejected option {k} = {v}"
@@ -553,6 +583,7 @@ impl Handle {
     }
     fn int_opt(&self, k: &str, v: i32) -> Result<(), MpcError> {
         let ck = CString::new(k).unwrap();
+        // SAFETY: a live handle and NUL-terminated strings that outlive the call.
         if unsafe { sys::cnlp_add_int_option(self.0, ck.as_ptr(), v) } == 0 {
             return Err(MpcError::Problem(format!(
                 "IPOPT rejected option {k} = {v}"
@@ -592,6 +623,8 @@ impl MpcSolver for IpoptSolver {
         };
         let _guard = IPOPT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
         let mut raw: sys::CNLP_ProblemPtr = std::ptr::null_mut();
+        // SAFETY: `raw` is a valid out-pointer; the callbacks are the extern "C" functions
+        // above, whose signatures are ipopt-sys's callback types.
         let created = unsafe {
             sys::cnlp_create_problem(
                 &mut raw,
@@ -613,6 +646,7 @@ impl MpcSolver for IpoptSolver {
             )));
         }
         let handle = Handle(raw);
+        // SAFETY: a live handle and a callback of the intermediate-callback type.
         unsafe { sys::cnlp_set_intermediate_callback(handle.0, Some(cb_intermediate)) };
         handle.int_opt("print_level", 0)?;
         handle.str_opt("sb", "yes")?;
@@ -632,14 +666,34 @@ impl MpcSolver for IpoptSolver {
             handle.num_opt("warm_start_slack_bound_frac", 1e-9)?;
             handle.num_opt("warm_start_mult_bound_push", 1e-9)?;
         }
+        // SAFETY: a live handle; `ctx` outlives the call and is touched by nothing else
+        // while IPOPT calls back into it (see `ctx`).
         let result = unsafe { sys::cnlp_solve(handle.0, &mut ctx as *mut Ctx as *mut c_void) };
         let lay = &ctx.lay;
         let (n, m) = (lay.n(), lay.m());
         let data = result.data;
-        let z = unsafe { std::slice::from_raw_parts(data.x, n) }.to_vec();
-        let y = unsafe { std::slice::from_raw_parts(data.mult_g, m) }.to_vec();
-        let zl = unsafe { std::slice::from_raw_parts(data.mult_x_L, n) }.to_vec();
-        let zu = unsafe { std::slice::from_raw_parts(data.mult_x_U, n) }.to_vec();
+        // The result's arrays are the handle's, sized n and m once IPOPT queried the problem's
+        // sizes; a solve that failed before that (IPOPT's initialisation) leaves them empty,
+        // their pointers null.
+        if [data.x, data.mult_g, data.mult_x_L, data.mult_x_U]
+            .iter()
+            .any(|ptr| ptr.is_null())
+        {
+            return Err(MpcError::Problem(format!(
+                "IPOPT returned no solution ({})",
+                status_name(result.status)
+            )));
+        }
+        // SAFETY: non-null arrays of n and m entries owned by `handle`, still alive; copied
+        // out before it is dropped.
+        let (z, y, zl, zu) = unsafe {
+            (
+                std::slice::from_raw_parts(data.x, n).to_vec(),
+                std::slice::from_raw_parts(data.mult_g, m).to_vec(),
+                std::slice::from_raw_parts(data.mult_x_L, n).to_vec(),
+                std::slice::from_raw_parts(data.mult_x_U, n).to_vec(),
+            )
+        };
         drop(handle);
         drop(_guard);
         let [u, lam, s, x] = lay.unpack(p, &z);

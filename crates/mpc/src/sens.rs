@@ -77,7 +77,7 @@ impl<'a> Sensitivity<'a> {
                     (p.u_hi[i].is_finite(), p.u_hi[i] - u, sol.z_hi[k][i]),
                 ] {
                     if finite {
-                        if !(slack > 0.0) {
+                        if slack.is_nan() || slack <= 0.0 {
                             return Err(MpcError::Sensitivity(format!(
                                 "u[{k}][{i}] is not strictly inside its bounds: not a barrier solution"
                             )));
