@@ -3,7 +3,8 @@
 # LCS-RL run on `cube` (lcsrl train --config FILE --seed S), then its final model on 1000
 # goals (lcsrl eval --goals 1000 --seed 100, the run's own bounds); and per seed the 6-minute
 # violation-loss model (the same warm-up: same seed, same schedule) on the same 1000 goals with
-# the trust-region bounds it planned with. Resumable: a cell whose eval1000.json exists is
+# the trust-region bounds it planned with (VIO_CONFIG: that run's configuration, default
+# configs/eval-first-last.toml; set it to match a configuration's [warmup]). Resumable: a cell whose eval1000.json exists is
 # skipped, a killed run continues from its checkpoint. Two cells at a time, one thread each.
 #
 #   bash scripts/experiment_ppo.sh OUT "1 2 3" configs/ppo14/A.toml configs/ppo14/B.toml ...
@@ -39,6 +40,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 OUT="$1"; SEEDS="$2"; shift 2
 BIN="${LCSRL_BIN:-$ROOT/target/release/lcsrl}"
 TASK="${TASK:-cube}"
+VIO_CONFIG="${VIO_CONFIG:-$ROOT/configs/eval-first-last.toml}"
 export RAYON_NUM_THREADS=1
 cell() { # config seed
     local cfg="$1" s="$2" name dir
@@ -49,7 +51,7 @@ cell() { # config seed
     if [ -f "$dir/checkpoint.json" ]; then
         "$BIN" train --resume --out "$dir" > "$dir.log" 2>&1
     elif [ "$cfg" = vio6 ]; then
-        "$BIN" train --task "$TASK" --method vio --config "$ROOT/configs/eval-first-last.toml" \
+        "$BIN" train --task "$TASK" --method vio --config "$VIO_CONFIG" \
             --seed "$s" --out "$dir" > "$dir.log" 2>&1
     else
         "$BIN" train --task "$TASK" --config "$cfg" --seed "$s" --out "$dir" > "$dir.log" 2>&1
@@ -60,7 +62,7 @@ cell() { # config seed
     mv "$dir/eval1000.json.tmp" "$dir/eval1000.json"
     echo "done $name seed $s: $(grep -o '"success_rate": *[0-9.]*' "$dir/eval1000.json" | head -1)"
 }
-export -f cell; export OUT BIN TASK ROOT
+export -f cell; export OUT BIN TASK ROOT VIO_CONFIG
 jobs=()
 for c in "$@"; do for s in $SEEDS; do jobs+=("$c $s"); done; done
 printf '%s\n' "${jobs[@]}" | xargs -P "${JOBS:-2}" -L 1 bash -c 'cell "$0" "$1"'

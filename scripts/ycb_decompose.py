@@ -14,7 +14,7 @@ Output, per object: third_party/ycb/<name>.json with the convex parts' vertices 
     parts, scipy). "stable": of the faces that hold the COM until the object tilts by
     MIN_TIPPING_ANGLE, the one with the lowest COM. "end": the plane normal to the longest
     principal axis at its firmer end, vertices within 3 mm flattened (the sugar box stands upright: lying on its largest face its 176 x 95 mm
-    footprint covers a fingertip's start position (SPEC q0, fingertips 9.5 cm from the
+    footprint covers a fingertip's start position (q0 of docs/reference.md §6, fingertips 9.5 cm from the
     centre) at every yaw);
   * x = the long axis of the footprint seen from above (the principal axis of the hull's
     vertices projected on the table plane), its sign given per object (X_SIGN) so that the
@@ -43,7 +43,7 @@ import numpy as np
 import coacd
 from scipy.spatial import ConvexHull
 
-# name: (YCB file stem, real mass in kg from SPEC §6, resting face, sign of x along the
+# name: (YCB file stem, real mass in kg from docs/reference.md §6, resting face, sign of x along the
 # footprint's long axis: +1 = the side where the object extends farther from its COM).
 OBJECTS = {
     "sugar_box": ("004_sugar_box", 0.514, "end", 1),

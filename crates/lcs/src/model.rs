@@ -3,7 +3,7 @@
 //! ```text
 //! x' = A x + B u + C λ + d
 //! 0 <= λ  ⟂  D x + E u + F λ + c >= 0
-//! F  = G Gᵀ + s·I + H − Hᵀ          (P-matrix parameterisation, SPEC §1)
+//! F  = G Gᵀ + s·I + H − Hᵀ          (P-matrix parameterisation, docs/reference.md §1)
 //! ```
 //!
 //! [`LcsParams`] holds the learnable blocks (A, B, C, d, D, E, G, H, c) and maps to and from
@@ -159,7 +159,7 @@ pub struct LcsParams {
     pub g: DMatrix<f64>,
     pub h: DMatrix<f64>,
     pub lcp_c: DVector<f64>,
-    /// The fixed shift s in F = G Gᵀ + s·I + H − Hᵀ (SPEC §1: 0.1).
+    /// The fixed shift s in F = G Gᵀ + s·I + H − Hᵀ (docs/reference.md §1: 0.1).
     pub s: f64,
     /// Whether c is part of Θ (the baseline fixes c = 0).
     pub learn_c: bool,
@@ -187,7 +187,7 @@ impl LcsParams {
         }
     }
 
-    /// The baseline's initialisation: every entry of Θ uniform in ±`scale` (SPEC §1: 0.001).
+    /// The baseline's initialisation: every entry of Θ uniform in ±`scale` (docs/reference.md §1: 0.001).
     pub fn random(dims: LcsDims, s: f64, learn_c: bool, scale: f64, seed: u64) -> Self {
         let mut p = Self::zeros(dims, s, learn_c);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);

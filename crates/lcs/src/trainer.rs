@@ -1,6 +1,6 @@
 //! Learning an LCS from transitions by minimising the violation-based loss (eq. 2) with Adam.
 //!
-//! The baseline's settings (SPEC §2): minibatches of 100, Adam with β1 = β2 = 0.9, ε = 1e-6,
+//! The baseline's settings (docs/reference.md §2): minibatches of 100, Adam with β1 = β2 = 0.9, ε = 1e-6,
 //! learning rate 1e-2 multiplied by 0.99 after every step, the optimiser's state and learning
 //! rate reset at each call of [`train`]. One seed fixes the held-out split and the minibatch
 //! order; the batch loss is thread-count independent (see [`crate::violation`]), so the whole

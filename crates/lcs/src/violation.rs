@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::{Dataset, Lcs, LcsDims, LcsError, LcsGrad, LcsParams};
 
-/// Configuration of violation-loss learning (SPEC §2 defaults: the baseline's settings).
+/// Configuration of violation-loss learning (docs/reference.md §2 defaults: the baseline's settings).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VioConfig {

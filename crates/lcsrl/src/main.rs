@@ -1,5 +1,9 @@
 //! `lcsrl`: learn LCS contact models from data, plan with LCS-MPC, train by RL through the MPC.
 
+// The arguments' doc comments are the command line's --help text, where `<method>` and
+// `<task>` are placeholders, not HTML.
+#![allow(rustdoc::invalid_html_tags)]
+
 use clap::{Parser, Subcommand};
 
 mod cmd;

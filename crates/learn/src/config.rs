@@ -1,5 +1,5 @@
 //! The configuration of a training run: one TOML file, every key with a default (the
-//! baseline's settings, SPEC §2–3, §5), unknown keys rejected with their name.
+//! baseline's settings, docs/reference.md §2–3, §5), unknown keys rejected with their name.
 
 use serde::{Deserialize, Serialize};
 
@@ -15,7 +15,7 @@ pub enum Method {
     LcsRl,
     /// Algorithm 2 from the initial parameters, without warm-up (the PPO-only baseline).
     Ppo,
-    /// PDDM: an MLP ensemble planned through by filtered MPPI (SPEC §8, `crate::pddm`).
+    /// PDDM: an MLP ensemble planned through by filtered MPPI (docs/reference.md §8, `crate::pddm`).
     Pddm,
 }
 
@@ -81,7 +81,7 @@ impl Default for TrainConfig {
     }
 }
 
-/// The learned model's shape and initialisation (SPEC §1).
+/// The learned model's shape and initialisation (docs/reference.md §1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LcsInit {
@@ -122,7 +122,7 @@ impl Default for LcsInit {
     }
 }
 
-/// Algorithm 1's schedule (SPEC §5: the baseline's).
+/// Algorithm 1's schedule (docs/reference.md §5: the baseline's).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Warmup {
@@ -169,7 +169,7 @@ impl Default for Warmup {
     }
 }
 
-/// LCS-MPC settings (SPEC §3).
+/// LCS-MPC settings (docs/reference.md §3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MpcSettings {

@@ -1,7 +1,7 @@
 //! The learned-model rows of `lcsrl bench mpc`: what the project's MPC really solves.
 //!
 //! Per model (a learned `model.json`, its bounds, its task):
-//! 1. the closed-loop states: `episodes` evaluation episodes (goals of [`eval_specs`] at
+//! 1. the closed-loop states: `episodes` evaluation episodes (goals of [`crate::eval::eval_specs`] at
 //!    `seed`) driven by the reference settings (training's and evaluation's own MPC);
 //! 2. per solver configuration, the same sequence of states re-solved in order, each solve
 //!    warm-started from that solver's previous plan shifted (what [`MpcPolicy`] does along an

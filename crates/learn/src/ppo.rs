@@ -1,4 +1,4 @@
-//! PPO through the LCS-MPC (paper §III-D, §IV; SPEC §4–5): generalised advantages (eq. 5),
+//! PPO through the LCS-MPC (paper §III-D, §IV; docs/reference.md §4–5): generalised advantages (eq. 5),
 //! the clipped surrogate (eq. 4) and its gradient with respect to θ = [Θ, log σ] (eq. 8),
 //! where dμ/dΘ is the MPC's vector–Jacobian product (implicit function theorem, `mpc::sens`).
 //!
@@ -20,7 +20,7 @@ use crate::policy::Bounds;
 use crate::LearnError;
 
 /// The `[ppo]` section: Algorithm 2's settings (PPO's own hyper-parameters are not
-/// published; these are the common continuous-control defaults, SPEC §5).
+/// published; these are the common continuous-control defaults, docs/reference.md §5).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PpoSettings {

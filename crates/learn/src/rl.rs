@@ -38,7 +38,7 @@ use crate::value::{value_features, AdamState, ValueNet};
 use crate::vio::{minutes_of_data, IterMetrics, VioRun};
 use crate::LearnError;
 
-/// Steps per episode assumed for planning the iteration count (SPEC §6); the real count
+/// Steps per episode assumed for planning the iteration count (docs/reference.md §6); the real count
 /// comes from the task once it has been seen.
 const DEFAULT_EPISODE_LEN: usize = 20;
 

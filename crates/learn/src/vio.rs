@@ -92,7 +92,7 @@ pub struct VioRun {
     params: Option<LcsParams>,
 }
 
-/// Minutes of data = environment steps × 0.1 s / 60 (SPEC §6).
+/// Minutes of data = environment steps × 0.1 s / 60 (docs/reference.md §6).
 pub fn minutes_of_data(env_steps: usize) -> f64 {
     env_steps as f64 * 0.1 / 60.0
 }
@@ -157,7 +157,7 @@ impl VioRun {
     }
 
     /// The MPC's input bounds at iteration `iter`: the trust region around the buffer's
-    /// actions, mean ± k·growth^iter·std, intersected with the robot's bounds (SPEC §3).
+    /// actions, mean ± k·growth^iter·std, intersected with the robot's bounds (docs/reference.md §3).
     pub fn bounds(&self, task: &Task) -> Bounds {
         let nu = trifinger::NU;
         let b = task.action_bound;
@@ -223,7 +223,7 @@ impl VioRun {
         self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
         self.buffer.extend(episodes);
 
-        // Fit: the violation loss on the whole buffer (Adam reset at every call, SPEC §2).
+        // Fit: the violation loss on the whole buffer (Adam reset at every call, docs/reference.md §2).
         let data = lcs::Dataset::new(trifinger::NX, trifinger::NU, &self.buffer.transitions())?;
         let mut params = self.params().clone();
         let report = lcs::train(

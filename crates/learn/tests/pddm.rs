@@ -1,4 +1,4 @@
-//! PDDM (SPEC §8): the ensemble learns a smooth system, filtered MPPI with the true dynamics
+//! PDDM (docs/reference.md §8): the ensemble learns a smooth system, filtered MPPI with the true dynamics
 //! reaches a goal, and a tiny training run is deterministic and resumable.
 
 use rand::{Rng, SeedableRng};

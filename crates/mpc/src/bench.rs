@@ -2,7 +2,7 @@
 //!
 //! A TriFinger-like LCS ([`crate::instances::trifinger_like_params`]) is both the MPC's model
 //! and the plant (each step applies u₀* and the LCS, its LCP solved to λ∘s = 1e-12).
-//! `episodes` × `steps` states, random goals (SPEC §6 ranges); within an episode every solve
+//! `episodes` × `steps` states, random goals (docs/reference.md §6 ranges); within an episode every solve
 //! is warm-started from the previous solution shifted, the first one is cold. The native
 //! solver drives the loop; IPOPT solves the same problems (warm-started from its own previous
 //! solution). With `cold`, every problem is also solved from scratch by each solver

@@ -78,7 +78,7 @@ pub const TRIFINGER_DIMS: LcsDims = LcsDims {
 /// half-width plus a 1 cm fingertip radius.
 const CONTACT_RADIUS: f64 = 0.04;
 
-/// A plausible TriFinger LCS (SPEC §6), as a learned model might look: fingertips move by u;
+/// A plausible TriFinger LCS (docs/reference.md §6), as a learned model might look: fingertips move by u;
 /// contact j = 0..2 between fingertip j (at 0°, 120°, 240°) and the object has gap
 /// m_jᵀ(p_tip_j + u_j − p_obj) − 0.04 and pushes the object along −m_j; contacts 3, 4 are
 /// off-centre pushes of fingertips 0 and 1 that turn the object; then every entry gets

@@ -1,6 +1,6 @@
-//! LCS-MPC (paper eq. 3, SPEC §3): the direct transcription of model-predictive control with a
+//! LCS-MPC (paper eq. 3, docs/reference.md §3): the direct transcription of model-predictive control with a
 //! learned linear complementarity system, two solvers for it, and exact sensitivities of the
-//! first action with respect to the LCS parameters (SPEC §4).
+//! first action with respect to the LCS parameters (docs/reference.md §4).
 //!
 //! The NLP, per stage k = 0..H−1, over z_k = (u_k, λ_k, s_k, x_{k+1}) with x_0 given:
 //!
@@ -26,6 +26,9 @@
 //! The `ipopt` feature is on by default: scripts/setup.sh installs Debian's
 //! coinor-libipopt-dev, and pkgconfig/ipopt.pc makes `ipopt-sys` link its shared library.
 //! `--no-default-features` builds everything else without it.
+
+// Every `unsafe` block (the IPOPT wrapper's) says why it is sound; CI denies warnings.
+#![warn(clippy::undocumented_unsafe_blocks)]
 
 pub mod bench;
 pub mod dense;

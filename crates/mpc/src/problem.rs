@@ -115,11 +115,11 @@ pub struct MpcProblem {
     /// Input bounds, the same at every stage (±∞ allowed; lower < upper).
     pub u_lo: DVector<f64>,
     pub u_hi: DVector<f64>,
-    /// The complementarity relaxation λ∘s = ε (SPEC §3: 1e-5).
+    /// The complementarity relaxation λ∘s = ε (docs/reference.md §3: 1e-5).
     pub eps: f64,
 }
 
-/// Default relaxation of λ∘s = ε (SPEC §3).
+/// Default relaxation of λ∘s = ε (docs/reference.md §3).
 pub const DEFAULT_EPS: f64 = 1e-5;
 
 impl MpcProblem {

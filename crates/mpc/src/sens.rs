@@ -1,4 +1,4 @@
-//! Sensitivities of the first action u₀* by the implicit-function theorem (SPEC §4).
+//! Sensitivities of the first action u₀* by the implicit-function theorem (docs/reference.md §4).
 //!
 //! At a solution, the KKT system F(z, y; Θ) = [∇_z L; c] = 0 with active input bounds fixed
 //! gives dz/dΘ = −K⁻¹ ∂F/∂Θ, K = [[W, Jᵀ], [J, 0]] (symmetric). For a weight w on u₀:

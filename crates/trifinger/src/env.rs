@@ -353,7 +353,7 @@ impl Env {
         ];
     }
 
-    /// One 2 ms substep with operational-space control (SPEC §6): per finger, the desired
+    /// One 2 ms substep with operational-space control (docs/reference.md §6): per finger, the desired
     /// fingertip acceleration a = kp (p_target − p) − kd ṗ, Λ = (J M⁻¹ Jᵀ)⁻¹,
     /// τ = Jᵀ Λ a + bias (gravity, Coriolis). Each finger is its own kinematic tree, so J and
     /// M are 3 × 3 blocks.

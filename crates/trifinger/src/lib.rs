@@ -1,4 +1,4 @@
-//! TriFinger moving an object, simulated in MuJoCo (SPEC §6, paper §V).
+//! TriFinger moving an object, simulated in MuJoCo (docs/reference.md §6, paper §V).
 //!
 //! State x = [p_obj (2), α_obj (1), p_tips (6)] (eq. 9), action u = Δp_tips (6), |u_i| <=
 //! `action_bound` (eq. 10). [`Env`] is the Gymnasium-style interface (reset with a seed or

@@ -290,7 +290,7 @@ pub struct Object {
     pub shape: Shape,
 }
 
-/// The TriFinger robot (SPEC §6): three 3-joint fingers 120° apart.
+/// The TriFinger robot (docs/reference.md §6): three 3-joint fingers 120° apart.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Robot {
@@ -317,7 +317,7 @@ pub struct Robot {
     pub table_friction: f64,
 }
 
-/// Operational-space controller (SPEC §6).
+/// Operational-space controller (docs/reference.md §6).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Osc {

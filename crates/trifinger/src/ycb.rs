@@ -38,7 +38,7 @@ use serde::Deserialize;
 use crate::task::Part;
 use crate::TaskError;
 
-/// The objects of Table I: (name in a task file, YCB file, mass in kg from SPEC §6).
+/// The objects of Table I: (name in a task file, YCB file, mass in kg from docs/reference.md §6).
 pub const OBJECTS: &[(&str, &str, f64)] = &[
     ("sugar_box", "004_sugar_box", 0.514),
     ("fish_can", "007_tuna_fish_can", 0.171),
@@ -80,7 +80,7 @@ pub struct Cached {
     pub name: String,
     /// The YCB file, e.g. "007_tuna_fish_can".
     pub ycb_id: String,
-    /// Mass of the real object (kg, SPEC §6); a task's `object.mass` is what is simulated.
+    /// Mass of the real object (kg, docs/reference.md §6); a task's `object.mass` is what is simulated.
     pub mass: f64,
     /// Height of the centre of mass above the table at rest (m).
     pub rest_height: f64,

@@ -1,6 +1,6 @@
 //! The YCB object tasks (issue 8): each loads from its cached convex decomposition (installed
 //! by `bash scripts/setup_ycb.sh`, which scripts/test.sh runs), rests stably on the table,
-//! and can be pushed by the fingertips through the SPEC's controller.
+//! and can be pushed by the fingertips through the controller of docs/reference.md §6.
 
 use mujoco_rs::prelude::*;
 use trifinger::task::Shape;
@@ -169,7 +169,7 @@ fn a_fingertip_pushes_with_about_0_3_newton_too_little_for_the_real_masses() {
         assert!(*f > 0.15 && *f < 0.5, "fingertip force {f} N");
     }
     let all_three: f64 = forces.iter().sum();
-    // The real masses (SPEC §6) need mu m g to slide: even all three fingertips together
+    // The real masses (docs/reference.md §6) need mu m g to slide: even all three fingertips together
     // cannot slide the real sugar box (514 g) or wrench (252 g); one cannot slide the real
     // cube (94 g). The tasks' masses (x 0.01/0.094, as the baseline's cube) need at most 0.27 N.
     for (what, m) in [("sugar box", 0.514), ("wrench", 0.252)] {
@@ -235,4 +235,46 @@ fn the_animation_draws_the_fish_cans_true_footprint() {
     let disc = std::f64::consts::PI * (d / 2.0 * px_per_m).powi(2);
     eprintln!("fish can silhouette: {blue} pixels, disc of {d} m: {disc:.0} pixels");
     assert!((blue / disc - 1.0).abs() < 0.1, "{blue} vs {disc}");
+}
+
+/// Issue 16, item 8: the scripted push policy (`lcsrl rollout --policy push`) reaches and
+/// pushes every built-in object: over 6 goals 6 cm away in six directions, it brings the object
+/// at least 2 cm closer to the goal on at least 4.
+#[test]
+fn the_push_policy_reaches_and_pushes_every_builtin_object() {
+    use trifinger::policy::PushPolicy;
+    use trifinger::Goal;
+    let mut failed = Vec::new();
+    for name in Task::builtin_names() {
+        let task = Task::builtin(name).unwrap();
+        let mut env = Env::new(&task).unwrap();
+        let mut policy = PushPolicy::new(&task);
+        let mut closer = 0;
+        let mut report = Vec::new();
+        for k in 0..6 {
+            let a = k as f64 * std::f64::consts::PI / 3.0 + 0.3;
+            let x0 = env.reset(k, None);
+            let goal = Goal {
+                pos: [x0[0] + 0.06 * a.cos(), x0[1] + 0.06 * a.sin()],
+                yaw: 0.0,
+            };
+            policy.reset();
+            let mut x = x0;
+            for _ in 0..task.episode_len {
+                let u = policy.act(&x, &goal);
+                x = env.step(&u).unwrap().state;
+            }
+            let d0 = (x0[0] - goal.pos[0]).hypot(x0[1] - goal.pos[1]);
+            let d1 = (x[0] - goal.pos[0]).hypot(x[1] - goal.pos[1]);
+            report.push(format!("{:.0}", (d0 - d1) * 1000.0));
+            if d0 - d1 >= 0.02 {
+                closer += 1;
+            }
+        }
+        eprintln!("{name}: mm closer per goal {report:?}");
+        if closer < 4 {
+            failed.push(format!("{name} ({closer} of 6: {report:?} mm)"));
+        }
+    }
+    assert!(failed.is_empty(), "push policy fails on {failed:?}");
 }

@@ -1,4 +1,4 @@
-//! `lcsrl bench pddm`: PDDM's two costs (SPEC §8), single thread: the fit of the ensemble
+//! `lcsrl bench pddm`: PDDM's two costs (docs/reference.md §8), single thread: the fit of the ensemble
 //! on all data (one iteration's training, candle) at given amounts of random-rollout data,
 //! and one filtered-MPPI planning step (N samples × H steps × K members, batched) with the
 //! candle and the plain-Rust forward pass, closed loop on the task.

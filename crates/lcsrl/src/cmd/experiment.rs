@@ -94,7 +94,7 @@ const GRID_METHODS: [&str; 6] = [
     "vio-from-cube",
 ];
 
-/// The paper's cube and objects (SPEC §6–7).
+/// The paper's cube and objects (docs/reference.md §6–7).
 pub const CUBE: &str = "cube";
 pub const OBJECTS: [&str; 6] = ["sugar-box", "fish-can", "mug", "wrench", "clamp", "banana"];
 
@@ -785,7 +785,7 @@ fn sorted_subdirs(d: &Path) -> Vec<PathBuf> {
     v
 }
 
-/// Finished cells of DIR/<task>/<method>/seed<k>/ (and how many unfinished were left out).
+/// Finished cells of `DIR/<task>/<method>/seed<k>/` (and how many unfinished were left out).
 fn scan(dir: &Path) -> Result<(Vec<CellCurve>, Vec<String>)> {
     let mut cells = Vec::new();
     let mut unfinished = Vec::new();
@@ -891,7 +891,7 @@ fn to_curve(g: &Group) -> Curve {
     }
 }
 
-/// Table I of the paper (SPEC §7): peak vio, peak LCS-RL, final vio, final LCS-RL (mean ±
+/// Table I of the paper (docs/reference.md §7): peak vio, peak LCS-RL, final vio, final LCS-RL (mean ±
 /// 95%, percent, 10 seeds, 1000 goals).
 const PAPER_TABLE1: [(&str, [(f64, f64); 4]); 6] = [
     (
@@ -917,7 +917,7 @@ const PAPER_TABLE1: [(&str, [(f64, f64); 4]); 6] = [
     ),
 ];
 
-/// The paper's cube (Fig. 3, SPEC §7), as text.
+/// The paper's cube (Fig. 3, docs/reference.md §7), as text.
 const PAPER_CUBE: [(&str, &str); 4] = [
     ("vio", "peak 55 after 7 min, final ≈ 30"),
     ("lcs-rl", "65 at 25 min, final 71.4"),

@@ -1,4 +1,4 @@
-//! The dynamics ensemble of PDDM (SPEC §8): K MLPs (ReLU hidden layers) mapping the
+//! The dynamics ensemble of PDDM (docs/reference.md §8): K MLPs (ReLU hidden layers) mapping the
 //! normalised (x, u) to the normalised state change Δx = x' − x, trained by Adam on the MSE
 //! with candle; every member starts from its own seeded initialisation and sees its own
 //! seeded minibatch order.
@@ -200,7 +200,7 @@ fn forward_candle(layers: &[(Tensor, Tensor)], input: &Tensor) -> candle_core::R
     Ok(h)
 }
 
-/// Training settings of one fit (SPEC §8: Adam lr 1e-3, batch 512, 40 epochs).
+/// Training settings of one fit (docs/reference.md §8: Adam lr 1e-3, batch 512, 40 epochs).
 #[derive(Clone, Copy, Debug)]
 pub struct FitSettings {
     pub lr: f64,

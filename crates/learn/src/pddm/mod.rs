@@ -1,4 +1,4 @@
-//! PDDM, the deep model-based baseline (Nagabandi et al., CoRL 2019; SPEC §8).
+//! PDDM, the deep model-based baseline (Nagabandi et al., CoRL 2019; docs/reference.md §8).
 //!
 //! ```text
 //! iteration 0:  `warmup.random_rollouts` random rollouts
@@ -34,7 +34,7 @@ pub use ensemble::{Ensemble, FitSettings};
 pub use mppi::{BatchDynamics, Mppi, MppiSettings, Objective};
 pub use run::{collect_mppi, evaluate_pddm, EnsembleDynamics, PddmRun, TaskObjective};
 
-/// The `[pddm]` section of the training TOML (SPEC §8's values by default).
+/// The `[pddm]` section of the training TOML (docs/reference.md §8's values by default).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PddmSettings {

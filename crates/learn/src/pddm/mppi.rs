@@ -1,4 +1,4 @@
-//! Filtered MPPI (Nagabandi et al., CoRL 2019; SPEC §8), in normalised action units
+//! Filtered MPPI (Nagabandi et al., CoRL 2019; docs/reference.md §8), in normalised action units
 //! a = u / action_bound ∈ [−1, 1]:
 //!
 //! ```text
@@ -31,7 +31,7 @@ pub trait Objective {
     fn terminal(&self, x: &[f64]) -> f64;
 }
 
-/// Planner settings (SPEC §8).
+/// Planner settings (docs/reference.md §8).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MppiSettings {
