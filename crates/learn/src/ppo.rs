@@ -20,7 +20,9 @@ use crate::policy::Bounds;
 use crate::LearnError;
 
 /// The `[ppo]` section: Algorithm 2's settings (PPO's own hyper-parameters are not
-/// published; these are the common continuous-control defaults, docs/reference.md §5).
+/// published; the common continuous-control defaults, with the changes issue 14 measured —
+/// 25 rollouts per iteration, σ0 6 mm, rollout-consistent warm re-solves: docs/reference.md
+/// §5, docs/results.md).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PpoSettings {

@@ -2,7 +2,7 @@
 //! squared error to the bootstrapped returns R_t = A_t + V(x_t).
 //!
 //! Written by hand in f64 rather than with candle (the project's NN crate): the network has
-//! about 5k weights and sees 100 samples per iteration, so a plain loop is as fast as a tensor
+//! about 5k weights and sees 500 samples per iteration, so a plain loop is as fast as a tensor
 //! library, it is bit-for-bit deterministic regardless of threads, its weights serialise with
 //! the run's JSON checkpoint, and it avoids candle's ~2.5 min build on the shared 2 cores.
 //!

@@ -3,7 +3,7 @@
 //! Newton steps on the KKT conditions of the barrier problem
 //! min f − μ Σ log(u − u_lo) − μ Σ log(u_hi − u) s.t. dynamics, s-definition, λ∘s = τ,
 //! each solved stage by stage by the Riccati recursion of [`crate::kkt`] (O(H)), with
-//! - a homotopy τ = max(ε, μ) on the relaxed complementarity (cold starts; τ = ε when warm),
+//! - a homotopy τ = max(ε, μ) on the relaxed complementarity (cold starts; warm starts re-enter at τ = max(ε, `native_mu_warm`)),
 //!   μ decreased as in IPOPT's monotone strategy (μ ← min(κ μ, μ^1.5) once the barrier
 //!   problem is solved to 10 μ);
 //! - inertia correction: δ·I added to the u-block until every Riccati Q_uu is positive
@@ -414,7 +414,7 @@ fn warm_start(
             center_bounds(p, &mut sol.u[k], &sol.z_lo[k], &sol.z_hi[k], mu);
         }
         push_inside(p, &mut sol.u[k], 1e-8);
-        // Roll the warm inputs out from the new x0 on the central path λ∘s = ε (a primal
+        // Roll the warm inputs out from the new x0 on the central path λ∘s = τ (a primal
         // feasible start); ζ = η/λ keeps the s-stationarity of the shifted multipliers.
         let q = l.lcp_offset(&sol.x[k], &sol.u[k]);
         let guess = |v: &DVector<f64>| v.map(|x| x.max(1e-3 * p.eps.sqrt()));
