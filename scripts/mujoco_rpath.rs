@@ -1,5 +1,5 @@
 // Shared body of the build scripts of the crates whose binaries or tests link MuJoCo
-// (`include!`d by crates/{trifinger,learn,lcsrl}/build.rs). A `cargo::rustc-link-arg` only
+// (`include!`d by crates/{trifinger,learn,lcsrl,py}/build.rs). A `cargo::rustc-link-arg` only
 // reaches the final artifacts of the package that prints it, so each such package prints it.
 fn main() {
     println!("cargo::rerun-if-env-changed=MUJOCO_DYNAMIC_LINK_DIR");

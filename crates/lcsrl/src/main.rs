@@ -2,10 +2,7 @@
 
 use clap::{Parser, Subcommand};
 
-mod cmd;
-mod files;
-mod opts;
-mod plot;
+use lcsrl::cmd;
 
 #[derive(Parser)]
 #[command(

@@ -43,7 +43,7 @@ pub use planner::{Fallback, Plan, PlanSource, Planner};
 pub use problem::{
     x_ref_for_goal, KktResiduals, MpcProblem, MpcSolution, QuadCost, SolveStatus, TrifingerWeights,
 };
-pub use sens::{jacobian, jacobian_theta, vjp, vjp_theta, vjp_theta_barrier};
+pub use sens::{jacobian, jacobian_theta, vjp, vjp_theta, vjp_theta_barrier, vjp_theta_x0};
 
 /// A solver of the LCS-MPC problem.
 pub trait MpcSolver: Send {

@@ -21,6 +21,17 @@ use crate::kkt::{FactorError, HessianExtras, KktFactor, Rhs};
 use crate::problem::{MpcProblem, MpcSolution};
 use crate::MpcError;
 
+/// wᵀ du₀* differentiated with respect to each input of the problem ([`Sensitivity::vjp_parts`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct VjpParts {
+    /// With respect to the assembled LCS (A, B, C, d, D, E, F, c).
+    pub lcs: LcsGrad,
+    /// With respect to the initial state x₀.
+    pub x0: DVector<f64>,
+    /// With respect to the cost's reference state x_ref.
+    pub x_ref: DVector<f64>,
+}
+
 /// The factorised KKT matrix at a solution, for any number of vector-Jacobian products.
 pub struct Sensitivity<'a> {
     p: &'a MpcProblem,
@@ -116,6 +127,21 @@ impl<'a> Sensitivity<'a> {
 
     /// wᵀ du₀*/d(A, B, C, d, D, E, F, c).
     pub fn vjp(&self, w: &DVector<f64>) -> Result<LcsGrad, MpcError> {
+        Ok(self.vjp_with_x0(w)?.0)
+    }
+
+    /// wᵀ du₀*/d(A, B, C, d, D, E, F, c) and wᵀ du₀*/dx₀ from one adjoint solve. x₀ enters
+    /// only stage 0's constraints, A x₀ (dynamics) and D x₀ (s-definition), so
+    /// wᵀ du₀*/dx₀ = −(Aᵀ v_{ν₀} + Dᵀ v_{η₀}).
+    pub fn vjp_with_x0(&self, w: &DVector<f64>) -> Result<(LcsGrad, DVector<f64>), MpcError> {
+        let p = self.vjp_parts(w)?;
+        Ok((p.lcs, p.x0))
+    }
+
+    /// wᵀ du₀* differentiated with respect to Θ's matrices, x₀ and the cost's x_ref, from one
+    /// adjoint solve. x_ref enters the stationarity of x_k (k >= 1) as −2 Q_k x_ref (Q_H =
+    /// Q_f), so wᵀ du₀*/dx_ref = 2 Σ_k Q_k v_{x_k}.
+    pub fn vjp_parts(&self, w: &DVector<f64>) -> Result<VjpParts, MpcError> {
         let (p, sol) = (self.p, self.sol);
         let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
         if w.len() != nu {
@@ -166,7 +192,17 @@ impl<'a> Sensitivity<'a> {
         }
         let mut out = LcsGrad::zeros(p.lcs.dims());
         out.axpy(-1.0, &g);
-        Ok(out)
+        let g_x0 = -(p.lcs.a.transpose() * &v.nu[0] + p.lcs.dd.transpose() * &v.eta[0]);
+        let mut g_ref = DVector::zeros(nx);
+        for k in 1..=h {
+            let q = if k == h { &p.cost.q_f } else { &p.cost.q };
+            g_ref += 2.0 * (q * &v.dx[k - 1]);
+        }
+        Ok(VjpParts {
+            lcs: out,
+            x0: g_x0,
+            x_ref: g_ref,
+        })
     }
 
     /// du₀*/d(A, B, C, d, D, E, F, c): one [`LcsGrad`] per component of u₀.
@@ -196,6 +232,22 @@ pub fn vjp_theta(
 ) -> Result<Vec<f64>, MpcError> {
     check_params(p, params)?;
     Ok(params.pullback(&vjp(p, sol, w)?))
+}
+
+/// (wᵀ du₀*/dΘ, wᵀ du₀*/dx₀, wᵀ du₀*/dx_ref).
+pub type ThetaX0Vjp = (Vec<f64>, DVector<f64>, DVector<f64>);
+
+/// wᵀ du₀*/dΘ, wᵀ du₀*/dx₀ and wᵀ du₀*/dx_ref at a solution (Θ of `params`, as in
+/// [`vjp_theta`]).
+pub fn vjp_theta_x0(
+    p: &MpcProblem,
+    sol: &MpcSolution,
+    params: &LcsParams,
+    w: &DVector<f64>,
+) -> Result<ThetaX0Vjp, MpcError> {
+    check_params(p, params)?;
+    let parts = Sensitivity::new(p, sol)?.vjp_parts(w)?;
+    Ok((params.pullback(&parts.lcs), parts.x0, parts.x_ref))
 }
 
 /// wᵀ du₀/dΘ of the barrier problem's solution `sol` ([`Sensitivity::barrier`]).

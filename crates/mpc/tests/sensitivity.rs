@@ -215,3 +215,58 @@ fn barrier_vjp_matches_finite_differences_at_active_bounds() {
     }
     assert!(checked >= 2, "too few instances with a pinned first action");
 }
+
+/// wᵀ du₀*/dx₀ and wᵀ du₀*/dx_ref (`Sensitivity::vjp_parts`) against central finite
+/// differences of problems re-solved at x₀ ± h eᵢ and x_ref ± h eᵢ, on random instances whose input bounds are strictly complementary;
+/// its Θ part is the plain VJP's.
+#[test]
+fn x0_vjp_matches_finite_differences() {
+    let mut checked = 0;
+    for seed in 0..10 {
+        let (params, p) = random_problem(DIMS, 5, 0.5, 0.3, seed);
+        let sol = solver().solve(&p, None).expect("solve");
+        if !strictly_complementary(&p, &sol) {
+            continue;
+        }
+        let w = DVector::from_fn(p.nu(), |i, _| (i as f64 * 0.7).sin() + 0.3);
+        let (g_theta, g_x0, g_ref) = mpc::vjp_theta_x0(&p, &sol, &params, &w).unwrap();
+        assert_eq!(g_theta, vjp_theta(&p, &sol, &params, &w).unwrap());
+        let scale = g_x0.amax().max(1e-8);
+        let h = 1e-6;
+        for i in 0..p.nx() {
+            let at = |d: f64| {
+                let mut pp = p.clone();
+                pp.x0[i] += d;
+                solver().solve(&pp, Some(&sol)).expect("re-solve").u[0].clone()
+            };
+            let fd = w.dot(&((at(h) - at(-h)) / (2.0 * h)));
+            assert!(
+                (fd - g_x0[i]).abs() <= 1e-4 * scale,
+                "seed {seed}: wᵀ∂u₀/∂x₀[{i}]: fd {fd:e} vs {:e}",
+                g_x0[i]
+            );
+        }
+        let scale = g_ref.amax().max(1e-8);
+        for i in 0..p.nx() {
+            let at = |d: f64| {
+                let mut pp = p.clone();
+                pp.cost.x_ref[i] += d;
+                solver().solve(&pp, Some(&sol)).expect("re-solve").u[0].clone()
+            };
+            let fd = w.dot(&((at(h) - at(-h)) / (2.0 * h)));
+            assert!(
+                (fd - g_ref[i]).abs() <= 1e-4 * scale,
+                "seed {seed}: wᵀ∂u₀/∂x_ref[{i}]: fd {fd:e} vs {:e}",
+                g_ref[i]
+            );
+        }
+        checked += 1;
+        if checked == 3 {
+            break;
+        }
+    }
+    assert!(
+        checked >= 3,
+        "only {checked} strictly complementary instances"
+    );
+}

@@ -271,6 +271,24 @@ pub fn write_png(
         .map_err(|e| format!("cannot write {}: {e}", path.display()))
 }
 
+/// Frame `k` of `frames` (drawn as in [`write_gif`], with the path up to it) as RGB pixels:
+/// `FRAME_SIZE` rows of `FRAME_SIZE` pixels, 3 bytes each, row-major from the top left.
+pub fn frame_rgb(task: &Task, goal: &Goal, frames: &[Frame], k: usize) -> Result<Vec<u8>, String> {
+    if k >= frames.len() {
+        return Err(format!("frame {k} of {} frames", frames.len()));
+    }
+    let mut buf = vec![0u8; (SIZE * SIZE * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (SIZE, SIZE)).into_drawing_area();
+        draw_frame(&root, task, goal, frames, k)?;
+        root.present().map_err(|e| format!("drawing: {e}"))?;
+    }
+    Ok(buf)
+}
+
+/// Width and height of a frame in pixels.
+pub const FRAME_SIZE: u32 = SIZE;
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -353,7 +353,7 @@ fn read_bounds(p: &Path) -> Result<Bounds> {
 }
 
 /// [`read_bounds`] of a text; `what` names its source in errors.
-pub(crate) fn parse_bounds(text: &str, what: &str) -> Result<Bounds> {
+pub fn parse_bounds(text: &str, what: &str) -> Result<Bounds> {
     let b: Bounds = serde_json::from_str(text).with_context(|| format!("malformed {what}"))?;
     if b.lo.len() != trifinger::NU || b.hi.len() != trifinger::NU {
         bail!("{what}: lo and hi need {} entries each", trifinger::NU);

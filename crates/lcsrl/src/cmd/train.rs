@@ -119,6 +119,15 @@ pub fn task_label(task: &str) -> &str {
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
+    run_with(args, |_| Ok(()))
+}
+
+/// [`run`], calling `on_iteration` after each iteration has been saved (the Python package's
+/// progress callback); an error it returns stops the run there, resumable.
+pub fn run_with(
+    args: TrainArgs,
+    mut on_iteration: impl FnMut(&IterMetrics) -> Result<()>,
+) -> Result<()> {
     let out = &args.out;
     // What can be checked without the folder is checked first: a new run's configuration,
     // task and initial model.
@@ -212,6 +221,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
     while !state.is_done() {
         let m = state.step(&task)?;
         save_iteration(out, &mut state, &task, &m)?;
+        on_iteration(&m)?;
         bar.set_position(state.iter() as u64);
         bar.set_message(format!(
             "{:.1} min data, success {}",

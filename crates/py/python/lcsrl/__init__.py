@@ -1,0 +1,58 @@
+"""LCS-RL from Python.
+
+The TriFinger tasks as Gymnasium environments (``lcsrl/TriFingerCube-v0`` and one id per
+built-in task; ``lcsrl/TriFinger-v0`` takes any task file), learned linear complementarity
+systems (:class:`Lcs`: ``model.json``, LCP prediction, the violation loss and its gradient),
+the LCS-MPC (:class:`Mpc`: plans, status, iterations, the VJP of the first action), its JAX
+function (:mod:`lcsrl.jax`, imported on demand), and training and evaluation runs
+(:func:`train`, :func:`evaluate`) that are the command line's own ``lcsrl train`` and
+``lcsrl eval``.
+
+Everything runs in the workspace's Rust crates; errors raise ``ValueError`` (bad shapes,
+non-finite values, unknown tasks or settings), ``OSError`` (files), :class:`SolveError`,
+:class:`SimulationError` or :class:`LcsrlError` with the Rust messages.
+"""
+
+from ._lcsrl import (
+    NU,
+    NX,
+    Lcs,
+    LcsrlError,
+    Mpc,
+    MpcSolution,
+    RawEnv,
+    RawVecEnv,
+    ScriptedPolicy,
+    SimulationError,
+    SolveError,
+    Task,
+    __version__,
+)
+from .envs import ENV_IDS, TriFingerEnv, TriFingerVectorEnv, env_id, register_envs
+from .training import RunResult, evaluate, train
+
+register_envs()
+
+__all__ = [
+    "ENV_IDS",
+    "NU",
+    "NX",
+    "Lcs",
+    "LcsrlError",
+    "Mpc",
+    "MpcSolution",
+    "RawEnv",
+    "RawVecEnv",
+    "RunResult",
+    "ScriptedPolicy",
+    "SimulationError",
+    "SolveError",
+    "Task",
+    "TriFingerEnv",
+    "TriFingerVectorEnv",
+    "__version__",
+    "env_id",
+    "evaluate",
+    "register_envs",
+    "train",
+]

@@ -1,0 +1,148 @@
+//! Training and evaluation from Python: the command line's own `lcsrl train` and `lcsrl eval`
+//! (`lcsrl::cmd::train::run_with`, `lcsrl::cmd::eval::run`), so the configuration, the run
+//! folder, the progress bar and the printed summary are the CLI's.
+
+use std::path::PathBuf;
+
+use clap::ValueEnum;
+use lcsrl::cmd::eval::{EvalArgs, SolverArg};
+use lcsrl::cmd::train::{MethodArg, TrainArgs};
+use pyo3::prelude::*;
+
+use crate::errors::{anyhow_err, value_err};
+
+/// Runs `lcsrl train` in `out` (same arguments as the CLI's options). `on_iteration`, if
+/// given, is called after each saved iteration with that iteration's metrics as a JSON
+/// string (a `metrics.jsonl` line); an exception it raises (also Ctrl-C, checked there)
+/// stops the run, which `resume=True` continues.
+#[pyfunction]
+#[pyo3(signature = (out, *, task=None, method=None, seed=None, config=None, resume=false, init_model=None, quiet=false, on_iteration=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn train(
+    py: Python<'_>,
+    out: PathBuf,
+    task: Option<String>,
+    method: Option<String>,
+    seed: Option<u64>,
+    config: Option<PathBuf>,
+    resume: bool,
+    init_model: Option<PathBuf>,
+    quiet: bool,
+    on_iteration: Option<Py<PyAny>>,
+) -> PyResult<()> {
+    let method = method
+        .map(|m| {
+            MethodArg::from_str(&m, false).map_err(|_| {
+                value_err(format!(
+                    "unknown method {m:?} (known: vio, lcs-rl, ppo, pddm)"
+                ))
+            })
+        })
+        .transpose()?;
+    if resume && init_model.is_some() {
+        return Err(value_err("init_model cannot be used with resume"));
+    }
+    let args = TrainArgs {
+        task,
+        method,
+        seed,
+        out,
+        config,
+        resume,
+        init_model,
+        quiet,
+    };
+    // The exception raised by the callback (or a pending signal), re-raised as it was.
+    let mut raised: Option<PyErr> = None;
+    let result = py.detach(|| {
+        lcsrl::cmd::train::run_with(args, |m| {
+            Python::attach(|py| -> Result<(), PyErr> {
+                py.check_signals()?;
+                if let Some(cb) = &on_iteration {
+                    let line = serde_json::to_string(m).expect("metrics serialise");
+                    cb.call1(py, (line,))?;
+                }
+                Ok(())
+            })
+            .map_err(|e| {
+                let msg = e.to_string();
+                raised = Some(e);
+                anyhow::anyhow!("stopped from Python: {msg}")
+            })
+        })
+    });
+    match (result, raised) {
+        (Ok(()), _) => Ok(()),
+        (Err(_), Some(e)) => Err(e),
+        (Err(e), None) => Err(anyhow_err(e)),
+    }
+}
+
+/// Runs `lcsrl eval` (same arguments as the CLI's options) and returns its JSON record (the
+/// text of `--json`, written to `json` when given).
+#[pyfunction]
+#[pyo3(signature = (model, *, task=None, other_task=false, goals=1000, seed=0, bounds=None, config=None, solver=None, horizon=None, json=None, episodes=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
+    py: Python<'_>,
+    model: PathBuf,
+    task: Option<String>,
+    other_task: bool,
+    goals: usize,
+    seed: u64,
+    bounds: Option<PathBuf>,
+    config: Option<PathBuf>,
+    solver: Option<String>,
+    horizon: Option<usize>,
+    json: Option<PathBuf>,
+    episodes: Option<PathBuf>,
+) -> PyResult<String> {
+    if goals == 0 {
+        return Err(value_err("goals must be at least 1"));
+    }
+    if other_task && task.is_none() {
+        return Err(value_err("other_task=True needs task"));
+    }
+    let solver = solver
+        .map(|s| {
+            SolverArg::from_str(&s, false)
+                .map_err(|_| value_err(format!("unknown solver {s:?} (known: native, ipopt)")))
+        })
+        .transpose()?;
+    // Without a `json` path the record goes through a temporary file of this process.
+    let (path, temporary) = match json {
+        Some(p) => (p, false),
+        None => {
+            let n = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map(|d| d.as_nanos())
+                .unwrap_or(0);
+            (
+                std::env::temp_dir().join(format!("lcsrl-eval-{}-{n}.json", std::process::id())),
+                true,
+            )
+        }
+    };
+    let args = EvalArgs {
+        model,
+        task,
+        other_task,
+        goals,
+        seed,
+        bounds,
+        config,
+        solver,
+        horizon,
+        json: Some(path.clone()),
+        episodes,
+    };
+    let result = py.detach(|| lcsrl::cmd::eval::run(args));
+    let text = result.and_then(|()| {
+        std::fs::read_to_string(&path)
+            .map_err(|e| anyhow::anyhow!("reading {}: {e}", path.display()))
+    });
+    if temporary {
+        let _ = std::fs::remove_file(&path);
+    }
+    text.map_err(anyhow_err)
+}

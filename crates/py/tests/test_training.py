@@ -1,0 +1,94 @@
+"""Training and evaluation from Python are the CLI's: the same configuration gives the same
+run folder and the same numbers; errors carry the CLI's messages."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+
+import lcsrl
+
+CONFIG = """
+task = "cube"
+method = "vio"
+[warmup]
+random_rollouts = 2
+random_epochs = 20
+iterations = 1
+rollouts_per_iter = 1
+epochs_per_iter = 3
+[eval]
+n_goals = 4
+"""
+
+VOLATILE = ("wall_s", "iter_wall_s")
+
+
+def _metrics(path):
+    out = []
+    for line in path.read_text().splitlines():
+        m = json.loads(line)
+        for k in VOLATILE:
+            m.pop(k, None)
+        out.append(m)
+    return out
+
+
+def test_train_and_evaluate_match_the_cli(tmp_path, lcsrl_bin):
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(CONFIG)
+    seen = []
+    run = lcsrl.train(tmp_path / "py-run", config=cfg, seed=3, quiet=True, on_iteration=seen.append)
+    subprocess.run([str(lcsrl_bin), "train", "--config", str(cfg), "--seed", "3", "--quiet",
+                    "--out", str(tmp_path / "cli-run")], check=True, capture_output=True)
+    py_dir, cli_dir = tmp_path / "py-run", tmp_path / "cli-run"
+    for name in ("config.toml", "model.json", "policy.json"):
+        assert (py_dir / name).read_text() == (cli_dir / name).read_text(), name
+    assert _metrics(py_dir / "metrics.jsonl") == _metrics(cli_dir / "metrics.jsonl")
+    assert [m["iter"] for m in seen] == [m["iter"] for m in run.metrics] == [0, 1]
+    assert run.model() == lcsrl.Lcs.load(cli_dir / "model.json")
+    # A finished run is refused without resume, as by the CLI.
+    with pytest.raises(lcsrl.LcsrlError, match="already holds a run; pass --resume"):
+        lcsrl.train(py_dir, config=cfg, seed=3, quiet=True)
+
+    r = lcsrl.evaluate(run.model_path, goals=3, seed=5)
+    out = subprocess.run([str(lcsrl_bin), "eval", "--model", str(cli_dir / "model.json"), "--goals",
+                          "3", "--seed", "5", "--json", str(tmp_path / "eval.json")],
+                         check=True, capture_output=True)
+    cli = json.loads((tmp_path / "eval.json").read_text())
+    for k in ("success_rate", "ci95", "mean_pos_err", "mean_yaw_err", "n_goals", "mpc_failures",
+              "task", "task_from", "bounds", "mpc"):
+        assert r[k] == cli[k], k
+    assert r["run"] == str(py_dir)
+
+
+def test_callback_exception_stops_the_run_and_resume_continues(tmp_path):
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(CONFIG)
+
+    class Stop(Exception):
+        pass
+
+    def stop(m):
+        raise Stop(f"stop after iteration {m['iter']}")
+
+    with pytest.raises(Stop, match="stop after iteration 0"):
+        lcsrl.train(tmp_path / "run", config=cfg, seed=1, quiet=True, on_iteration=stop)
+    run = lcsrl.train(tmp_path / "run", resume=True, quiet=True)
+    assert [m["iter"] for m in run.metrics] == [0, 1]
+
+
+def test_errors_carry_the_cli_messages(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(lcsrl.LcsrlError, match="notes.txt"):
+        lcsrl.train(tmp_path, quiet=True)
+    with pytest.raises(ValueError, match="unknown method"):
+        lcsrl.train(tmp_path / "x", method="sgd")
+    with pytest.raises(ValueError, match="unknown task 'pyramid'"):
+        lcsrl.train(tmp_path / "y", task="pyramid", quiet=True)
+    with pytest.raises(lcsrl.LcsrlError, match="holds no checkpoint.json"):
+        lcsrl.train(tmp_path / "z", resume=True, quiet=True)
+    with pytest.raises(lcsrl.LcsrlError, match="no such file"):
+        lcsrl.evaluate(tmp_path / "missing.json", task="cube", goals=1)
