@@ -112,6 +112,12 @@ impl MpcPolicy {
             QuadCost::trifinger(&self.weights, mpc::x_ref_for_goal(goal.pos, goal.yaw));
     }
 
+    /// The problem [`MpcPolicy::solve`] solves at (x, goal), without solving it.
+    pub fn problem_at(&mut self, x: &[f64], goal: &trifinger::Goal) -> &MpcProblem {
+        self.set(x, goal);
+        &self.problem
+    }
+
     /// Solves the MPC at (x, goal); the error is returned to the caller.
     pub fn solve(&mut self, x: &[f64], goal: &trifinger::Goal) -> Result<MpcSolution, MpcError> {
         self.set(x, goal);

@@ -2,7 +2,7 @@
 //! task's cost, eq. 13), its solutions, and the VJP of the first action with respect to Θ
 //! and x₀ (`mpc::vjp_theta_x0`), for NumPy and for the JAX function of `lcsrl.jax`.
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
 use learn::config::MpcSettings;
 use learn::policy::{Bounds, MpcPolicy};
@@ -18,12 +18,37 @@ use crate::env::PyTask;
 use crate::errors::{learn_err, mpc_err, value_err};
 use crate::model::PyLcs;
 
+/// What an `Mpc` plans with, shared (not copied) by its solutions.
+struct Shared {
+    params: lcs::LcsParams,
+    weights: CostWeights,
+    settings: MpcSettings,
+    bounds: Bounds,
+}
+
+impl Shared {
+    fn policy(&self, params: &lcs::LcsParams) -> PyResult<MpcPolicy> {
+        MpcPolicy::new(params.to_lcs(), &self.weights, &self.settings, &self.bounds)
+            .map_err(learn_err)
+    }
+}
+
 /// A converged LCS-MPC solution: the plan, how the solve went, and the VJP at it.
 #[pyclass(name = "MpcSolution", module = "lcsrl", frozen)]
 pub struct PySolution {
-    problem: MpcProblem,
+    shared: Arc<Shared>,
+    /// The state and goal solved at (the problem is rebuilt from them for a VJP).
+    x0: Vec<f64>,
+    goal: Goal,
     sol: MpcSolution,
-    params: lcs::LcsParams,
+}
+
+impl PySolution {
+    /// The problem this solution solves.
+    fn problem(&self) -> PyResult<MpcProblem> {
+        let mut pol = self.shared.policy(&self.shared.params)?;
+        Ok(pol.problem_at(&self.x0, &self.goal).clone())
+    }
 }
 
 #[pymethods]
@@ -36,17 +61,17 @@ impl PySolution {
     /// The planned inputs u₀..u_{H−1}, (H, nu).
     #[getter]
     fn u<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        stack(py, &self.sol.u, self.problem.nu())
+        stack(py, &self.sol.u, NU)
     }
     /// The planned states x₀..x_H, (H+1, nx).
     #[getter]
     fn x<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        stack(py, &self.sol.x, self.problem.nx())
+        stack(py, &self.sol.x, NX)
     }
     /// The planned contact forces λ₀..λ_{H−1}, (H, nλ).
     #[getter]
     fn lam<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        stack(py, &self.sol.lam, self.problem.nl())
+        stack(py, &self.sol.lam, self.shared.params.dims().nl)
     }
     /// "optimal" (KKT residuals below the solver's tolerance) or "acceptable" (below the
     /// looser one).
@@ -92,9 +117,10 @@ impl PySolution {
     /// implicit-function theorem at this solution (input bounds that are active pin their
     /// components: zero sensitivity).
     fn vjp<'py>(&self, py: Python<'py>, w: &Bound<'py, PyAny>) -> PyResult<Vjp<'py>> {
-        let w = DVector::from_vec(vector(w, "w", self.problem.nu())?);
+        let w = DVector::from_vec(vector(w, "w", NU)?);
+        let problem = self.problem()?;
         let (gt, gx, gref) = py
-            .detach(|| mpc::vjp_theta_x0(&self.problem, &self.sol, &self.params, &w))
+            .detach(|| mpc::vjp_theta_x0(&problem, &self.sol, &self.shared.params, &w))
             .map_err(mpc_err)?;
         Ok((
             vec1(py, gt),
@@ -105,8 +131,9 @@ impl PySolution {
 
     /// du₀*/dΘ as an (nu, n_params) array.
     fn jacobian_theta<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let problem = self.problem()?;
         let j = py
-            .detach(|| mpc::jacobian_theta(&self.problem, &self.sol, &self.params))
+            .detach(|| mpc::jacobian_theta(&problem, &self.sol, &self.shared.params))
             .map_err(mpc_err)?;
         Ok(crate::arrays::mat(py, &j))
     }
@@ -153,10 +180,7 @@ struct Cached {
 /// functions of (Θ, x, goal) behind `lcsrl.jax.mpc_first_action`.
 #[pyclass(name = "Mpc", module = "lcsrl")]
 pub struct PyMpc {
-    params: lcs::LcsParams,
-    weights: CostWeights,
-    settings: MpcSettings,
-    bounds: Bounds,
+    shared: Arc<Shared>,
     task: PyTask,
     policy: Mutex<MpcPolicy>,
     /// The last cold solve of `first_action` (its backward pass re-uses it).
@@ -183,10 +207,6 @@ impl PyMpc {
         self.policy.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-    fn new_policy(&self, params: &lcs::LcsParams) -> PyResult<MpcPolicy> {
-        MpcPolicy::new(params.to_lcs(), &self.weights, &self.settings, &self.bounds)
-            .map_err(learn_err)
-    }
 
     /// A cold solve at (Θ, x, goal), cached by the exact bits of its inputs.
     fn cold<'a>(
@@ -198,9 +218,9 @@ impl PyMpc {
     ) -> PyResult<&'a Cached> {
         let key = bits(&[theta, x, goal]);
         if cache.as_ref().is_none_or(|c| c.key != key) {
-            let mut params = self.params.clone();
+            let mut params = self.shared.params.clone();
             params.set_theta(theta).map_err(crate::errors::lcs_err)?;
-            let mut pol = self.new_policy(&params)?;
+            let mut pol = self.shared.policy(&params)?;
             let g = Goal {
                 pos: [goal[0], goal[1]],
                 yaw: goal[2],
@@ -311,10 +331,12 @@ impl PyMpc {
         let policy = MpcPolicy::new(model.params.to_lcs(), &weights, &settings, &bounds)
             .map_err(learn_err)?;
         Ok(Self {
-            params: model.params.clone(),
-            weights,
-            settings,
-            bounds,
+            shared: Arc::new(Shared {
+                params: model.params.clone(),
+                weights,
+                settings,
+                bounds,
+            }),
             task,
             policy: Mutex::new(policy),
             cache: Mutex::new(None),
@@ -325,7 +347,7 @@ impl PyMpc {
     #[getter]
     fn model(&self) -> PyLcs {
         PyLcs {
-            params: self.params.clone(),
+            params: self.shared.params.clone(),
         }
     }
     #[getter]
@@ -334,24 +356,24 @@ impl PyMpc {
     }
     #[getter]
     fn horizon(&self) -> usize {
-        self.settings.horizon
+        self.shared.settings.horizon
     }
     /// The settings as a dict (the keys of a run's `[mpc]`) with the `bounds`.
     fn settings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
-        d.set_item("horizon", self.settings.horizon)?;
-        d.set_item("epsilon", self.settings.epsilon)?;
-        d.set_item("solver", &self.settings.solver)?;
-        d.set_item("native_mu_warm", self.settings.native_mu_warm)?;
+        d.set_item("horizon", self.shared.settings.horizon)?;
+        d.set_item("epsilon", self.shared.settings.epsilon)?;
+        d.set_item("solver", &self.shared.settings.solver)?;
+        d.set_item("native_mu_warm", self.shared.settings.native_mu_warm)?;
         d.set_item(
             "native_warm",
-            match self.settings.native_warm {
+            match self.shared.settings.native_warm {
                 mpc::WarmEntry::Recentre => "recentre",
                 mpc::WarmEntry::Path => "path",
             },
         )?;
-        d.set_item("bounds_lo", vec1(py, self.bounds.lo.clone()))?;
-        d.set_item("bounds_hi", vec1(py, self.bounds.hi.clone()))?;
+        d.set_item("bounds_lo", vec1(py, self.shared.bounds.lo.clone()))?;
+        d.set_item("bounds_hi", vec1(py, self.shared.bounds.hi.clone()))?;
         Ok(d)
     }
     /// Failed solves replaced by a fallback action in `act` since construction.
@@ -385,9 +407,10 @@ impl PyMpc {
         }
         let sol = py.detach(|| pol.solve(&xv, &g)).map_err(mpc_err)?;
         Ok(PySolution {
-            problem: pol.problem().clone(),
+            shared: Arc::clone(&self.shared),
+            x0: xv,
+            goal: g,
             sol,
-            params: self.params.clone(),
         })
     }
 
@@ -417,7 +440,7 @@ impl PyMpc {
         x: &Bound<'py, PyAny>,
         goal: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let th = vector(theta, "theta", self.params.n_params())?;
+        let th = vector(theta, "theta", self.shared.params.n_params())?;
         let xv = vector(x, "x", NX)?;
         let gv = vector(goal, "goal", 3)?;
         let mut guard = self.cache.lock().unwrap_or_else(|e| e.into_inner());
@@ -440,7 +463,7 @@ impl PyMpc {
         goal: &Bound<'py, PyAny>,
         w: &Bound<'py, PyAny>,
     ) -> PyResult<Vjp<'py>> {
-        let th = vector(theta, "theta", self.params.n_params())?;
+        let th = vector(theta, "theta", self.shared.params.n_params())?;
         let xv = vector(x, "x", NX)?;
         let gv = vector(goal, "goal", 3)?;
         let w = DVector::from_vec(vector(w, "w", NU)?);
@@ -461,7 +484,7 @@ impl PyMpc {
     fn __repr__(&self) -> String {
         format!(
             "Mpc(task={:?}, horizon={}, epsilon={:e}, solver={:?})",
-            self.task.source, self.settings.horizon, self.settings.epsilon, self.settings.solver
+            self.task.source, self.shared.settings.horizon, self.shared.settings.epsilon, self.shared.settings.solver
         )
     }
 }

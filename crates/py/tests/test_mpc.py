@@ -82,7 +82,7 @@ def test_bad_inputs_raise_clear_errors(mpc, model_path):
 
 def test_a_failed_solve_raises_solve_error(model_path):
     m = lcsrl.Lcs.load(model_path)
-    # A wildly scaled model with a one-iteration budget cannot converge.
+    # A wildly scaled model: the solver does not converge from any of its starts.
     bad = m.with_theta(m.theta * 1e6)
     mpc = lcsrl.Mpc(bad, "cube")
     with pytest.raises(lcsrl.SolveError):

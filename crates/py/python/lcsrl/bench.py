@@ -59,8 +59,10 @@ def _timed_steps(step, reset, seeds, actions, length):
         reset(s)
         for u in actions[e * length:(e + 1) * length]:
             t0 = pc()
-            step(u)
-            t.append((pc() - t0) * 1e3)
+            out = step(u)
+            t1 = pc()  # the result is dropped after the timing, as Rust's is
+            t.append((t1 - t0) * 1e3)
+            del out
     return t
 
 
@@ -97,13 +99,17 @@ def bench_vec(task_name: str, rounds: int, steps: int, num_envs: int) -> dict:
     envs = {w: TriFingerVectorEnv(task, num_envs=num_envs, workers=w) for w in (1, 2)}
     zeros = np.zeros((num_envs, 6))
     sps: dict[str, list[float]] = {"python_w1": [], "python_w2": [], "rust_w1": [], "rust_w2": []}
+    cpu: dict[str, list[float]] = {"python_w1": [], "python_w2": []}
     for r in range(rounds):
         for w, venv in envs.items():
             venv.reset(seed=100 * r)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(steps):
                 venv.step(zeros)
-            sps[f"python_w{w}"].append(num_envs * steps / (time.perf_counter() - t0))
+            wall = time.perf_counter() - t0
+            sps[f"python_w{w}"].append(num_envs * steps / wall)
+            # CPU seconds of this process per wall second: up to `w` when its threads all run.
+            cpu[f"python_w{w}"].append((time.process_time() - c0) / wall)
             wall = _lcsrl.vec_steps_s(task, num_envs, w, steps)
             sps[f"rust_w{w}"].append(num_envs * steps / wall)
     med = {k: float(np.median(v)) for k, v in sps.items()}
@@ -115,6 +121,7 @@ def bench_vec(task_name: str, rounds: int, steps: int, num_envs: int) -> dict:
         "median_env_steps_per_s": med,
         "speedup_2_workers_python": med["python_w2"] / med["python_w1"],
         "speedup_2_workers_rust": med["rust_w2"] / med["rust_w1"],
+        "median_cpu_per_wall": {k: float(np.median(v)) for k, v in cpu.items()},
         "cpu_count": os.cpu_count(),
     }
 
@@ -133,24 +140,37 @@ def bench_mpc(model_path: Path, rounds: int, episodes: int) -> dict:
             states.append(obs["observation"]), goals.append(obs["desired_goal"]), resets.append(k == 0)
             obs, *_ = env.step(mpc.act(obs["observation"], obs["desired_goal"]))
     states, goals = np.array(states), np.array(goals)
+    length = task.episode_len
     t_rust: list[float] = []
     t_py: list[float] = []
+    t_act: list[float] = []
     pc = time.perf_counter
     for _ in range(rounds):
-        t_rust += list(_lcsrl.mpc_solves_ms(mpc, states, goals, resets))
-        for x, g, r in zip(states, goals, resets):
-            if r:
-                mpc.reset()
-            t0 = pc()
-            mpc.solve(x, g)
-            t_py.append((pc() - t0) * 1e3)
-    mr, mp = float(np.median(t_rust)), float(np.median(t_py))
+        for e in range(episodes):  # one episode of each, in turn
+            sl = slice(e * length, (e + 1) * length)
+            t_rust += list(_lcsrl.mpc_solves_ms(mpc, states[sl], goals[sl], resets[sl]))
+            mpc.reset()
+            for x, g in zip(states[sl], goals[sl]):
+                t0 = pc()
+                sol = mpc.solve(x, g)
+                t1 = pc()  # the solution is kept past the timing, as Rust's is
+                t_py.append((t1 - t0) * 1e3)
+                del sol
+            mpc.reset()
+            for x, g in zip(states[sl], goals[sl]):
+                t0 = pc()
+                u = mpc.act(x, g)
+                t1 = pc()
+                t_act.append((t1 - t0) * 1e3)
+                del u
+    mr, mp, ma = (float(np.median(t)) for t in (t_rust, t_py, t_act))
     return {
         "model": str(model_path),
         "solves_per_variant": len(t_rust),
-        "median_ms": {"rust": mr, "python": mp},
-        "p90_ms": {"rust": float(np.percentile(t_rust, 90)), "python": float(np.percentile(t_py, 90))},
-        "overhead_us": 1e3 * (mp - mr),
+        "median_ms": {"rust": mr, "python_solve": mp, "python_act": ma},
+        "p90_ms": {k: float(np.percentile(t, 90)) for k, t in
+                   (("rust", t_rust), ("python_solve", t_py), ("python_act", t_act))},
+        "overhead_us": {"python_solve": 1e3 * (mp - mr), "python_act": 1e3 * (ma - mr)},
     }
 
 
@@ -166,11 +186,16 @@ def _table(res: dict) -> str:
         if k in e["median_ms"]:
             lines.append(f"{label + ' (ms)':<44} {e['median_ms'][k]:>12.4f} {100 * e['overhead_vs_rust'][k]:>+14.2f} %")
     for w in (1, 2):
-        lines.append(f"{f'vector env, {v['num_envs']} envs, {w} worker(s) (steps/s)':<44} {v['median_env_steps_per_s'][f'python_w{w}']:>12.0f} {'':>16}")
+        label = "vector env, %d envs, %d worker(s) (steps/s)" % (v["num_envs"], w)
+        sps = v["median_env_steps_per_s"]["python_w%d" % w]
+        lines.append(f"{label:<44} {sps:>12.0f}")
     lines.append(f"{'  speedup of 2 workers (Python)':<44} {v['speedup_2_workers_python']:>12.2f}x")
+    c = v["median_cpu_per_wall"]
+    lines.append(f"{'  CPU s per wall s, 1 / 2 workers':<44} {c['python_w1']:>6.2f} / {c['python_w2']:.2f}")
     lines.append(f"{'  speedup of 2 workers (Rust loop alone)':<44} {v['speedup_2_workers_rust']:>12.2f}x")
     lines.append(f"{'MPC solve Rust (ms)':<44} {m['median_ms']['rust']:>12.4f}")
-    lines.append(f"{'Mpc.solve from Python (ms)':<44} {m['median_ms']['python']:>12.4f} {m['overhead_us']:>+13.1f} us")
+    lines.append(f"{'Mpc.solve from Python (ms)':<44} {m['median_ms']['python_solve']:>12.4f} {m['overhead_us']['python_solve']:>+13.1f} us")
+    lines.append(f"{'Mpc.act from Python (ms)':<44} {m['median_ms']['python_act']:>12.4f} {m['overhead_us']['python_act']:>+13.1f} us")
     return "\n".join(lines)
 
 
