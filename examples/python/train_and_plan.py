@@ -74,14 +74,9 @@ def main() -> None:
     print(f"MPC episode: return {total:.2f}, final position error {info['pos_err']:.4f} m, "
           f"yaw error {info['yaw_err']:.3f} rad, success {info['success']}, "
           f"MPC failures {mpc.failures}")
-    frame = env.render()
-    try:
-        from PIL import Image  # optional
-        Image.fromarray(frame).save(a.out / "final.png")
-        print(f"wrote {a.out / 'final.png'}")
-    except ImportError:
-        np.save(a.out / "final_frame.npy", frame)
-        print(f"wrote {a.out / 'final_frame.npy'} (480×480 RGB)")
+    frame = env.render()  # (480, 480, 3) uint8, for a video or a plot
+    env.unwrapped.save_frame(a.out / "final.png")
+    print(f"wrote {a.out / 'final.png'} ({frame.shape[1]}×{frame.shape[0]} pixels)")
     sol = mpc.solve(obs["observation"], obs["desired_goal"])
     print(f"last plan: {sol.status} in {sol.iterations} iterations, u0 = {np.round(sol.u0, 4)}")
 

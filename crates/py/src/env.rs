@@ -367,6 +367,20 @@ impl PyEnv {
         Ok(numpy::IntoPyArray::into_pyarray(arr, py))
     }
 
+    /// Writes the current frame (as `render`) to a PNG file.
+    fn save_png(&self, py: Python<'_>, path: std::path::PathBuf) -> PyResult<()> {
+        let g = self.lock();
+        let current = [Frame::from_env(&g.env)];
+        let frames: &[Frame] = match &g.frames {
+            Some(f) if !f.is_empty() => f,
+            _ => &current,
+        };
+        let goal = g.env.goal();
+        let task = &self.task.task;
+        py.detach(|| trifinger::render::write_png(&path, task, &goal, frames, frames.len() - 1))
+            .map_err(pyo3::exceptions::PyOSError::new_err)
+    }
+
     fn __repr__(&self) -> String {
         format!("RawEnv({:?})", self.task.source)
     }

@@ -127,7 +127,7 @@ def test_compute_reward_relabels_exactly():
     assert with_goal > -env.task.fail_penalty / 2
 
 
-def test_render_returns_rgb_frames():
+def test_render_returns_rgb_frames(tmp_path):
     env = gym.make("lcsrl/TriFingerCube-v0", render_mode="rgb_array")
     env.reset(seed=0)
     env.step(np.zeros(6))
@@ -135,6 +135,8 @@ def test_render_returns_rgb_frames():
     assert frame.shape == (480, 480, 3) and frame.dtype == np.uint8
     assert frame.std() > 0  # not blank
     assert lcsrl.TriFingerEnv("cube").render() is None
+    env.unwrapped.save_frame(tmp_path / "frame.png")
+    assert (tmp_path / "frame.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_vector_env_matches_single_envs_and_autoresets():

@@ -20,6 +20,7 @@ and, unless ``options={"goal": (x, y, yaw)}``, the goal drawn from ``s``).
 
 from __future__ import annotations
 
+import os
 import re
 from typing import Any, Sequence
 
@@ -187,6 +188,10 @@ class TriFingerEnv(_GoalReward, gym.Env):
         if self.render_mode != "rgb_array":
             return None
         return self._raw.render()
+
+    def save_frame(self, path: str | os.PathLike) -> None:
+        """Writes the current frame (the picture of :meth:`render`) to a PNG file."""
+        self._raw.save_png(os.fspath(path))
 
 
 def _seeds(seed: int | Sequence[int] | None, n: int, rng: np.random.Generator) -> list[int]:
