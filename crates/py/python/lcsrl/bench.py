@@ -94,6 +94,21 @@ def bench_env(task_name: str, rounds: int, episodes: int) -> dict:
     }
 
 
+def _worker_cpu_s() -> dict[str, float]:
+    """CPU seconds of this process's vector-env worker threads (Linux /proc; else empty)."""
+    out: dict[str, float] = {}
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    try:
+        for t in os.listdir("/proc/self/task"):
+            comm = Path(f"/proc/self/task/{t}/comm").read_text().strip()
+            if comm.startswith("lcsrl-env-"):
+                f = Path(f"/proc/self/task/{t}/stat").read_text().rsplit(")", 1)[1].split()
+                out[f"{comm}/{t}"] = (int(f[11]) + int(f[12])) / tick
+    except OSError:
+        pass
+    return out
+
+
 def bench_vec(task_name: str, rounds: int, steps: int, num_envs: int) -> dict:
     task = Task(task_name)
     envs = {w: TriFingerVectorEnv(task, num_envs=num_envs, workers=w) for w in (1, 2)}
@@ -115,6 +130,7 @@ def bench_vec(task_name: str, rounds: int, steps: int, num_envs: int) -> dict:
     med = {k: float(np.median(v)) for k, v in sps.items()}
     return {
         "task": task.name,
+        "worker_thread_cpu_s": _worker_cpu_s(),
         "num_envs": num_envs,
         "steps_per_round": steps,
         "rounds": rounds,
