@@ -225,6 +225,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--num-envs", type=int, default=8, help="environments of the vector env")
     ap.add_argument("--json", type=Path, help="write the results to this file")
     a = ap.parse_args(argv)
+    if not a.model.is_file():
+        ap.error(f"--model {a.model}: no such file (the default is the fixture of a source checkout; "
+                 "pass a learned model.json)")
     res = {
         "python": sys.version.split()[0],
         "machine": platform.machine(),

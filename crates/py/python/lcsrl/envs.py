@@ -213,8 +213,11 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
 
     Gymnasium's next-step autoreset: the step after an environment's last one resets it
     (seed: its previous episode's seed + ``num_envs``) and returns its x₀ with reward 0 and
-    ``info["reset"]`` true. ``reset(seed=s)`` seeds environment i with ``s + i`` (a list
-    gives each its own); ``options={"goal": (N, 3) array}`` sets the goals.
+    ``info["reset"]`` true (such a step is no transition: leave it out of relabelling).
+    ``reset(seed=s)`` seeds environment i with ``s + i`` (a list gives each its own);
+    ``options={"goal": (N, 3) array}`` sets the goals. ``info`` holds arrays (N,) or (N, 3):
+    ``success``, ``pos_err``, ``yaw_err``, ``cost``, ``cost_goal_free``,
+    ``prev_achieved_goal``, ``goal``, ``reset``, ``is_last``.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": _NEXT_STEP}
