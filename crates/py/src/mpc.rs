@@ -207,7 +207,6 @@ impl PyMpc {
         self.policy.lock().unwrap_or_else(|e| e.into_inner())
     }
 
-
     /// A cold solve at (Θ, x, goal), cached by the exact bits of its inputs.
     fn cold<'a>(
         &self,
@@ -484,7 +483,10 @@ impl PyMpc {
     fn __repr__(&self) -> String {
         format!(
             "Mpc(task={:?}, horizon={}, epsilon={:e}, solver={:?})",
-            self.task.source, self.shared.settings.horizon, self.shared.settings.epsilon, self.shared.settings.solver
+            self.task.source,
+            self.shared.settings.horizon,
+            self.shared.settings.epsilon,
+            self.shared.settings.solver
         )
     }
 }
