@@ -352,7 +352,8 @@ fn read_bounds(p: &Path) -> Result<Bounds> {
     parse_bounds(&text, &format!("bounds file {}", p.display()))
 }
 
-/// [`read_bounds`] of a text; `what` names its source in errors.
+/// The bounds JSON `{"lo": [...], "hi": [...]}` of a text (what `--bounds FILE` holds);
+/// `what` names its source in errors.
 pub fn parse_bounds(text: &str, what: &str) -> Result<Bounds> {
     let b: Bounds = serde_json::from_str(text).with_context(|| format!("malformed {what}"))?;
     if b.lo.len() != trifinger::NU || b.hi.len() != trifinger::NU {
