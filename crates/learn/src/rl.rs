@@ -630,42 +630,19 @@ impl RlRun {
         let mut idx: Vec<usize> = (0..samples.len()).collect();
         let mut natural_alpha = f64::NAN;
         if s.optimizer == Optimizer::Natural {
-            // One natural step (NPG/TRPO) instead of the epochs: Δ with ½ΔᵀFΔ = δ, halved
-            // until L_PPO improves and the batch's KL stays within 1.5 δ.
-            let fisher = ppo::fisher(&ctx, &params, &log_std, &all, s.clip)?;
-            mpc_failures += fisher.failures;
-            let mut at = 0;
-            for (gn, (_, len)) in grad_norms.iter_mut().zip(&blocks) {
-                *gn = fisher.g[at..at + len]
-                    .iter()
-                    .map(|g| g * g)
-                    .sum::<f64>()
-                    .sqrt();
-                at += len;
-            }
+            let step = natural_update(
+                &ctx,
+                &mut params,
+                &mut theta,
+                &log_std,
+                &all,
+                before.loss,
+                &s,
+            )?;
+            mpc_failures += step.failures;
+            grad_norms = block_norms(&step.g, &blocks);
             n_grads = 1;
-            natural_alpha = 0.0;
-            if let Some(delta) = ppo::natural_step(&fisher, s.natural_kl, s.natural_damping) {
-                let mut trial = params.clone();
-                let mut alpha = 1.0;
-                for _ in 0..NATURAL_BACKTRACKS {
-                    let th: Vec<f64> = theta
-                        .iter()
-                        .zip(&delta)
-                        .map(|(t, d)| t + alpha * d)
-                        .collect();
-                    trial.set_theta(&th)?;
-                    let r = ppo::ppo_loss(&ctx, &trial, &log_std, &all, s.clip, false)?;
-                    mpc_failures += r.failures;
-                    if r.loss < before.loss && r.kl_gauss <= 1.5 * s.natural_kl && r.failures == 0 {
-                        theta = th;
-                        params = trial;
-                        natural_alpha = alpha;
-                        break;
-                    }
-                    alpha *= 0.5;
-                }
-            }
+            natural_alpha = step.alpha;
         }
         let epochs = match s.optimizer {
             Optimizer::Adam => s.epochs,
@@ -689,14 +666,8 @@ impl RlRun {
                 clip_fracs.push(r.clip_fraction);
                 kls.push(r.approx_kl);
                 ppo_losses.push(r.loss);
-                let mut at = 0;
-                for (gn, (_, len)) in grad_norms.iter_mut().zip(&blocks) {
-                    *gn += r.d_theta[at..at + len]
-                        .iter()
-                        .map(|g| g * g)
-                        .sum::<f64>()
-                        .sqrt();
-                    at += len;
+                for (gn, b) in grad_norms.iter_mut().zip(block_norms(&r.d_theta, &blocks)) {
+                    *gn += b;
                 }
                 n_grads += 1;
                 let mut g_theta: Vec<f64> = r.d_theta.iter().map(|g| s.beta * g).collect();
@@ -1039,6 +1010,70 @@ impl Run {
             Method::Pddm => Run::Pddm(Box::new(crate::pddm::PddmRun::from_checkpoint(text)?)),
         })
     }
+}
+
+/// The norm of `g` (laid out like Θ) over each block of `blocks` ([`LcsParams::block_lens`]).
+fn block_norms(g: &[f64], blocks: &[(&str, usize)]) -> Vec<f64> {
+    let mut at = 0;
+    blocks
+        .iter()
+        .map(|&(_, len)| {
+            let n = g[at..at + len].iter().map(|v| v * v).sum::<f64>().sqrt();
+            at += len;
+            n
+        })
+        .collect()
+}
+
+/// What one natural step did: the accepted fraction α of Δ (0: none), the surrogate's
+/// gradient at Θ_k, and the failed solves.
+struct NaturalStep {
+    alpha: f64,
+    g: Vec<f64>,
+    failures: usize,
+}
+
+/// `optimizer = "natural"`: one natural step (NPG/TRPO) instead of the epochs — Δ with
+/// ½ΔᵀFΔ = δ, halved until L_PPO falls below `loss_k` (its value at Θ_k) and the batch's KL
+/// stays within 1.5 δ; `params` and `theta` move to the accepted point.
+fn natural_update(
+    ctx: &MpcContext<'_>,
+    params: &mut LcsParams,
+    theta: &mut Vec<f64>,
+    log_std: &[f64],
+    samples: &[&Sample],
+    loss_k: f64,
+    s: &PpoSettings,
+) -> Result<NaturalStep, LearnError> {
+    let fisher = ppo::fisher(ctx, params, log_std, samples, s.clip)?;
+    let mut out = NaturalStep {
+        alpha: 0.0,
+        failures: fisher.failures,
+        g: fisher.g.clone(),
+    };
+    let Some(delta) = ppo::natural_step(&fisher, s.natural_kl, s.natural_damping) else {
+        return Ok(out);
+    };
+    let mut trial = params.clone();
+    let mut alpha = 1.0;
+    for _ in 0..NATURAL_BACKTRACKS {
+        let th: Vec<f64> = theta
+            .iter()
+            .zip(&delta)
+            .map(|(t, d)| t + alpha * d)
+            .collect();
+        trial.set_theta(&th)?;
+        let r = ppo::ppo_loss(ctx, &trial, log_std, samples, s.clip, false)?;
+        out.failures += r.failures;
+        if r.loss < loss_k && r.kl_gauss <= 1.5 * s.natural_kl && r.failures == 0 {
+            *theta = th;
+            *params = trial;
+            out.alpha = alpha;
+            break;
+        }
+        alpha *= 0.5;
+    }
+    Ok(out)
 }
 
 #[cfg(test)]
