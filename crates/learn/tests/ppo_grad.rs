@@ -27,6 +27,30 @@ fn strictly_complementary(p: &mpc::MpcProblem, sol: &mpc::MpcSolution) -> bool {
     })
 }
 
+/// A random start and goal whose cold MPC solution is strictly complementary, drawn again
+/// until one is.
+fn draw_solved(
+    ctx: &MpcContext<'_>,
+    lcs: &lcs::Lcs,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> (nalgebra::DVector<f64>, [f64; 3], mpc::MpcSolution) {
+    loop {
+        let x = trifinger_initial_state(rng);
+        let goal = [
+            rng.random_range(-0.06..=0.06),
+            rng.random_range(-0.06..=0.06),
+            rng.random_range(-0.5..=0.5),
+        ];
+        let mut solver = make_solver();
+        let (p, sol) = ctx
+            .solve(solver.as_mut(), lcs, x.as_slice(), &goal, None)
+            .unwrap();
+        if strictly_complementary(&p, &sol) {
+            return (x, goal, sol);
+        }
+    }
+}
+
 #[test]
 fn ppo_gradient_matches_central_differences_through_the_mpc() {
     check_gradient(false, false);
@@ -69,19 +93,7 @@ fn check_gradient(warm: bool, reused: bool) {
     let offsets = [0.05, -0.08, 0.02, -0.03, 0.1, -0.5];
     let advs = [1.0, -0.7, 0.4, -1.2, 0.8, -1.0];
     while samples.len() < offsets.len() {
-        let x = trifinger_initial_state(&mut rng);
-        let goal = [
-            rng.random_range(-0.06..=0.06),
-            rng.random_range(-0.06..=0.06),
-            rng.random_range(-0.5..=0.5),
-        ];
-        let mut solver = make_solver();
-        let (p, sol) = ctx
-            .solve(solver.as_mut(), &lcs, x.as_slice(), &goal, None)
-            .unwrap();
-        if !strictly_complementary(&p, &sol) {
-            continue;
-        }
+        let (x, goal, sol) = draw_solved(&ctx, &lcs, &mut rng);
         let mu = sol.u[0].as_slice().to_vec();
         let u = gaussian::sample(&mu, &log_std, &mut rng);
         let j = samples.len();
@@ -225,19 +237,7 @@ fn fisher_matrix_predicts_the_kl_and_its_gradient_is_eq_8() {
     let log_std = vec![0.004f64.ln(); 6];
     let mut samples = Vec::new();
     while samples.len() < 8 {
-        let x = trifinger_initial_state(&mut rng);
-        let goal = [
-            rng.random_range(-0.06..=0.06),
-            rng.random_range(-0.06..=0.06),
-            rng.random_range(-0.5..=0.5),
-        ];
-        let mut solver = make_solver();
-        let (p, sol) = ctx
-            .solve(solver.as_mut(), &lcs, x.as_slice(), &goal, None)
-            .unwrap();
-        if !strictly_complementary(&p, &sol) {
-            continue;
-        }
+        let (x, goal, sol) = draw_solved(&ctx, &lcs, &mut rng);
         let mu = sol.u[0].as_slice().to_vec();
         let u = gaussian::sample(&mu, &log_std, &mut rng);
         samples.push(Sample {
