@@ -238,28 +238,30 @@ fn probe(dir: &Path) -> std::io::Result<()> {
     std::fs::remove_file(&p)
 }
 
-/// The time as `YYYY-MM-DD hh:mm:ssZ` (UTC; the civil-from-days algorithm of H. Hinnant).
+/// The time as `YYYY-MM-DD hh:mm:ssZ` (UTC).
 pub fn utc_now() -> String {
-    let t = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs() as i64)
-        .unwrap_or(0);
-    let (days, secs) = (t.div_euclid(86400), t.rem_euclid(86400));
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02}Z",
-        secs / 3600,
-        secs / 60 % 60,
-        secs % 60
-    )
+    let f = time::macros::format_description!("[year]-[month]-[day] [hour]:[minute]:[second]Z");
+    time::OffsetDateTime::now_utc()
+        .format(&f)
+        .unwrap_or_else(|_| "????-??-?? ??:??:??Z".into())
+}
+
+/// The holder of `dir`'s run lock when a live process holds it (None: free, or no lock file).
+pub fn lock_holder(dir: &Path) -> Option<Holder> {
+    let path = dir.join(LOCK_FILE);
+    let file = OpenOptions::new().read(true).write(true).open(&path).ok()?;
+    match file.try_lock() {
+        Ok(()) => None, // free (released when `file` drops)
+        Err(_) => {
+            let text = std::fs::read_to_string(&path).unwrap_or_default();
+            Some(serde_json::from_str(&text).unwrap_or(Holder {
+                pid: 0,
+                host: "?".into(),
+                started: "?".into(),
+                command: "?".into(),
+            }))
+        }
+    }
 }
 
 #[cfg(test)]
@@ -271,6 +273,13 @@ mod tests {
         let d = std::env::temp_dir().join(format!("lcsrl-files-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         d
+    }
+
+    #[test]
+    fn utc_time_is_formatted() {
+        let t = utc_now();
+        assert_eq!(t.len(), 20, "{t}");
+        assert!(t.starts_with("20") && t.ends_with('Z'), "{t}");
     }
 
     #[test]

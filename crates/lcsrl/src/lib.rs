@@ -6,6 +6,7 @@
 #![allow(rustdoc::invalid_html_tags)]
 
 pub mod cmd;
+pub mod experiment;
 pub mod files;
 pub mod opts;
 pub mod plot;
