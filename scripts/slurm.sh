@@ -105,6 +105,11 @@ start() {
         return
     fi
     stop quiet
+    for port in "$PORT" "$((PORT + 1))"; do
+        if (echo >"/dev/tcp/127.0.0.1/$port") 2>/dev/null; then
+            die "port $port is in use by another process (another Slurm? see ss -ltnp); set LCSRL_SLURM_PORT to a free pair of ports"
+        fi
+    done
     write_conf
     # munged: the key Debian's package created; its own run directory.
     [ -f /etc/munge/munge.key ] || die "/etc/munge/munge.key is missing (reinstall munge)"
@@ -116,9 +121,13 @@ start() {
     wait_for munge 10 bash -c 'munge -n | unmunge' || die "munge does not authenticate (munge -n | unmunge fails)"
     slurmctld -f "$CONF" >"$DIR/log/slurmctld.out" 2>&1 \
         || die "slurmctld did not start: see $DIR/log/slurmctld.log and $DIR/log/slurmctld.out"
+    wait_for slurmctld 30 running "$DIR/slurmctld.pid" \
+        || die "slurmctld did not stay up; see $DIR/log/slurmctld.log"
     wait_for slurmctld 30 scontrol ping || die "slurmctld does not answer; see $DIR/log/slurmctld.log"
     slurmd -f "$CONF" >"$DIR/log/slurmd.out" 2>&1 \
         || die "slurmd did not start: see $DIR/log/slurmd.log and $DIR/log/slurmd.out"
+    wait_for slurmd 30 running "$DIR/slurmd.pid" \
+        || die "slurmd did not stay up; see $DIR/log/slurmd.log"
     if ! wait_for node 60 node_idle; then
         scontrol update nodename="$(hostname -s)" state=resume >/dev/null 2>&1 || true
         wait_for node 30 node_idle \
