@@ -149,6 +149,10 @@ pub struct Warmup {
     /// The baseline's region does not: once the buffer's mean action is far from zero, a
     /// finger is forced to keep moving one way and sweeps into the object's path.
     pub trust_include_zero: bool,
+    /// The trust region for MPC iterations 1..=this only, the robot's bounds after it (0: the
+    /// trust region on every iteration, the baseline's), so that the warm-up's last
+    /// iterations collect and fit data within the bounds LCS-RL's main phase plans with.
+    pub trust_until_iter: usize,
 }
 
 impl Default for Warmup {
@@ -165,6 +169,7 @@ impl Default for Warmup {
             trust_k_std: 0.9,
             trust_growth: 1.001,
             trust_include_zero: false,
+            trust_until_iter: 0,
         }
     }
 }
@@ -417,6 +422,7 @@ impl TrainConfig {
             w.trust_growth,
             Range::open_closed(0.0, 10.0),
         )?;
+        check_int("warmup.trust_until_iter", w.trust_until_iter, 0, MAX_COUNT)?;
         let m = &self.mpc;
         check_int("mpc.horizon", m.horizon, 1, 200)?;
         check_real("mpc.epsilon", m.epsilon, Range::open_closed(0.0, 1.0))?;

@@ -157,12 +157,14 @@ impl VioRun {
     }
 
     /// The MPC's input bounds at iteration `iter`: the trust region around the buffer's
-    /// actions, mean ± k·growth^iter·std, intersected with the robot's bounds (docs/reference.md §3).
+    /// actions, mean ± k·growth^iter·std, intersected with the robot's bounds (docs/reference.md §3);
+    /// the robot's alone after `warmup.trust_until_iter`.
     pub fn bounds(&self, task: &Task) -> Bounds {
         let nu = trifinger::NU;
         let b = task.action_bound;
         let w = &self.cfg.warmup;
-        if !w.trust_region || self.buffer.episodes.is_empty() {
+        let past_trust = w.trust_until_iter > 0 && self.iter > w.trust_until_iter;
+        if !w.trust_region || past_trust || self.buffer.episodes.is_empty() {
             return Bounds::symmetric(nu, b);
         }
         let (mean, std) = self.buffer.action_stats(nu);
