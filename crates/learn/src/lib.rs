@@ -4,7 +4,9 @@
 pub mod buffer;
 pub mod collect;
 pub mod config;
+pub mod cost;
 pub mod eval;
+pub mod fixtures;
 pub mod gaussian;
 pub mod mpcbench;
 pub mod pddm;
@@ -12,6 +14,7 @@ pub mod policy;
 pub mod ppo;
 pub mod rl;
 pub mod seeds;
+pub mod synthbench;
 pub mod value;
 pub mod vio;
 

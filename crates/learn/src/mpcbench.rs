@@ -107,7 +107,7 @@ pub struct LoopReport {
 
 /// Nearest-rank percentile (NaN for an empty sample).
 fn percentile(xs: &[f64], p: f64) -> f64 {
-    mpc::bench::percentile(xs, p)
+    crate::synthbench::percentile(xs, p)
 }
 
 /// An episode's goal and its states x_0 .. x_T.

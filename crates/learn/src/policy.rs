@@ -3,23 +3,11 @@
 
 use nalgebra::DVector;
 
-use mpc::{MpcError, MpcProblem, MpcSolution, MpcSolver, QuadCost, TrifingerWeights};
+use mpc::{MpcError, MpcProblem, MpcSolution, MpcSolver};
 
 use crate::config::MpcSettings;
+use crate::cost::{quad_cost, x_ref_for_goal};
 use crate::LearnError;
-
-/// The task's cost weights (eq. 13) as the MPC's.
-pub fn mpc_weights(w: &trifinger::CostWeights) -> TrifingerWeights {
-    TrifingerWeights {
-        tip_obj: w.tip_obj,
-        obj_pos: w.obj_pos,
-        obj_yaw: w.obj_yaw,
-        u: w.u,
-        final_tip_obj: w.final_tip_obj,
-        final_obj_pos: w.final_obj_pos,
-        final_obj_yaw: w.final_obj_yaw,
-    }
-}
 
 /// A solver by name (`native`, `ipopt`), with default options.
 pub fn make_solver(name: &str) -> Result<Box<dyn MpcSolver>, LearnError> {
@@ -65,7 +53,7 @@ impl Bounds {
 /// μ_Θ(x): the LCS-MPC mean action, with its solver and warm start.
 pub struct MpcPolicy {
     problem: MpcProblem,
-    weights: TrifingerWeights,
+    weights: trifinger::CostWeights,
     solver: Box<dyn MpcSolver>,
     warm: Option<MpcSolution>,
     /// Solves that failed since construction (each replaced by the fallback action).
@@ -79,9 +67,9 @@ impl MpcPolicy {
         settings: &MpcSettings,
         bounds: &Bounds,
     ) -> Result<Self, LearnError> {
-        let weights = mpc_weights(weights);
+        let weights = weights.clone();
         let nx = lcs.a.nrows();
-        let cost = QuadCost::trifinger(&weights, mpc::x_ref_for_goal([0.0, 0.0], 0.0));
+        let cost = quad_cost(&weights, x_ref_for_goal([0.0, 0.0], 0.0));
         let problem = MpcProblem::new(
             lcs,
             cost,
@@ -108,8 +96,7 @@ impl MpcPolicy {
     /// The problem at state x for goal g.
     fn set(&mut self, x: &[f64], goal: &trifinger::Goal) {
         self.problem.x0 = DVector::from_column_slice(x);
-        self.problem.cost =
-            QuadCost::trifinger(&self.weights, mpc::x_ref_for_goal(goal.pos, goal.yaw));
+        self.problem.cost = quad_cost(&self.weights, x_ref_for_goal(goal.pos, goal.yaw));
     }
 
     /// The problem [`MpcPolicy::solve`] solves at (x, goal), without solving it.

@@ -13,7 +13,7 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use lcs::{Lcs, LcsParams};
-use mpc::{MpcProblem, MpcSolution, MpcSolver, QuadCost, TrifingerWeights};
+use mpc::{MpcProblem, MpcSolution, MpcSolver};
 
 use crate::gaussian::{self, SigmaMode};
 use crate::policy::Bounds;
@@ -436,7 +436,7 @@ pub struct Sample {
 
 /// How μ_Θ(x) is computed: the MPC's cost weights, horizon, ε, input bounds and solver.
 pub struct MpcContext<'a> {
-    pub weights: TrifingerWeights,
+    pub weights: trifinger::CostWeights,
     pub horizon: usize,
     pub eps: f64,
     pub bounds: &'a Bounds,
@@ -451,10 +451,7 @@ impl MpcContext<'_> {
     pub fn problem(&self, lcs: &Lcs, x: &[f64], goal: &[f64; 3]) -> Result<MpcProblem, LearnError> {
         Ok(MpcProblem::new(
             lcs.clone(),
-            QuadCost::trifinger(
-                &self.weights,
-                mpc::x_ref_for_goal([goal[0], goal[1]], goal[2]),
-            ),
+            crate::cost::goal_cost(&self.weights, goal),
             self.horizon,
             DVector::from_column_slice(x),
             DVector::from_column_slice(&self.bounds.lo),

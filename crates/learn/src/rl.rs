@@ -31,7 +31,7 @@ use crate::collect::{collect, Behaviour, EpisodeSpec};
 use crate::config::{Method, TrainConfig};
 use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
-use crate::policy::{mpc_weights, solver_for, Bounds};
+use crate::policy::{solver_for, Bounds};
 use crate::ppo::{self, Advantage, MpcContext, Optimizer, PpoSettings, Resolve, Sample};
 use crate::seeds::{self, Purpose};
 use crate::value::{value_features, AdamState, ValueNet};
@@ -432,7 +432,7 @@ impl RlRun {
         solver_for(&settings)?; // an unknown name fails here, not in a worker
         let make = move || solver_for(&settings).expect("checked above");
         let ctx = MpcContext {
-            weights: mpc_weights(&task.cost),
+            weights: task.cost.clone(),
             horizon: self.cfg.mpc.horizon,
             eps: self.cfg.mpc.epsilon,
             bounds: &bounds,

@@ -68,7 +68,7 @@ impl AdamState {
 /// The value network's input for state x at step t of an episode of length T with goal
 /// [x, y, yaw].
 pub fn value_features(x: &[f64], goal: &[f64; 3], t: usize, episode_len: usize) -> Vec<f64> {
-    let x_ref = mpc::x_ref_for_goal([goal[0], goal[1]], goal[2]);
+    let x_ref = crate::cost::x_ref_for_goal([goal[0], goal[1]], goal[2]);
     let mut f: Vec<f64> = x
         .iter()
         .zip(x_ref.iter())

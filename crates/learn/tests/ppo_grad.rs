@@ -6,8 +6,8 @@
 use learn::gaussian;
 use learn::policy::Bounds;
 use learn::ppo::{ppo_loss, MpcContext, Sample};
-use mpc::instances::{trifinger_initial_state, trifinger_like_params};
-use mpc::{MpcSolver, NativeOptions, NativeSolver, TrifingerWeights};
+use mpc::instances::{pusher_initial_state, pusher_params};
+use mpc::{MpcSolver, NativeOptions, NativeSolver};
 use rand::{Rng, SeedableRng};
 
 fn make_solver() -> Box<dyn MpcSolver> {
@@ -35,7 +35,7 @@ fn draw_solved(
     rng: &mut rand_chacha::ChaCha8Rng,
 ) -> (nalgebra::DVector<f64>, [f64; 3], mpc::MpcSolution) {
     loop {
-        let x = trifinger_initial_state(rng);
+        let x = pusher_initial_state(rng);
         let goal = [
             rng.random_range(-0.06..=0.06),
             rng.random_range(-0.06..=0.06),
@@ -72,11 +72,11 @@ fn ppo_gradient_matches_central_differences_for_reused_samples() {
 }
 
 fn check_gradient(warm: bool, reused: bool) {
-    let params = trifinger_like_params(0.02, 11);
+    let params = pusher_params(0.02, 11);
     let bounds = Bounds::symmetric(6, 0.015);
     let make = make_solver;
     let ctx = MpcContext {
-        weights: TrifingerWeights::paper(),
+        weights: trifinger::CostWeights::default(),
         horizon: 5,
         eps: 1e-5,
         bounds: &bounds,
@@ -178,11 +178,11 @@ fn check_gradient(warm: bool, reused: bool) {
 #[test]
 fn clipped_samples_carry_no_gradient() {
     // A single sample with A > 0 and h > 1 + ε: the loss is −(1 + ε)A, flat in θ.
-    let params = trifinger_like_params(0.02, 3);
+    let params = pusher_params(0.02, 3);
     let bounds = Bounds::symmetric(6, 0.015);
     let make = make_solver;
     let ctx = MpcContext {
-        weights: TrifingerWeights::paper(),
+        weights: trifinger::CostWeights::default(),
         horizon: 5,
         eps: 1e-5,
         bounds: &bounds,
@@ -190,7 +190,7 @@ fn clipped_samples_carry_no_gradient() {
         grad_barrier: 0.0,
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let x = trifinger_initial_state(&mut rng);
+    let x = pusher_initial_state(&mut rng);
     let goal = [0.03, -0.02, 0.2];
     let log_std = vec![0.004f64.ln(); 6];
     let mu = ctx.means(&params.to_lcs(), &[(x.as_slice().to_vec(), goal)])[0]
@@ -221,11 +221,11 @@ fn clipped_samples_carry_no_gradient() {
 #[test]
 fn fisher_matrix_predicts_the_kl_and_its_gradient_is_eq_8() {
     use learn::ppo::{fisher, natural_step};
-    let params = trifinger_like_params(0.02, 11);
+    let params = pusher_params(0.02, 11);
     let bounds = Bounds::symmetric(6, 0.015);
     let make = make_solver;
     let ctx = MpcContext {
-        weights: TrifingerWeights::paper(),
+        weights: trifinger::CostWeights::default(),
         horizon: 5,
         eps: 1e-5,
         bounds: &bounds,

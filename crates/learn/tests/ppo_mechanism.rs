@@ -2,11 +2,11 @@
 //! raises the return of a policy whose model plans badly.
 //!
 //! No MuJoCo: the environment is a known "true" LCS, a TriFinger-shaped one
-//! (`trifinger_like_params(0.02, 11)`: x = [p_obj (2), α, p_tips (6)], u = Δp_tips, bounds
+//! (`pusher_params(0.02, 11)`: x = [p_obj (2), α, p_tips (6)], u = Δp_tips, bounds
 //! ±0.015 m) stepped exactly by its LCP (`Lcs::predict`). The model is the truth with a
 //! structured error: its drift d believes the untouched object slides 3 mm per step towards
 //! +x, −y, so its MPC plans pushes that are off. The reward is minus the MPC's own cost (eq. 13,
-//! `QuadCost::trifinger` with the paper's weights): r_t = −C(x_t, u_t) and, at the last step,
+//! `learn::cost::goal_cost` with the paper's weights): r_t = −C(x_t, u_t) and, at the last step,
 //! also −C_f(x_T), so the return is the MPC objective over the episode and MPC and reward agree.
 //!
 //! The test checks, on a fixed evaluation set of 16 initial states and goals (drawn apart from
@@ -44,8 +44,8 @@ use learn::gaussian;
 use learn::policy::Bounds;
 use learn::ppo::{self, clip_grad_norm, ppo_loss, MpcContext, Sample};
 use learn::value::AdamState;
-use mpc::instances::{trifinger_initial_state, trifinger_like_params};
-use mpc::{MpcSolver, QuadCost, TrifingerWeights};
+use mpc::instances::{pusher_initial_state, pusher_params};
+use mpc::MpcSolver;
 use nalgebra::{DMatrix, DVector};
 use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
@@ -83,7 +83,7 @@ fn make_solver() -> Box<dyn MpcSolver> {
 type Task = (DVector<f64>, [f64; 3]);
 
 fn draw_task(rng: &mut ChaCha8Rng) -> Task {
-    let x = trifinger_initial_state(rng);
+    let x = pusher_initial_state(rng);
     let goal = [
         rng.random_range(-GOAL_POS..=GOAL_POS),
         rng.random_range(-GOAL_POS..=GOAL_POS),
@@ -120,10 +120,7 @@ fn rollout(
     (x0, goal): &Task,
     noise: Option<(&[f64], u64)>,
 ) -> Episode {
-    let cost = QuadCost::trifinger(
-        &ctx.weights,
-        mpc::x_ref_for_goal([goal[0], goal[1]], goal[2]),
-    );
+    let cost = learn::cost::goal_cost(&ctx.weights, goal);
     let mut solver = make_solver();
     let mut rng = noise.map(|(_, seed)| ChaCha8Rng::seed_from_u64(seed));
     let mut x = x0.clone();
@@ -170,7 +167,7 @@ fn mean_return(ctx: &MpcContext<'_>, truth: &Lcs, model: &Lcs, tasks: &[Task]) -
 #[test]
 fn ppo_through_the_mpc_raises_the_return_of_a_misspecified_model() {
     let start = Instant::now();
-    let truth_params = trifinger_like_params(0.02, TRUTH_SEED);
+    let truth_params = pusher_params(0.02, TRUTH_SEED);
     let truth = truth_params.to_lcs();
     let mut params: LcsParams = truth_params.clone();
     params.d[0] += D_BIAS;
@@ -179,7 +176,7 @@ fn ppo_through_the_mpc_raises_the_return_of_a_misspecified_model() {
     let bounds = Bounds::symmetric(6, U_MAX);
     let make = make_solver;
     let ctx = MpcContext {
-        weights: TrifingerWeights::paper(),
+        weights: trifinger::CostWeights::default(),
         horizon: 5,
         eps: 1e-5,
         bounds: &bounds,

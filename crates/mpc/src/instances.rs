@@ -1,12 +1,13 @@
-//! Problem instances for tests and benchmarks: random well-posed LCS-MPC problems and a
-//! TriFinger-like LCS (object pushed by three fingertips).
+//! Problem instances for tests and benchmarks: random LCS-MPC problems, well-posed or with
+//! many local minima, and a planar pusher (an object pushed by three fingertips) whose cost
+//! the caller gives (the TriFinger task's is `learn::cost`).
 
 use lcs::{LcsDims, LcsParams};
 use nalgebra::{DMatrix, DVector};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::problem::{x_ref_for_goal, MpcProblem, QuadCost, TrifingerWeights, DEFAULT_EPS};
+use crate::problem::{MpcProblem, QuadCost, DEFAULT_EPS};
 
 fn uniform(rng: &mut ChaCha8Rng, r: usize, c: usize, scale: f64) -> DMatrix<f64> {
     DMatrix::from_fn(r, c, |_, _| rng.random_range(-scale..=scale))
@@ -67,8 +68,8 @@ pub fn random_problem(
     (params, p)
 }
 
-/// TriFinger dimensions: x = [p_obj (2), α, p_tip1..3 (6)], u = Δp_tips (6), nλ = 5.
-pub const TRIFINGER_DIMS: LcsDims = LcsDims {
+/// The pusher's dimensions: x = [p_obj (2), α, p_tip1..3 (6)], u = Δp_tips (6), nλ = 5.
+pub const PUSHER_DIMS: LcsDims = LcsDims {
     nx: 9,
     nu: 6,
     nl: 5,
@@ -78,14 +79,15 @@ pub const TRIFINGER_DIMS: LcsDims = LcsDims {
 /// half-width plus a 1 cm fingertip radius.
 const CONTACT_RADIUS: f64 = 0.04;
 
-/// A plausible TriFinger LCS (docs/reference.md §6), as a learned model might look: fingertips move by u;
+/// A planar object pushed by three point fingertips, as a learned contact model of such a
+/// task (e.g. TriFinger's, docs/reference.md §6) might look: fingertips move by u;
 /// contact j = 0..2 between fingertip j (at 0°, 120°, 240°) and the object has gap
 /// m_jᵀ(p_tip_j + u_j − p_obj) − 0.04 and pushes the object along −m_j; contacts 3, 4 are
 /// off-centre pushes of fingertips 0 and 1 that turn the object; then every entry gets
 /// noise of `noise` relative scale (at least 0.01 absolute scale; learned-like imperfection).
-pub fn trifinger_like_params(noise: f64, seed: u64) -> LcsParams {
+pub fn pusher_params(noise: f64, seed: u64) -> LcsParams {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let mut p = LcsParams::zeros(TRIFINGER_DIMS, 0.1, true);
+    let mut p = LcsParams::zeros(PUSHER_DIMS, 0.1, true);
     p.a = DMatrix::identity(9, 9);
     for j in 0..6 {
         p.b[(3 + j, j)] = 1.0;
@@ -131,9 +133,9 @@ pub fn trifinger_like_params(noise: f64, seed: u64) -> LcsParams {
     p
 }
 
-/// An initial TriFinger state: the object near the origin (±5 mm, ±0.025 rad), the
+/// An initial state of the pusher: the object near the origin (±5 mm, ±0.025 rad), the
 /// fingertips on the contact ring with some gap.
-pub fn trifinger_initial_state(rng: &mut ChaCha8Rng) -> DVector<f64> {
+pub fn pusher_initial_state(rng: &mut ChaCha8Rng) -> DVector<f64> {
     let mut x = DVector::zeros(9);
     x[0] = rng.random_range(-0.005..=0.005);
     x[1] = rng.random_range(-0.005..=0.005);
@@ -147,22 +149,21 @@ pub fn trifinger_initial_state(rng: &mut ChaCha8Rng) -> DVector<f64> {
     x
 }
 
-/// A TriFinger-like MPC problem (paper weights, H, ±0.015 m bounds) at state x0 and a goal.
-pub fn trifinger_problem(
+/// The pusher's MPC problem with the caller's cost, horizon H and ±0.015 input bounds at x0.
+pub fn pusher_problem(
     params: &LcsParams,
     x0: DVector<f64>,
-    goal: [f64; 2],
-    yaw: f64,
+    cost: QuadCost,
     horizon: usize,
 ) -> MpcProblem {
     MpcProblem::new(
         params.to_lcs(),
-        QuadCost::trifinger(&TrifingerWeights::paper(), x_ref_for_goal(goal, yaw)),
+        cost,
         horizon,
         x0,
         DVector::from_element(6, -0.015),
         DVector::from_element(6, 0.015),
         DEFAULT_EPS,
     )
-    .expect("valid TriFinger instance")
+    .expect("valid pusher instance")
 }

@@ -30,7 +30,6 @@
 // Every `unsafe` block (the IPOPT wrapper's) says why it is sound; CI denies warnings.
 #![warn(clippy::undocumented_unsafe_blocks)]
 
-pub mod bench;
 pub mod dense;
 pub mod instances;
 #[cfg(feature = "ipopt")]
@@ -43,9 +42,7 @@ pub mod sens;
 
 pub use native::{NativeOptions, NativeSolver, WarmEntry};
 pub use planner::{Fallback, Plan, PlanSource, Planner};
-pub use problem::{
-    x_ref_for_goal, KktResiduals, MpcProblem, MpcSolution, QuadCost, SolveStatus, TrifingerWeights,
-};
+pub use problem::{KktResiduals, MpcProblem, MpcSolution, QuadCost, SolveStatus, DEFAULT_EPS};
 pub use sens::{jacobian, jacobian_theta, vjp, vjp_theta, vjp_theta_barrier, vjp_theta_x0};
 
 /// A solver of the LCS-MPC problem.

@@ -2,6 +2,9 @@
 
 #![cfg(feature = "ipopt")]
 
+mod common;
+use common::pushing_cost;
+
 use lcs::LcsDims;
 use mpc::instances::random_problem;
 use mpc::ipopt::{IpoptOptions, IpoptSolver};
@@ -172,10 +175,10 @@ fn fallback_solver_uses_ipopt_only_on_failure() {
 /// objective), so re-centring only changes the path, not what a converged point is.
 #[test]
 fn recentred_warm_starts_are_kkt_points_ipopt_confirms() {
-    use mpc::instances::{trifinger_initial_state, trifinger_like_params, trifinger_problem};
+    use mpc::instances::{pusher_initial_state, pusher_params, pusher_problem};
     use mpc::WarmEntry;
     use rand::SeedableRng;
-    let params = trifinger_like_params(0.02, 4);
+    let params = pusher_params(0.02, 4);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
     let mut native = NativeSolver::new(NativeOptions {
         mu_init_warm: 1e-3,
@@ -185,10 +188,10 @@ fn recentred_warm_starts_are_kkt_points_ipopt_confirms() {
     let mut ipopt = IpoptSolver::default();
     let (mut checked, mut at_bound) = (0, 0);
     for (goal, yaw) in [([0.05, -0.03], 0.3), ([-0.04, 0.05], -0.4)] {
-        let mut x = trifinger_initial_state(&mut rng);
+        let mut x = pusher_initial_state(&mut rng);
         let mut warm: Option<MpcSolution> = None;
         for _ in 0..12 {
-            let mut p = trifinger_problem(&params, x.clone(), goal, yaw, 5);
+            let mut p = pusher_problem(&params, x.clone(), pushing_cost(goal, yaw), 5);
             // Narrow, off-centre bounds (±3 mm around ±2 mm), as a trust region is.
             for i in 0..6 {
                 let c = if i % 2 == 0 { 0.002 } else { -0.002 };

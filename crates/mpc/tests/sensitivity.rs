@@ -1,9 +1,10 @@
 //! VJP and Jacobian of u₀* against central finite differences of re-solved problems.
 
+mod common;
+use common::pushing_cost;
+
 use lcs::{LcsDims, LcsParams};
-use mpc::instances::{
-    random_problem, trifinger_initial_state, trifinger_like_params, trifinger_problem,
-};
+use mpc::instances::{pusher_initial_state, pusher_params, pusher_problem, random_problem};
 use mpc::sens::{active_bounds, Sensitivity};
 use mpc::SolveStatus;
 use mpc::{
@@ -108,19 +109,19 @@ fn jacobian_and_vjp_match_finite_differences() {
 }
 
 #[test]
-fn trifinger_jacobian_matches_finite_differences() {
-    let params = trifinger_like_params(0.05, 1);
+fn pusher_jacobian_matches_finite_differences() {
+    let params = pusher_params(0.05, 1);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let mut checked = 0;
     for _ in 0..5 {
-        let x0 = trifinger_initial_state(&mut rng);
-        let p = trifinger_problem(&params, x0, [0.05, -0.03], 0.3, 5);
-        if check_instance(&params, &p, "trifinger") {
+        let x0 = pusher_initial_state(&mut rng);
+        let p = pusher_problem(&params, x0, pushing_cost([0.05, -0.03], 0.3), 5);
+        if check_instance(&params, &p, "pusher") {
             checked += 1;
             break;
         }
     }
-    assert_eq!(checked, 1, "no strictly complementary TriFinger instance");
+    assert_eq!(checked, 1, "no strictly complementary pusher instance");
 }
 
 #[test]
@@ -161,7 +162,7 @@ fn vjp_rejects_wrong_weight_length() {
 #[test]
 fn barrier_vjp_matches_finite_differences_at_active_bounds() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
-    let params = trifinger_like_params(0.02, 21);
+    let params = pusher_params(0.02, 21);
     let mu_s = 1e-3;
     let mut checked = 0;
     for (goal, yaw) in [
@@ -169,8 +170,8 @@ fn barrier_vjp_matches_finite_differences_at_active_bounds() {
         ([-0.04, 0.05], -0.4),
         ([0.02, 0.06], 0.1),
     ] {
-        let x0 = trifinger_initial_state(&mut rng);
-        let mut p = trifinger_problem(&params, x0, goal, yaw, 5);
+        let x0 = pusher_initial_state(&mut rng);
+        let mut p = pusher_problem(&params, x0, pushing_cost(goal, yaw), 5);
         for i in 0..6 {
             p.u_lo[i] = -0.002;
             p.u_hi[i] = 0.002;

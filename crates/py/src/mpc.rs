@@ -156,13 +156,13 @@ type Vjp<'py> = (
     Bound<'py, PyArray1<f64>>,
 );
 
-/// wᵀ du₀*/d(goal) from wᵀ du₀*/dx_ref by the chain rule through `mpc::x_ref_for_goal`
+/// wᵀ du₀*/d(goal) from wᵀ du₀*/dx_ref by the chain rule through `learn::cost::x_ref_for_goal`
 /// (linear in the goal: its columns are the images of the unit goals).
 fn goal_grad(g_ref: &DVector<f64>) -> [f64; 3] {
     let cols = [
-        mpc::x_ref_for_goal([1.0, 0.0], 0.0),
-        mpc::x_ref_for_goal([0.0, 1.0], 0.0),
-        mpc::x_ref_for_goal([0.0, 0.0], 1.0),
+        learn::cost::x_ref_for_goal([1.0, 0.0], 0.0),
+        learn::cost::x_ref_for_goal([0.0, 1.0], 0.0),
+        learn::cost::x_ref_for_goal([0.0, 0.0], 1.0),
     ];
     [cols[0].dot(g_ref), cols[1].dot(g_ref), cols[2].dot(g_ref)]
 }

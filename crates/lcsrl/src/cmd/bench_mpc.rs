@@ -1,7 +1,7 @@
 //! `lcsrl bench mpc`: LCS-MPC solve time per solver (median, p90, iterations, failures), the
 //! objective reached, closed-loop success, and the VJP time — on learned models along their
 //! own closed-loop states (`learn::mpcbench`; by default the models of `fixtures/bench/`,
-//! real runs' `model.json`), and on a synthetic TriFinger-like LCS (`mpc::bench`).
+//! real runs' `model.json`), and on a synthetic TriFinger-like LCS (`learn::synthbench`).
 
 use std::path::PathBuf;
 
@@ -157,7 +157,7 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
         });
     }
     let mut reference = 0;
-    if !a.no_ipopt && mpc::bench::BenchConfig::default().ipopt {
+    if !a.no_ipopt && learn::synthbench::BenchConfig::default().ipopt {
         reference = out.len();
         out.push(LoopSolver {
             label: "ipopt".into(),
@@ -173,7 +173,7 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
 #[derive(serde::Serialize)]
 struct Output {
     learned: Option<learn::mpcbench::LoopReport>,
-    synthetic: Option<mpc::bench::Report>,
+    synthetic: Option<learn::synthbench::Report>,
 }
 
 pub fn run(a: MpcArgs) -> anyhow::Result<()> {
@@ -210,16 +210,16 @@ pub fn run(a: MpcArgs) -> anyhow::Result<()> {
         out.learned = Some(r);
     }
     if !a.no_synthetic {
-        let cfg = mpc::bench::BenchConfig {
+        let cfg = learn::synthbench::BenchConfig {
             horizon: a.horizon,
             episodes: a.episodes,
             steps: a.steps,
             seed: a.seed,
             noise: a.noise,
-            ipopt: !a.no_ipopt && mpc::bench::BenchConfig::default().ipopt,
+            ipopt: !a.no_ipopt && learn::synthbench::BenchConfig::default().ipopt,
             cold: !a.no_cold,
         };
-        let r = mpc::bench::run(&cfg).context("MPC benchmark")?;
+        let r = learn::synthbench::run(&cfg).context("MPC benchmark")?;
         print_synthetic(&cfg, &r);
         out.synthetic = Some(r);
     }
@@ -284,7 +284,7 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
     );
 }
 
-fn print_synthetic(cfg: &mpc::bench::BenchConfig, r: &mpc::bench::Report) {
+fn print_synthetic(cfg: &learn::synthbench::BenchConfig, r: &learn::synthbench::Report) {
     println!(
         "LCS-MPC on a synthetic TriFinger-like LCS: H = {}, nx = 9, nu = 6, nλ = 5, {} closed-loop states ({} episodes x {} steps), one thread",
         cfg.horizon,

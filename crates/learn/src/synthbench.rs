@@ -1,6 +1,6 @@
-//! The core of `lcsrl bench mpc`: solve times along a closed-loop sequence of states.
+//! The synthetic row of `lcsrl bench mpc`: solve times along a closed-loop sequence of states.
 //!
-//! A TriFinger-like LCS ([`crate::instances::trifinger_like_params`]) is both the MPC's model
+//! A TriFinger-like LCS ([`mpc::instances::pusher_params`] with the task's cost, [`crate::fixtures::trifinger_problem`]) is both the MPC's model
 //! and the plant (each step applies u₀* and the LCS, its LCP solved to λ∘s = 1e-12).
 //! `episodes` × `steps` states, random goals (docs/reference.md §6 ranges); within an episode every solve
 //! is warm-started from the previous solution shifted, the first one is cold. The native
@@ -14,10 +14,13 @@ use std::time::Instant;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-use crate::instances::{trifinger_initial_state, trifinger_like_params, trifinger_problem};
-use crate::native::central_lcp;
-use crate::sens::Sensitivity;
-use crate::{MpcError, MpcSolution, MpcSolver, NativeSolver};
+use mpc::native::central_lcp;
+use mpc::sens::Sensitivity;
+use mpc::{MpcError, MpcSolution, MpcSolver, NativeSolver};
+
+use mpc::instances::{pusher_initial_state, pusher_params};
+
+use crate::fixtures::trifinger_problem;
 
 /// Benchmark settings.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -42,7 +45,7 @@ impl Default for BenchConfig {
             steps: 20,
             seed: 0,
             noise: 0.02,
-            ipopt: cfg!(feature = "ipopt"),
+            ipopt: true,
             cold: true,
         }
     }
@@ -101,13 +104,11 @@ fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
 }
 
 /// Runs the benchmark.
-#[cfg_attr(not(feature = "ipopt"), allow(unused_mut))]
 pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-    let params = trifinger_like_params(cfg.noise, cfg.seed);
+    let params = pusher_params(cfg.noise, cfg.seed);
     let mut native = NativeSolver::default();
-    #[cfg(feature = "ipopt")]
-    let mut ipopt = crate::ipopt::IpoptSolver::default();
+    let mut ipopt = mpc::ipopt::IpoptSolver::default();
     let (mut t_nat, mut i_nat, mut f_nat) = (vec![], vec![], 0);
     let (mut t_ip, mut i_ip, mut f_ip) = (vec![], vec![], 0);
     let (mut t_nc, mut i_nc, mut f_nc) = (vec![], vec![], 0);
@@ -121,7 +122,7 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
             rng.random_range(-0.06..=0.06),
         ];
         let yaw = rng.random_range(-0.5..=0.5);
-        let mut x = trifinger_initial_state(&mut rng);
+        let mut x = pusher_initial_state(&mut rng);
         let mut warm_nat: Option<MpcSolution> = None;
         let mut warm_ip: Option<MpcSolution> = None;
         for _ in 0..cfg.steps {
@@ -153,7 +154,6 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
             if jac.is_ok() {
                 t_jac.push(ms);
             }
-            #[cfg(feature = "ipopt")]
             if cfg.ipopt {
                 let (res, ms) =
                     timed(|| ipopt.solve(&p, warm_ip.as_ref().map(|w| w.shifted()).as_ref()));
@@ -184,7 +184,6 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
                     Err(_) => f_nc += 1,
                 }
             }
-            #[cfg(feature = "ipopt")]
             if cfg.cold && cfg.ipopt {
                 let (res, ms) = timed(|| ipopt.solve(&p, None));
                 match res {

@@ -1,13 +1,13 @@
 //! The TriFinger cost (paper eq. 13) as a quadratic form in x − x_ref.
 
-use mpc::{x_ref_for_goal, QuadCost, TrifingerWeights};
+use learn::cost::{quad_cost, x_ref_for_goal};
 use nalgebra::DVector;
 
 #[test]
 fn trifinger_quadratic_form_equals_eq_13() {
-    let w = TrifingerWeights::paper();
+    let w = trifinger::CostWeights::default();
     let (goal, yaw) = ([0.03, -0.02], 0.4);
-    let c = QuadCost::trifinger(&w, x_ref_for_goal(goal, yaw));
+    let c = quad_cost(&w, x_ref_for_goal(goal, yaw));
     let x: DVector<f64> =
         DVector::from_vec(vec![0.01, 0.02, -0.1, 0.05, 0.0, -0.03, 0.04, -0.02, -0.05]);
     let u = DVector::from_vec(vec![0.01, -0.01, 0.005, 0.0, 0.002, -0.015]);

@@ -1,0 +1,49 @@
+//! The TriFinger task's cost (paper eq. 13) as the LCS-MPC's generic quadratic cost
+//! ([`mpc::QuadCost`]): the state layout x = [p_obj (2), α (1), p_tip1 (2), p_tip2 (2),
+//! p_tip3 (2)], the reference x_ref for a goal, and the weight matrices Q, R, Q_f from the
+//! task's [`trifinger::CostWeights`].
+
+use mpc::QuadCost;
+use nalgebra::{DMatrix, DVector};
+use trifinger::CostWeights;
+
+/// x_ref = [g, α_g, g, g, g] for x = [p_obj (2), α (1), p_tip1 (2), p_tip2 (2), p_tip3 (2)]:
+/// with it, eq. 13 is exactly (x − x_ref)ᵀQ(x − x_ref) (tip − obj = (tip − g) − (obj − g)).
+pub fn x_ref_for_goal(pos: [f64; 2], yaw: f64) -> DVector<f64> {
+    let [gx, gy] = pos;
+    DVector::from_vec(vec![gx, gy, yaw, gx, gy, gx, gy, gx, gy])
+}
+
+/// The state-weight matrix of w_to·Σ_i‖p_tip_i − p_obj‖² + w_op‖p_obj − g‖² + w_yaw(α − α_g)².
+fn state_weights(w_to: f64, w_op: f64, w_yaw: f64) -> DMatrix<f64> {
+    let mut q = DMatrix::zeros(9, 9);
+    for axis in 0..2 {
+        let obj = axis;
+        q[(obj, obj)] += w_op;
+        for tip in 0..3 {
+            let t = 3 + 2 * tip + axis;
+            // w_to (e_t − e_obj)(e_t − e_obj)ᵀ
+            q[(t, t)] += w_to;
+            q[(obj, obj)] += w_to;
+            q[(t, obj)] -= w_to;
+            q[(obj, t)] -= w_to;
+        }
+    }
+    q[(2, 2)] = w_yaw;
+    q
+}
+
+/// The cost of eq. 13 with the task's weights and reference (see [`x_ref_for_goal`]).
+pub fn quad_cost(w: &CostWeights, x_ref: DVector<f64>) -> QuadCost {
+    QuadCost {
+        q: state_weights(w.tip_obj, w.obj_pos, w.obj_yaw),
+        r: DMatrix::identity(6, 6) * w.u,
+        q_f: state_weights(w.final_tip_obj, w.final_obj_pos, w.final_obj_yaw),
+        x_ref,
+    }
+}
+
+/// The cost of eq. 13 for a goal [x, y, yaw].
+pub fn goal_cost(w: &CostWeights, goal: &[f64; 3]) -> QuadCost {
+    quad_cost(w, x_ref_for_goal([goal[0], goal[1]], goal[2]))
+}
