@@ -9,7 +9,8 @@
 #  3. the convex decompositions third_party/ycb/<object>.json (scripts/ycb_decompose.py),
 #     redone only when missing or when ycb_decompose.py changed, and kept in
 #     ~/.cache/lcsrl/ycb-<hash of ycb_decompose.py> for the machine's other clones.
-# Run by scripts/setup.sh, and by the trifinger crate when an object task is first used.
+# Run by scripts/setup.sh (the trifinger crate only reads its output, found at run time:
+# $LCSRL_YCB_DIR, else the third_party/ycb above the running executable).
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"

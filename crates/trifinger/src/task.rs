@@ -178,7 +178,7 @@ impl Shape {
         }
     }
 
-    /// Read the convex parts of a [`Shape::Ycb`] from the cache (installing it on first use,
+    /// Read the convex parts of a [`Shape::Ycb`] from the cache (installed by the set-up,
     /// see [`crate::ycb::load`]); other shapes are data already.
     pub fn resolve(&mut self) -> Result<(), TaskError> {
         if let Shape::Ycb { name, parts } = self {

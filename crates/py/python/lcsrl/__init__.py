@@ -13,7 +13,26 @@ non-finite values, unknown tasks or settings), ``OSError`` (files), :class:`Solv
 :class:`SimulationError` or :class:`LcsrlError` with the Rust messages.
 """
 
-from ._lcsrl import (
+import os as _os
+from pathlib import Path as _Path
+
+
+def _find_object_data() -> None:
+    """The YCB objects' convex decompositions (``third_party/ycb``, made by the repository's
+    ``scripts/setup.sh``): the Rust library reads ``$LCSRL_YCB_DIR``, else the folder above
+    the running executable, which for Python is the interpreter; so a package inside a clone
+    points it at the clone's folder above this file. Set ``LCSRL_YCB_DIR`` to override."""
+    if "LCSRL_YCB_DIR" in _os.environ:
+        return
+    for d in _Path(__file__).resolve().parents:
+        if (d / "third_party" / "ycb").is_dir():
+            _os.environ["LCSRL_YCB_DIR"] = str(d / "third_party" / "ycb")
+            return
+
+
+_find_object_data()
+
+from ._lcsrl import (  # noqa: E402
     NU,
     NX,
     Lcs,
@@ -28,8 +47,8 @@ from ._lcsrl import (
     Task,
     __version__,
 )
-from .envs import ENV_IDS, TriFingerEnv, TriFingerVectorEnv, env_id, register_envs
-from .training import RunResult, evaluate, train
+from .envs import ENV_IDS, TriFingerEnv, TriFingerVectorEnv, env_id, register_envs  # noqa: E402
+from .training import RunResult, evaluate, train  # noqa: E402
 
 register_envs()
 
