@@ -9,6 +9,7 @@ use crate::collect::{collect, Behaviour, EpisodeSpec};
 use crate::config::MpcSettings;
 use crate::policy::Bounds;
 use crate::seeds::{self, Purpose};
+use crate::stats::wilson95;
 use crate::LearnError;
 
 /// What `lcsrl eval` writes and training logs.
@@ -29,20 +30,6 @@ pub struct EvalResult {
 
 fn is_zero(n: &usize) -> bool {
     *n == 0
-}
-
-/// The Wilson score interval for k successes in n trials at z = 1.96.
-pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
-    if n == 0 {
-        return [0.0, 1.0];
-    }
-    let z = 1.959_963_984_540_054_f64;
-    let n_f = n as f64;
-    let p = k as f64 / n_f;
-    let denom = 1.0 + z * z / n_f;
-    let centre = (p + z * z / (2.0 * n_f)) / denom;
-    let half = z * (p * (1.0 - p) / n_f + z * z / (4.0 * n_f * n_f)).sqrt() / denom;
-    [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
 /// The evaluation set: `n` goals and episode seeds, a function of `seed` alone.
@@ -137,19 +124,6 @@ pub fn summarise(eps: &[crate::buffer::Episode]) -> EvalResult {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn wilson_matches_known_values() {
-        // 95 of 100: Wilson interval (0.888, 0.978) to 3 decimals.
-        let [lo, hi] = wilson95(95, 100);
-        assert!(
-            (lo - 0.8882).abs() < 5e-4 && (hi - 0.9785).abs() < 5e-4,
-            "{lo} {hi}"
-        );
-        let [lo, hi] = wilson95(0, 10);
-        assert_eq!(lo, 0.0);
-        assert!((hi - 0.2775).abs() < 5e-4, "{hi}");
-    }
 
     #[test]
     fn eval_set_is_a_function_of_the_seed() {

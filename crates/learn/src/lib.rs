@@ -14,6 +14,7 @@ pub mod policy;
 pub mod ppo;
 pub mod rl;
 pub mod seeds;
+pub mod stats;
 pub mod synthbench;
 pub mod value;
 pub mod vio;

@@ -36,30 +36,7 @@ pub struct CompareArgs {
     pub symlog: bool,
 }
 
-/// Two-sided 97.5% quantile of Student's t with `df` degrees of freedom.
-pub fn t975(df: usize) -> f64 {
-    const T: [f64; 30] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160,
-        2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056,
-        2.052, 2.048, 2.045, 2.042,
-    ];
-    match df {
-        0 => f64::NAN,
-        1..=30 => T[df - 1],
-        _ => 1.96,
-    }
-}
-
-/// Mean and half-width of the 95% t-interval (0 for a single sample).
-pub fn mean_ci(xs: &[f64]) -> (f64, f64) {
-    let n = xs.len();
-    let mean = xs.iter().sum::<f64>() / n as f64;
-    if n < 2 {
-        return (mean, 0.0);
-    }
-    let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
-    (mean, t975(n - 1) * (var / n as f64).sqrt())
-}
+pub use learn::stats::mean_ci;
 
 /// One run's evaluated points and what decides whether it may be averaged with another.
 struct Run {
@@ -77,11 +54,6 @@ struct Run {
     schedule: String,
     /// (iteration, minutes of data, success rate) of every evaluated iteration.
     points: Vec<(i64, f64, f64)>,
-}
-
-/// (minutes of data, success rate) of every evaluated iteration in a run's metrics.jsonl.
-pub fn read_points(dir: &Path) -> Result<Vec<(f64, f64)>> {
-    read_key(dir, "success_rate")
 }
 
 /// The lines of a run's metrics.jsonl, parsed.
@@ -134,12 +106,8 @@ fn config_value(cfg: &toml::Value, key: &str) -> String {
     }
 }
 
-fn read_run(dir: &Path) -> Result<Run> {
-    let cfg_text = std::fs::read_to_string(dir.join("config.toml"))
-        .with_context(|| format!("{}: no config.toml (is it a run folder?)", dir.display()))?;
-    let cfg: toml::Value = toml::from_str(&cfg_text)
-        .with_context(|| format!("{}: malformed config.toml", dir.display()))?;
-    let task_source = config_value(&cfg, "task");
+/// (iteration, minutes of data, success rate) of every evaluated iteration of a run.
+pub fn read_evaluations(dir: &Path) -> Result<Vec<(i64, f64, f64)>> {
     let mut points = Vec::new();
     for (i, v) in read_lines(dir)?.iter().enumerate() {
         if let (Some(m), Some(s)) = (v["minutes_of_data"].as_f64(), v["success_rate"].as_f64()) {
@@ -147,6 +115,16 @@ fn read_run(dir: &Path) -> Result<Run> {
             points.push((v["iter"].as_i64().unwrap_or(i as i64), m, s));
         }
     }
+    Ok(points)
+}
+
+fn read_run(dir: &Path) -> Result<Run> {
+    let cfg_text = std::fs::read_to_string(dir.join("config.toml"))
+        .with_context(|| format!("{}: no config.toml (is it a run folder?)", dir.display()))?;
+    let cfg: toml::Value = toml::from_str(&cfg_text)
+        .with_context(|| format!("{}: malformed config.toml", dir.display()))?;
+    let task_source = config_value(&cfg, "task");
+    let points = read_evaluations(dir)?;
     if points.is_empty() {
         bail!(
             "{}: no evaluated iterations in metrics.jsonl",
@@ -187,33 +165,21 @@ impl Group {
     /// with each run's value; notes say what was left out or differs.
     fn aligned(&self) -> (Vec<(f64, Vec<f64>)>, Vec<String>) {
         let mut notes = Vec::new();
-        let iters: Vec<i64> = self.runs[0]
-            .points
-            .iter()
-            .map(|p| p.0)
-            .filter(|k| self.runs.iter().all(|r| r.points.iter().any(|p| p.0 == *k)))
-            .collect();
+        let curves: Vec<&[(i64, f64, f64)]> = self.runs.iter().map(|r| &r.points[..]).collect();
+        let al = learn::stats::align(&curves);
         let mut out = Vec::new();
-        for k in &iters {
-            let at: Vec<(f64, f64)> = self
-                .runs
-                .iter()
-                .map(|r| {
-                    let p = r.points.iter().find(|p| p.0 == *k).unwrap();
-                    (p.1, p.2)
-                })
-                .collect();
-            let lo = at.iter().map(|p| p.0).fold(f64::INFINITY, f64::min);
-            let hi = at.iter().map(|p| p.0).fold(f64::NEG_INFINITY, f64::max);
+        for a in &al {
+            let (lo, hi) = a.minutes;
             if hi - lo > 1e-9 {
                 notes.push(format!(
-                    "{}: at iteration {k} the runs have {lo:.3}–{hi:.3} minutes of data \
+                    "{}: at iteration {} the runs have {lo:.3}–{hi:.3} minutes of data \
                      (episodes cut short); plotted at {hi:.3}",
-                    self.label
+                    self.label, a.iter
                 ));
             }
-            out.push((hi, at.iter().map(|p| p.1).collect()));
+            out.push((hi, a.values.clone()));
         }
+        let iters = &al;
         for r in &self.runs {
             let left = r.points.len() - iters.len();
             if left > 0 {
@@ -527,12 +493,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn t_interval_of_known_sample() {
-        // 0.5, 0.7, 0.9: mean 0.7, sd 0.2, half-width 4.303·0.2/√3 = 0.4969.
-        let (m, h) = mean_ci(&[0.5, 0.7, 0.9]);
-        assert!((m - 0.7).abs() < 1e-12);
-        assert!((h - 0.49687).abs() < 1e-4, "{h}");
-        assert_eq!(mean_ci(&[0.3]).1, 0.0);
+    fn a_mean_and_interval_are_printed_in_percent() {
         assert_eq!(pct_pm(0.3, 0.0, 1), "30.0");
         assert_eq!(pct_pm(0.7, 0.49687, 3), "70.0 ± 49.7");
     }

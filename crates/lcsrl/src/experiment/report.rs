@@ -9,14 +9,16 @@ use anyhow::{bail, Result};
 
 use super::cell::{cell_state, CellState};
 use super::grid::{CUBE, OBJECTS, TRANSFER_SUFFIX};
-use crate::cmd::compare::{mean_ci, read_points};
+use learn::stats::{align, mean_ci};
+
+use crate::cmd::compare::read_evaluations;
 use crate::plot::{success_curves, Curve};
 
-/// One finished run's evaluations: (minutes of data, success rate).
+/// One finished run's evaluations: (iteration, minutes of data, success rate).
 struct CellCurve {
     task: String,
     label: String,
-    points: Vec<(f64, f64)>,
+    points: Vec<(i64, f64, f64)>,
 }
 
 /// Per (task, method): the curve over seeds and peak/final statistics (fractions).
@@ -68,7 +70,7 @@ fn scan(dir: &Path) -> Result<(Vec<CellCurve>, Vec<String>)> {
                     unfinished.push(rel);
                     continue;
                 }
-                let points = read_points(&s)?;
+                let points = read_evaluations(&s)?;
                 if points.is_empty() {
                     unfinished.push(rel);
                     continue;
@@ -85,26 +87,26 @@ fn scan(dir: &Path) -> Result<(Vec<CellCurve>, Vec<String>)> {
     Ok((cells, unfinished))
 }
 
-/// Mean and 95% t-interval over seeds, the curve aligned by evaluation index.
+/// Mean and 95% t-interval over seeds, the curve on the iterations every seed evaluated (at
+/// the largest minutes of data the seeds have there).
 fn aggregate(task: &str, method: &str, runs: &[&CellCurve]) -> Group {
-    let n_pts = runs.iter().map(|r| r.points.len()).min().unwrap_or(0);
-    let curve: Vec<(f64, f64, f64, f64)> = (0..n_pts)
-        .map(|k| {
-            let xs: Vec<f64> = runs.iter().map(|r| r.points[k].1).collect();
-            let minutes = runs.iter().map(|r| r.points[k].0).sum::<f64>() / runs.len() as f64;
-            let (m, h) = mean_ci(&xs);
-            (minutes, m, (m - h).max(0.0), (m + h).min(1.0))
+    let curves: Vec<&[(i64, f64, f64)]> = runs.iter().map(|r| &r.points[..]).collect();
+    let curve: Vec<(f64, f64, f64, f64)> = align(&curves)
+        .into_iter()
+        .map(|a| {
+            let (m, h) = mean_ci(&a.values);
+            (a.minutes.1, m, (m - h).max(0.0), (m + h).min(1.0))
         })
         .collect();
     // Peak: each seed's best evaluation; final: each seed's last.
     let peaks: Vec<f64> = runs
         .iter()
-        .map(|r| r.points.iter().map(|p| p.1).fold(0.0, f64::max))
+        .map(|r| r.points.iter().map(|p| p.2).fold(0.0, f64::max))
         .collect();
-    let finals: Vec<f64> = runs.iter().map(|r| r.points.last().unwrap().1).collect();
+    let finals: Vec<f64> = runs.iter().map(|r| r.points.last().unwrap().2).collect();
     let means: Vec<f64> = runs
         .iter()
-        .map(|r| r.points.iter().map(|p| p.1).sum::<f64>() / r.points.len() as f64)
+        .map(|r| r.points.iter().map(|p| p.2).sum::<f64>() / r.points.len() as f64)
         .collect();
     let (pm, ph) = mean_ci(&peaks);
     let (fm, fh) = mean_ci(&finals);
