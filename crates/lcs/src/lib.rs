@@ -4,6 +4,7 @@
 // Index loops over small vectors and matrices read like the equations they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod adam;
 pub mod bench;
 pub mod data;
 pub mod io;
@@ -12,10 +13,11 @@ pub mod model;
 pub mod trainer;
 pub mod violation;
 
+pub use adam::Adam;
 pub use data::{Dataset, Transition};
 pub use lcp::{lcp_residual, lemke, solve_lcp, LcpSolution, LemkeOptions};
 pub use model::{Lcs, LcsDims, LcsGrad, LcsParams, BLOCKS};
-pub use trainer::{train, Adam, TrainReport};
+pub use trainer::{train, TrainReport};
 pub use violation::{
     inner_qp, inner_solution, lcs_violation_loss_and_grad, violation_loss, violation_loss_and_grad,
     violation_loss_and_grad_subset, InnerSolution, VioConfig,

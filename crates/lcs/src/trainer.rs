@@ -11,71 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::violation::{violation_loss, violation_loss_and_grad_subset, VioConfig};
-use crate::{Dataset, LcsError, LcsParams};
-
-/// Adam (Kingma & Ba) with bias correction and a learning rate decayed after every step.
-#[derive(Clone, Debug)]
-pub struct Adam {
-    pub lr: f64,
-    pub lr_decay: f64,
-    pub beta1: f64,
-    pub beta2: f64,
-    pub eps: f64,
-    m: Vec<f64>,
-    v: Vec<f64>,
-    t: u32,
-}
-
-impl Adam {
-    /// A fresh optimiser for `n` parameters with the learning-rate settings of `cfg`.
-    pub fn new(n: usize, cfg: &VioConfig) -> Self {
-        Self {
-            lr: cfg.lr,
-            lr_decay: cfg.lr_decay,
-            beta1: cfg.beta1,
-            beta2: cfg.beta2,
-            eps: cfg.eps,
-            m: vec![0.0; n],
-            v: vec![0.0; n],
-            t: 0,
-        }
-    }
-
-    /// Steps taken so far.
-    pub fn steps(&self) -> u32 {
-        self.t
-    }
-
-    /// The learning rate the next step will use: lr · decay^steps.
-    pub fn current_lr(&self) -> f64 {
-        self.lr * self.lr_decay.powi(self.t as i32)
-    }
-
-    /// θ ← θ − lr_t · m̂ / (√v̂ + ε).
-    pub fn step(&mut self, theta: &mut [f64], grad: &[f64]) -> Result<(), LcsError> {
-        if theta.len() != self.m.len() || grad.len() != self.m.len() {
-            return Err(LcsError::Dimension(format!(
-                "Adam has {} parameters, got θ of length {} and a gradient of length {}",
-                self.m.len(),
-                theta.len(),
-                grad.len()
-            )));
-        }
-        if let Some(i) = grad.iter().position(|g| !g.is_finite()) {
-            return Err(LcsError::NonFinite(format!("gradient[{i}] = {}", grad[i])));
-        }
-        let lr = self.current_lr();
-        self.t += 1;
-        let c1 = 1.0 - self.beta1.powi(self.t as i32);
-        let c2 = 1.0 - self.beta2.powi(self.t as i32);
-        for i in 0..theta.len() {
-            self.m[i] = self.beta1 * self.m[i] + (1.0 - self.beta1) * grad[i];
-            self.v[i] = self.beta2 * self.v[i] + (1.0 - self.beta2) * grad[i] * grad[i];
-            theta[i] -= lr * (self.m[i] / c1) / ((self.v[i] / c2).sqrt() + self.eps);
-        }
-        Ok(())
-    }
-}
+use crate::{Adam, Dataset, LcsError, LcsParams};
 
 /// What a training call did.
 #[derive(Clone, Debug, PartialEq)]
@@ -137,7 +73,14 @@ pub fn train(
     let heldout = data.subset(out_idx);
 
     let mut theta = params.theta();
-    let mut adam = Adam::new(theta.len(), cfg);
+    let mut adam = Adam::with(
+        theta.len(),
+        cfg.lr,
+        cfg.lr_decay,
+        cfg.beta1,
+        cfg.beta2,
+        cfg.eps,
+    );
     let mut perm: Vec<usize> = (0..train_set.len()).collect();
     let mut report = TrainReport {
         epoch_loss: Vec::with_capacity(epochs),
@@ -192,19 +135,6 @@ mod tests {
             d.push(x.as_slice(), u.as_slice(), xn.as_slice()).unwrap();
         }
         d
-    }
-
-    #[test]
-    fn adam_first_step_is_lr_times_sign_and_lr_decays() {
-        let cfg = VioConfig::default();
-        let mut adam = Adam::new(2, &cfg);
-        let mut th = vec![1.0, 1.0];
-        adam.step(&mut th, &[3.0, -0.5]).unwrap();
-        // m̂ = g, v̂ = g²: Δθ = −lr·g/(|g| + ε).
-        assert!((th[0] - (1.0 - 0.01 * 3.0 / (3.0 + 1e-6))).abs() < 1e-15);
-        assert!((th[1] - (1.0 + 0.01 * 0.5 / (0.5 + 1e-6))).abs() < 1e-15);
-        assert!((adam.current_lr() - 0.01 * 0.99).abs() < 1e-18);
-        assert!(adam.step(&mut th, &[f64::NAN, 0.0]).is_err());
     }
 
     #[test]

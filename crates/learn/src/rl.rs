@@ -34,9 +34,10 @@ use crate::gaussian::{self, SigmaMode};
 use crate::policy::{solver_for, Bounds};
 use crate::ppo::{self, Advantage, MpcContext, Optimizer, PpoSettings, Resolve, Sample};
 use crate::seeds::{self, Purpose};
-use crate::value::{value_features, AdamState, ValueNet};
+use crate::value::{value_features, ValueNet};
 use crate::vio::{minutes_of_data, IterMetrics, VioRun};
 use crate::LearnError;
+use lcs::Adam;
 
 /// Steps per episode assumed for planning the iteration count (docs/reference.md §6); the real count
 /// comes from the task once it has been seen.
@@ -58,8 +59,8 @@ pub struct RlRun {
     pub theta: Vec<f64>,
     /// log σ per action component (θ = [Θ, log σ]).
     pub log_std: Vec<f64>,
-    pub theta_adam: AdamState,
-    pub log_std_adam: AdamState,
+    pub theta_adam: Adam,
+    pub log_std_adam: Adam,
     pub value: ValueNet,
     /// The MPC's input bounds at the start of the main phase (set at its first iteration):
     /// the robot's, or the warm-up's trust region (`keep_warmup_bounds`, `bounds_widen_iters`).
@@ -173,8 +174,8 @@ impl RlRun {
             main_iter: 0,
             theta,
             log_std: vec![s.sigma0.ln(); nu],
-            theta_adam: AdamState::new(n_theta, s.lr),
-            log_std_adam: AdamState::new(nu, s.log_std_lr),
+            theta_adam: Adam::new(n_theta, s.lr),
+            log_std_adam: Adam::new(nu, s.log_std_lr),
             value: ValueNet::new(
                 trifinger::NX + 1,
                 s.value_lr,
@@ -341,7 +342,7 @@ impl RlRun {
                         s.value_pretrain_epochs,
                         s.value_minibatch,
                         seeds::derive(self.cfg.seed, Purpose::Value, self.iter as u64, 1),
-                    );
+                    )?;
                 }
             }
             self.main_bounds = Some(b);
@@ -683,10 +684,10 @@ impl RlRun {
                     SigmaMode::Learned => r.d_log_std.iter().map(|g| s.beta * g).collect(),
                 };
                 ppo::clip_grad_norm(&mut [&mut g_theta, &mut g_ls], s.max_grad_norm);
-                self.theta_adam.step_with(&mut theta, &g_theta, &lr_theta);
+                self.theta_adam.step_with(&mut theta, &g_theta, &lr_theta)?;
                 params.set_theta(&theta)?;
                 if s.sigma_mode == SigmaMode::Learned {
-                    self.log_std_adam.step(&mut ls, &g_ls);
+                    self.log_std_adam.step(&mut ls, &g_ls)?;
                     let floor = s.sigma_floor.ln();
                     for l in &mut ls {
                         *l = l.max(floor);
@@ -720,7 +721,7 @@ impl RlRun {
             s.value_epochs,
             s.value_minibatch,
             seeds::derive(self.cfg.seed, Purpose::Value, i as u64, 0),
-        );
+        )?;
         if s.reuse_iters > 0 {
             self.replay.push(kept);
             let excess = self.replay.len().saturating_sub(s.reuse_iters);

@@ -18,53 +18,6 @@ use serde::{Deserialize, Serialize};
 /// Hidden width of both layers.
 pub const HIDDEN: usize = 64;
 
-/// Adam (Kingma & Ba) with bias correction; serialisable, so a checkpoint holds its moments.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct AdamState {
-    pub lr: f64,
-    pub beta1: f64,
-    pub beta2: f64,
-    pub eps: f64,
-    pub m: Vec<f64>,
-    pub v: Vec<f64>,
-    pub t: u64,
-}
-
-impl AdamState {
-    pub fn new(n: usize, lr: f64) -> Self {
-        Self {
-            lr,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            m: vec![0.0; n],
-            v: vec![0.0; n],
-            t: 0,
-        }
-    }
-
-    /// p ← p − lr · m̂ / (√v̂ + ε).
-    pub fn step(&mut self, p: &mut [f64], g: &[f64]) {
-        let lr = vec![self.lr; p.len()];
-        self.step_with(p, g, &lr);
-    }
-
-    /// [`AdamState::step`] with a learning rate per entry (`lr[i]` instead of `self.lr`).
-    pub fn step_with(&mut self, p: &mut [f64], g: &[f64], lr: &[f64]) {
-        assert_eq!(p.len(), self.m.len(), "Adam: parameter length");
-        assert_eq!(lr.len(), self.m.len(), "Adam: learning-rate length");
-        assert_eq!(g.len(), self.m.len(), "Adam: gradient length");
-        self.t += 1;
-        let c1 = 1.0 - self.beta1.powi(self.t as i32);
-        let c2 = 1.0 - self.beta2.powi(self.t as i32);
-        for i in 0..p.len() {
-            self.m[i] = self.beta1 * self.m[i] + (1.0 - self.beta1) * g[i];
-            self.v[i] = self.beta2 * self.v[i] + (1.0 - self.beta2) * g[i] * g[i];
-            p[i] -= lr[i] * (self.m[i] / c1) / ((self.v[i] / c2).sqrt() + self.eps);
-        }
-    }
-}
-
 /// The value network's input for state x at step t of an episode of length T with goal
 /// [x, y, yaw].
 pub fn value_features(x: &[f64], goal: &[f64; 3], t: usize, episode_len: usize) -> Vec<f64> {
@@ -88,7 +41,7 @@ pub struct ValueNet {
     pub scale: f64,
     /// Set by the first fit (output standardisation frozen from then on).
     pub standardised: bool,
-    pub adam: AdamState,
+    pub adam: lcs::Adam,
 }
 
 struct Cache {
@@ -117,7 +70,7 @@ impl ValueNet {
             shift: 0.0,
             scale: 1.0,
             standardised: false,
-            adam: AdamState::new(n, lr),
+            adam: lcs::Adam::new(n, lr),
         }
     }
 
@@ -206,7 +159,7 @@ impl ValueNet {
 
     /// Algorithm 2 lines 8–9: `epochs` passes of Adam over shuffled minibatches of the MSE to
     /// R_t. The first call freezes the output standardisation at the targets' mean and std.
-    /// Returns the MSE over all samples after fitting.
+    /// Returns the MSE over all samples after fitting; a non-finite gradient is an error.
     pub fn fit(
         &mut self,
         feats: &[Vec<f64>],
@@ -214,10 +167,10 @@ impl ValueNet {
         epochs: usize,
         batch: usize,
         seed: u64,
-    ) -> f64 {
+    ) -> Result<f64, lcs::LcsError> {
         use rand::seq::SliceRandom;
         if feats.is_empty() {
-            return f64::NAN;
+            return Ok(f64::NAN);
         }
         if !self.standardised {
             let n = targets.len() as f64;
@@ -236,36 +189,18 @@ impl ValueNet {
                 let r: Vec<f64> = chunk.iter().map(|&i| targets[i]).collect();
                 let (_, g) = self.mse_and_grad(&f, &r);
                 let mut phi = std::mem::take(&mut self.phi);
-                self.adam.step(&mut phi, &g);
+                let stepped = self.adam.step(&mut phi, &g);
                 self.phi = phi;
+                stepped?;
             }
         }
-        self.mse_and_grad(feats, targets).0
+        Ok(self.mse_and_grad(feats, targets).0)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn adam_with_a_rate_per_entry_scales_each_step() {
-        // Adam's first step is lr · sign(g) (m̂/√v̂ = g/|g|): each entry moves by its own rate.
-        let mut a = AdamState::new(3, 1.0);
-        let mut p = [0.0; 3];
-        a.step_with(&mut p, &[2.0, -5.0, 1e-3], &[0.1, 0.01, 1e-4]);
-        for (x, e) in p.iter().zip([-0.1, 0.01, -1e-4]) {
-            assert!((x - e).abs() < 1e-4 * e.abs(), "{p:?}"); // ε = 1e-8 against |g|
-        }
-        // A uniform rate is `step` itself.
-        let (mut b, mut c) = (AdamState::new(2, 0.3), AdamState::new(2, 0.3));
-        let (mut pb, mut pc) = ([1.0, 2.0], [1.0, 2.0]);
-        for g in [[0.5, -1.0], [0.2, 0.7]] {
-            b.step(&mut pb, &g);
-            c.step_with(&mut pc, &g, &[0.3, 0.3]);
-        }
-        assert_eq!(pb, pc);
-    }
 
     #[test]
     fn mse_gradient_matches_finite_differences() {
@@ -315,10 +250,10 @@ mod tests {
             let m = targets.iter().sum::<f64>() / 200.0;
             targets.iter().map(|r| (r - m).powi(2)).sum::<f64>() / 200.0
         };
-        let mse = net.fit(&feats, &targets, 300, 50, 2);
+        let mse = net.fit(&feats, &targets, 300, 50, 2).unwrap();
         assert!(mse < 0.02 * var, "mse {mse} vs target variance {var}");
         // Deterministic by seed.
         let mut again = ValueNet::new(2, 3e-3, 1);
-        assert_eq!(again.fit(&feats, &targets, 300, 50, 2), mse);
+        assert_eq!(again.fit(&feats, &targets, 300, 50, 2).unwrap(), mse);
     }
 }

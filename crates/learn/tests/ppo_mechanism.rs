@@ -39,11 +39,11 @@
 //! not improve (its first iteration raised the surrogate). Misjudging B (B × 0.3) gives a
 //! smaller gap that PPO closed less reliably.
 
+use lcs::Adam;
 use lcs::{Lcs, LcsParams};
 use learn::gaussian;
 use learn::policy::Bounds;
 use learn::ppo::{self, clip_grad_norm, ppo_loss, MpcContext, Sample};
-use learn::value::AdamState;
 use mpc::instances::{pusher_initial_state, pusher_params};
 use mpc::MpcSolver;
 use nalgebra::{DMatrix, DVector};
@@ -200,7 +200,7 @@ fn ppo_through_the_mpc_raises_the_return_of_a_misspecified_model() {
     // 2. PPO iterations.
     let log_std = vec![SIGMA.ln(); 6];
     let mut theta = params.theta();
-    let mut adam = AdamState::new(theta.len(), LR);
+    let mut adam = Adam::new(theta.len(), LR);
     let mut rng = ChaCha8Rng::seed_from_u64(2000 + SEED);
     for it in 0..ITERS {
         let model = params.to_lcs();
@@ -273,7 +273,7 @@ fn ppo_through_the_mpc_raises_the_return_of_a_misspecified_model() {
                 let mb: Vec<&Sample> = chunk.iter().map(|&i| &samples[i]).collect();
                 let mut r = ppo_loss(&ctx, &params, &log_std, &mb, CLIP, true).unwrap();
                 clip_grad_norm(&mut [&mut r.d_theta], MAX_GRAD_NORM);
-                adam.step(&mut theta, &r.d_theta);
+                adam.step(&mut theta, &r.d_theta).unwrap();
                 params.set_theta(&theta).unwrap();
             }
         }
