@@ -91,7 +91,13 @@ pub fn status(root: &Path) -> Result<ExperimentStatus> {
     let mut standing = Vec::with_capacity(cells.len());
     for c in &cells {
         let dir = c.dir(root);
-        let state = cell_state(&dir, None).unwrap_or(CellState::Fresh);
+        let state = match cell_state(&dir, None) {
+            Ok(s) => s,
+            Err(e) => {
+                standing.push(Standing::Failed(format!("{e:#}")));
+                continue;
+            }
+        };
         let progress = match &state {
             CellState::Partial { iter, total } => format!(", iteration {iter}/{total}"),
             _ => String::new(),
