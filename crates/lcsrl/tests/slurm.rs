@@ -187,14 +187,17 @@ fn a_grid_on_slurm_gives_the_local_numbers_and_a_cancelled_cell_resumes() {
     );
 
     // Status: the cancelled cell and its transfer cell failed, the other four done.
-    let o = Command::new(BIN)
-        .args(["experiment", "status"])
-        .arg(&out)
-        .env("SLURM_CONF", &conf)
-        .output()
-        .unwrap();
-    let t = text(&o);
-    assert!(o.status.success(), "{t}");
+    let status = || {
+        let o = Command::new(BIN)
+            .args(["experiment", "status"])
+            .arg(&out)
+            .env("SLURM_CONF", &conf)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", text(&o));
+        text(&o)
+    };
+    let t = status();
     assert!(t.contains("4 done, 0 running, 0 pending, 2 failed"), "{t}");
     assert!(
         t.contains(&format!("cube/vio/seed1  Slurm job {seed1} ended")),
@@ -212,13 +215,8 @@ fn a_grid_on_slurm_gives_the_local_numbers_and_a_cancelled_cell_resumes() {
     wait_for_jobs(&conf, &out);
     let log = std::fs::read_to_string(out.join("experiment.log")).unwrap();
     assert!(log.contains("resume cube/vio/seed1 at iteration"), "{log}");
-    let o = Command::new(BIN)
-        .args(["experiment", "status"])
-        .arg(&out)
-        .env("SLURM_CONF", &conf)
-        .output()
-        .unwrap();
-    assert!(text(&o).contains("6 done"), "{}", text(&o));
+    let t = status();
+    assert!(t.contains("6 done"), "{t}");
     // Each transfer cell started only after its cube cell was done.
     for s in [1, 2] {
         let done = log
