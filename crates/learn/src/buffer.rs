@@ -1,6 +1,7 @@
 //! Rollouts and the rollout buffer (the latest `capacity` rollouts, first in first out).
 
 use serde::{Deserialize, Serialize};
+use trifinger::symmetry::{mirror_action, mirror_state};
 
 /// One episode on the task.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -79,8 +80,9 @@ impl Buffer {
         }
     }
 
-    /// Every transition (x_t, u_t, x_{t+1}) in the buffer, in order.
-    pub fn transitions(&self) -> Vec<lcs::Transition> {
+    /// Every transition (x_t, u_t, x_{t+1}) in the buffer, in order; with `mirror`, followed
+    /// by their reflections ([`trifinger::symmetry`]) in the same order.
+    pub fn transitions(&self, mirror: bool) -> Vec<lcs::Transition> {
         let mut out = Vec::new();
         for ep in &self.episodes {
             for t in 0..ep.len() {
@@ -91,15 +93,33 @@ impl Buffer {
                 ));
             }
         }
+        if mirror {
+            for ep in &self.episodes {
+                for t in 0..ep.len() {
+                    out.push(lcs::Transition::new(
+                        &mirror_state(&ep.states[t]),
+                        &mirror_action(&ep.actions[t]),
+                        &mirror_state(&ep.states[t + 1]),
+                    ));
+                }
+            }
+        }
         out
     }
 
-    /// Per-component mean and (population) standard deviation of the buffer's actions.
-    pub fn action_stats(&self, nu: usize) -> (Vec<f64>, Vec<f64>) {
+    /// Per-component mean and (population) standard deviation of the buffer's actions, with
+    /// `mirror` over the actions and their reflections.
+    pub fn action_stats(&self, nu: usize, mirror: bool) -> (Vec<f64>, Vec<f64>) {
         let mut n = 0.0;
         let mut mean = vec![0.0; nu];
         let mut sq = vec![0.0; nu];
-        for u in self.episodes.iter().flat_map(|e| e.actions.iter()) {
+        let actions = self.episodes.iter().flat_map(|e| e.actions.iter());
+        let reflected: Vec<Vec<f64>> = if mirror {
+            actions.clone().map(|u| mirror_action(u).to_vec()).collect()
+        } else {
+            Vec::new()
+        };
+        for u in actions.chain(reflected.iter()) {
             n += 1.0;
             for i in 0..nu {
                 mean[i] += u[i];
@@ -116,5 +136,50 @@ impl Buffer {
             })
             .collect();
         (mean.iter().map(|m| m / n).collect(), std)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn episode(k: f64) -> Episode {
+        let x = |t: f64| (0..trifinger::NX).map(|i| k + t + 0.1 * i as f64).collect();
+        let u = |t: f64| (0..trifinger::NU).map(|i| k - t + 0.01 * i as f64).collect();
+        Episode {
+            goal: [0.0; 3],
+            states: vec![x(0.0), x(1.0), x(2.0)],
+            actions: vec![u(0.0), u(1.0)],
+            rewards: vec![0.0; 2],
+            success: false,
+            final_pos_err: 0.0,
+            final_yaw_err: 0.0,
+            mpc_failures: 0,
+            sampled: None,
+            plans: None,
+            sim_failed: false,
+        }
+    }
+
+    #[test]
+    fn mirrored_transitions_follow_the_originals_and_centre_the_action_statistics() {
+        let mut b = Buffer::new(10);
+        b.extend([episode(1.0), episode(-0.5)]);
+        let plain = b.transitions(false);
+        let both = b.transitions(true);
+        assert_eq!(plain.len(), 4);
+        assert_eq!(both.len(), 8);
+        for (p, m) in plain.iter().zip(&both[4..]) {
+            assert_eq!(m.x.as_slice(), mirror_state(p.x.as_slice()));
+            assert_eq!(m.u.as_slice(), mirror_action(p.u.as_slice()));
+            assert_eq!(m.x_next.as_slice(), mirror_state(p.x_next.as_slice()));
+        }
+        let (mean, std) = b.action_stats(trifinger::NU, true);
+        // The reflection negates fingertip 0's y and swaps fingertips 1 and 2.
+        assert!(mean[1].abs() < 1e-15, "{mean:?}");
+        assert!((mean[2] - mean[4]).abs() < 1e-15 && (mean[3] + mean[5]).abs() < 1e-15);
+        assert!((std[2] - std[4]).abs() < 1e-15 && std.iter().all(|s| *s > 0.0));
+        let (mean0, _) = b.action_stats(trifinger::NU, false);
+        assert!((mean0[0] - mean[0]).abs() < 1e-15 && mean0[1].abs() > 0.1);
     }
 }

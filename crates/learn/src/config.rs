@@ -153,6 +153,11 @@ pub struct Warmup {
     /// trust region on every iteration, the baseline's), so that the warm-up's last
     /// iterations collect and fit data within the bounds LCS-RL's main phase plans with.
     pub trust_until_iter: usize,
+    /// Fit the violation loss to the buffer's transitions and their reflections in the
+    /// x–z plane (`trifinger::symmetry`: y → −y, fingertips 1 and 2 swapped), and centre the
+    /// trust region on both: the data of every direction serve its mirror image too. Only
+    /// for tasks whose object is mirror-symmetric (checked when the run starts).
+    pub mirror_data: bool,
 }
 
 impl Default for Warmup {
@@ -170,6 +175,7 @@ impl Default for Warmup {
             trust_growth: 1.001,
             trust_include_zero: false,
             trust_until_iter: 0,
+            mirror_data: false,
         }
     }
 }
@@ -382,6 +388,19 @@ impl TrainConfig {
     /// The fully resolved configuration as TOML.
     pub fn to_toml(&self) -> String {
         toml::to_string_pretty(self).expect("configuration serialises")
+    }
+
+    /// Checks what depends on the task: `warmup.mirror_data` needs a mirror-symmetric
+    /// object.
+    pub fn check_task(&self, task: &trifinger::Task) -> Result<(), LearnError> {
+        if self.warmup.mirror_data {
+            if let Some(why) = trifinger::symmetry::mirror_asymmetry(task) {
+                return Err(LearnError::Config(format!(
+                    "warmup.mirror_data = true needs a mirror-symmetric object: {why}"
+                )));
+            }
+        }
+        Ok(())
     }
 
     /// Checks values that parse but make no sense, naming the key and the allowed range

@@ -167,7 +167,7 @@ impl VioRun {
         if !w.trust_region || past_trust || self.buffer.episodes.is_empty() {
             return Bounds::symmetric(nu, b);
         }
-        let (mean, std) = self.buffer.action_stats(nu);
+        let (mean, std) = self.buffer.action_stats(nu, w.mirror_data);
         let k = w.trust_k_std * w.trust_growth.powi(self.iter as i32);
         let mut out = Bounds::symmetric(nu, b);
         for i in 0..nu {
@@ -186,6 +186,7 @@ impl VioRun {
 
     /// Runs the next iteration and returns its metrics.
     pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
+        self.cfg.check_task(task)?;
         let started = Instant::now();
         let i = self.iter;
         let w = self.cfg.warmup.clone();
@@ -226,7 +227,11 @@ impl VioRun {
         self.buffer.extend(episodes);
 
         // Fit: the violation loss on the whole buffer (Adam reset at every call, docs/reference.md §2).
-        let data = lcs::Dataset::new(trifinger::NX, trifinger::NU, &self.buffer.transitions())?;
+        let data = lcs::Dataset::new(
+            trifinger::NX,
+            trifinger::NU,
+            &self.buffer.transitions(w.mirror_data),
+        )?;
         let mut params = self.params().clone();
         let report = lcs::train(
             &mut params,

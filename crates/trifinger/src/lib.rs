@@ -22,6 +22,7 @@ pub mod env;
 pub mod model;
 pub mod policy;
 pub mod render;
+pub mod symmetry;
 pub mod task;
 pub mod ycb;
 

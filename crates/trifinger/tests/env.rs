@@ -504,3 +504,52 @@ fn rollout_animation_has_one_frame_per_state() {
     assert!(differs, "the fingertips move between frames");
     std::fs::remove_file(&path).ok();
 }
+
+/// The reflection y → −y (`trifinger::symmetry`) maps an episode of the cube to an episode of
+/// the cube: the mirrored actions from the mirrored start reach the mirrored states.
+#[test]
+fn a_reflected_episode_is_an_episode_of_the_simulation() {
+    use trifinger::symmetry::{mirror_action, mirror_asymmetry, mirror_goal, mirror_state};
+    let mut task = cube();
+    assert_eq!(mirror_asymmetry(&task), None);
+    // A start that is its own reflection: no reset noise.
+    task.reset.obj_pos = 0.0;
+    task.reset.obj_yaw = 0.0;
+    task.reset.joints = 0.0;
+    let mut env = Env::new(&task).unwrap();
+    let mut mirrored = Env::new(&task).unwrap();
+    let mut policy = PushPolicy::new(&task);
+    let mut worst: f64 = 0.0;
+    let mut moved: f64 = 0.0;
+    for (k, g) in [[0.05, 0.04], [-0.03, -0.05], [0.0, 0.06]]
+        .iter()
+        .enumerate()
+    {
+        let goal = Goal { pos: *g, yaw: 0.3 };
+        let x0 = env.reset(k as u64, Some(goal));
+        let m0 = mirrored.reset(k as u64, Some(mirror_goal(&goal)));
+        assert!(close(&mirror_state(&x0), &m0, 1e-9), "{x0:?} vs {m0:?}");
+        policy.reset();
+        let mut x = x0;
+        for _ in 0..task.episode_len {
+            let u = policy.act(&x, &goal);
+            x = env.step(&u).unwrap().state;
+            let m = mirrored.step(&mirror_action(&u)).unwrap().state;
+            let want = mirror_state(&x);
+            for i in 0..x.len() {
+                worst = worst.max((want[i] - m[i]).abs());
+            }
+        }
+        moved = moved.max((x[0] - x0[0]).hypot(x[1] - x0[1]));
+    }
+    assert!(moved > 0.02, "the pushes moved the cube only {moved} m");
+    eprintln!("reflected episode: worst difference {worst:e}, cube moved {moved} m");
+    assert!(
+        worst < 1e-6,
+        "reflected episode differs by {worst} (m or rad)"
+    );
+}
+
+fn close(a: &[f64], b: &[f64], tol: f64) -> bool {
+    a.iter().zip(b).all(|(x, y)| (x - y).abs() <= tol)
+}

@@ -135,7 +135,9 @@ pub fn run_with(
         None
     } else {
         let cfg = resolve_config(&args)?;
-        load_task(&cfg.task)?; // an unknown task fails before anything is written
+        // An unknown task, or one the configuration cannot run, fails before anything is
+        // written.
+        cfg.check_task(&load_task(&cfg.task)?)?;
         let mut run = Run::new(cfg)?;
         if let Some(m) = &args.init_model {
             let params = lcs::LcsParams::load(m)?;
