@@ -145,7 +145,11 @@ mod tests {
 
     fn episode(k: f64) -> Episode {
         let x = |t: f64| (0..trifinger::NX).map(|i| k + t + 0.1 * i as f64).collect();
-        let u = |t: f64| (0..trifinger::NU).map(|i| k - t + 0.01 * i as f64).collect();
+        let u = |t: f64| {
+            (0..trifinger::NU)
+                .map(|i| k - t + 0.01 * i as f64)
+                .collect()
+        };
         Episode {
             goal: [0.0; 3],
             states: vec![x(0.0), x(1.0), x(2.0)],

@@ -2,6 +2,7 @@
 //! methods — the violation-loss loop (paper Algorithm 1, also Jin & Posa's whole method).
 
 pub mod buffer;
+pub mod clock;
 pub mod collect;
 pub mod config;
 pub mod cost;

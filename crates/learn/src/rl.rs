@@ -27,6 +27,7 @@ use serde::{Deserialize, Serialize};
 use lcs::LcsParams;
 use trifinger::Task;
 
+use crate::clock::TaskClock;
 use crate::collect::{collect, Behaviour, EpisodeSpec};
 use crate::config::{Method, TrainConfig};
 use crate::eval::scheduled_evaluation;
@@ -35,13 +36,9 @@ use crate::policy::{solver_for, Bounds};
 use crate::ppo::{self, Advantage, MpcContext, Optimizer, PpoSettings, Resolve, Sample};
 use crate::seeds::{self, Purpose};
 use crate::value::{value_features, ValueNet};
-use crate::vio::{minutes_of_data, IterMetrics, VioRun};
+use crate::vio::{IterMetrics, VioRun};
 use crate::LearnError;
 use lcs::Adam;
-
-/// Steps per episode assumed for planning the iteration count (docs/reference.md §6); the real count
-/// comes from the task once it has been seen.
-const DEFAULT_EPISODE_LEN: usize = 20;
 
 /// `optimizer = "natural"`: the step is halved at most this many times (then Θ stays).
 const NATURAL_BACKTRACKS: usize = 10;
@@ -66,7 +63,9 @@ pub struct RlRun {
     /// the robot's, or the warm-up's trust region (`keep_warmup_bounds`, `bounds_widen_iters`).
     pub main_bounds: Option<Bounds>,
     pub env_steps: usize,
-    pub episode_len: usize,
+    /// The task's control step and episode length, from the task the run was made for.
+    #[serde(flatten)]
+    pub clock: TaskClock,
     pub metrics: Vec<IterMetrics>,
     pub wall_s: f64,
     /// The last `ppo.reuse_iters` main-phase iterations' episodes, oldest first.
@@ -150,12 +149,9 @@ pub struct ReplayStep {
     pub warm: Option<mpc::MpcSolution>,
 }
 
-fn steps_of(minutes: f64) -> usize {
-    (minutes * 600.0).round() as usize
-}
-
 impl RlRun {
-    pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
+    /// A new run of `cfg` on `task`.
+    pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
         if !matches!(cfg.method, Method::LcsRl | Method::Ppo) {
             return Err(LearnError::Config(format!(
                 "method {} is not an RL method (lcs-rl, ppo)",
@@ -163,7 +159,8 @@ impl RlRun {
             )));
         }
         // VioRun draws the same initial Θ from the seed for both methods.
-        let vio = VioRun::new(cfg.clone())?;
+        let vio = VioRun::new(cfg.clone(), task)?;
+        let clock = vio.clock;
         let theta = vio.theta.clone();
         let n_theta = theta.len();
         let s = &cfg.ppo;
@@ -183,7 +180,7 @@ impl RlRun {
             ),
             main_bounds: None,
             env_steps: 0,
-            episode_len: DEFAULT_EPISODE_LEN,
+            clock,
             metrics: Vec::new(),
             wall_s: 0.0,
             replay: Vec::new(),
@@ -197,7 +194,7 @@ impl RlRun {
         // VioRun's check of the model's dimensions, for both methods.
         let v = match self.warmup.take() {
             Some(v) => v,
-            None => VioRun::new(self.cfg.clone())?,
+            None => VioRun::with_clock(self.cfg.clone(), self.clock)?,
         };
         let v = v.with_initial_model(params.clone())?;
         self.warmup = (self.cfg.method == Method::LcsRl).then_some(v);
@@ -208,20 +205,21 @@ impl RlRun {
 
     fn in_warmup(&self) -> bool {
         match &self.warmup {
-            Some(v) => !v.is_done() && v.env_steps < steps_of(self.cfg.ppo.warmup_minutes),
+            Some(v) => !v.is_done() && v.env_steps < self.clock.steps(self.cfg.ppo.warmup_minutes),
             None => false,
         }
     }
 
     /// Iterations of the whole run (the main phase's count estimated from the episode length).
     pub fn total_iterations(&self) -> usize {
-        let t = self.episode_len;
+        let t = self.clock.episode_len;
         let mut it = self.iter;
         let mut steps = self.env_steps;
         if let Some(v) = &self.warmup {
             let w = &self.cfg.warmup;
             let mut vi = v.iter;
-            while vi < v.total_iterations() && steps < steps_of(self.cfg.ppo.warmup_minutes) {
+            while vi < v.total_iterations() && steps < self.clock.steps(self.cfg.ppo.warmup_minutes)
+            {
                 steps += t * if vi == 0 {
                     w.random_rollouts
                 } else {
@@ -231,13 +229,13 @@ impl RlRun {
                 it += 1;
             }
         }
-        let total = steps_of(self.cfg.ppo.total_minutes);
+        let total = self.clock.steps(self.cfg.ppo.total_minutes);
         let per = t * self.cfg.ppo.rollouts_per_iter;
         it + total.saturating_sub(steps).div_ceil(per.max(1))
     }
 
     pub fn is_done(&self) -> bool {
-        !self.in_warmup() && self.env_steps >= steps_of(self.cfg.ppo.total_minutes)
+        !self.in_warmup() && self.env_steps >= self.clock.steps(self.cfg.ppo.total_minutes)
     }
 
     /// The current model.
@@ -307,7 +305,7 @@ impl RlRun {
 
     /// Runs the next iteration and returns its metrics.
     pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
-        self.episode_len = task.episode_len;
+        self.clock.check(task)?;
         if self.in_warmup() {
             let v = self.warmup.as_mut().expect("in warm-up");
             let mut m = v.step(task)?;
@@ -362,10 +360,10 @@ impl RlRun {
         // iteration's rollouts.
         let anneal = if s.lr_anneal {
             let start = match self.cfg.method {
-                Method::LcsRl => steps_of(s.warmup_minutes),
+                Method::LcsRl => self.clock.steps(s.warmup_minutes),
                 _ => 0,
             };
-            let total = steps_of(s.total_minutes);
+            let total = self.clock.steps(s.total_minutes);
             let left = total.saturating_sub(self.env_steps) as f64;
             (left / total.saturating_sub(start).max(1) as f64).clamp(0.0, 1.0)
         } else {
@@ -781,7 +779,7 @@ impl RlRun {
         let m = IterMetrics {
             iter: i,
             env_steps: self.env_steps,
-            minutes_of_data: minutes_of_data(self.env_steps),
+            minutes_of_data: self.clock.minutes(self.env_steps),
             success_rate: eval.as_ref().map(|e| e.success_rate),
             ci95: eval.as_ref().map(|e| e.ci95),
             mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
@@ -891,11 +889,12 @@ pub enum Run {
 }
 
 impl Run {
-    pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
+    /// A new run of `cfg` on `task`.
+    pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
         Ok(match cfg.method {
-            Method::Vio => Run::Vio(Box::new(VioRun::new(cfg)?)),
-            Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::new(cfg)?)),
-            Method::Pddm => Run::Pddm(Box::new(crate::pddm::PddmRun::new(cfg)?)),
+            Method::Vio => Run::Vio(Box::new(VioRun::new(cfg, task)?)),
+            Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::new(cfg, task)?)),
+            Method::Pddm => Run::Pddm(Box::new(crate::pddm::PddmRun::new(cfg, task)?)),
         })
     }
 

@@ -21,6 +21,7 @@ use lcs::LcsParams;
 use trifinger::Task;
 
 use crate::buffer::Buffer;
+use crate::clock::TaskClock;
 use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
 use crate::config::TrainConfig;
 use crate::eval::scheduled_evaluation;
@@ -88,17 +89,23 @@ pub struct VioRun {
     pub env_steps: usize,
     pub metrics: Vec<IterMetrics>,
     pub wall_s: f64,
+    /// The task's control step and episode length, from the task the run was made for.
+    #[serde(flatten)]
+    pub clock: TaskClock,
     #[serde(skip)]
     params: Option<LcsParams>,
 }
 
-/// Minutes of data = environment steps × 0.1 s / 60 (docs/reference.md §6).
-pub fn minutes_of_data(env_steps: usize) -> f64 {
-    env_steps as f64 * 0.1 / 60.0
-}
-
 impl VioRun {
-    pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
+    /// A new run of `cfg` on `task`.
+    pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
+        cfg.check_task(task)?;
+        Self::with_clock(cfg, TaskClock::of(task))
+    }
+
+    /// A new run of `cfg` on a task with this clock (its checks against the task already
+    /// made).
+    pub(crate) fn with_clock(cfg: TrainConfig, clock: TaskClock) -> Result<Self, LearnError> {
         cfg.validate()?;
         let dims = cfg.lcs.dims();
         let params = LcsParams::random(
@@ -115,6 +122,7 @@ impl VioRun {
             env_steps: 0,
             metrics: Vec::new(),
             wall_s: 0.0,
+            clock,
             params: Some(params),
             cfg,
         })
@@ -186,7 +194,7 @@ impl VioRun {
 
     /// Runs the next iteration and returns its metrics.
     pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
-        self.cfg.check_task(task)?;
+        self.clock.check(task)?;
         let started = Instant::now();
         let i = self.iter;
         let w = self.cfg.warmup.clone();
@@ -264,7 +272,7 @@ impl VioRun {
         let m = IterMetrics {
             iter: i,
             env_steps: self.env_steps,
-            minutes_of_data: minutes_of_data(self.env_steps),
+            minutes_of_data: self.clock.minutes(self.env_steps),
             success_rate: eval.as_ref().map(|e| e.success_rate),
             ci95: eval.as_ref().map(|e| e.ci95),
             mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),

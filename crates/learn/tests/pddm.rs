@@ -177,14 +177,14 @@ fn strip_wall(run: &PddmRun) -> Vec<String> {
 #[test]
 fn tiny_run_is_deterministic_and_resumes_identically() {
     let task = trifinger::Task::builtin("cube").unwrap();
-    let mut a = PddmRun::new(tiny()).unwrap();
+    let mut a = PddmRun::new(tiny(), &cube()).unwrap();
     while !a.is_done() {
         a.step(&task).unwrap();
     }
     assert_eq!(a.env_steps, 6 * task.episode_len);
     assert!(a.metrics.iter().all(|m| m.success_rate.is_some()));
     // Same seed, interrupted after every iteration and restored from the checkpoint.
-    let mut b = PddmRun::new(tiny()).unwrap();
+    let mut b = PddmRun::new(tiny(), &cube()).unwrap();
     while !b.is_done() {
         b.step(&task).unwrap();
         b = PddmRun::from_checkpoint(&b.to_checkpoint()).unwrap();
@@ -195,7 +195,7 @@ fn tiny_run_is_deterministic_and_resumes_identically() {
     let mut cfg = tiny();
     cfg.seed = 4;
     cfg.warmup.iterations = 0;
-    let mut c = PddmRun::new(cfg).unwrap();
+    let mut c = PddmRun::new(cfg, &cube()).unwrap();
     c.step(&task).unwrap();
     assert_ne!(
         a.ensemble.members[0].weights[0],
@@ -215,14 +215,14 @@ fn bad_settings_and_checkpoints_are_named() {
     assert!(e.contains("sampels"), "{e}");
     let e = PddmRun::from_checkpoint("{nope").unwrap_err().to_string();
     assert!(e.contains("malformed checkpoint"), "{e}");
-    let run = PddmRun::new(tiny()).unwrap();
+    let run = PddmRun::new(tiny(), &cube()).unwrap();
     let mut v: serde_json::Value = serde_json::from_str(&run.to_checkpoint()).unwrap();
     v["ensemble"]["members"][0]["biases"][0] = serde_json::json!([1.0]);
     let e = PddmRun::from_checkpoint(&v.to_string())
         .unwrap_err()
         .to_string();
     assert!(e.contains("member 0"), "{e}");
-    let e = PddmRun::new(TrainConfig::default())
+    let e = PddmRun::new(TrainConfig::default(), &cube())
         .unwrap_err()
         .to_string();
     assert!(e.contains("not pddm"), "{e}");
@@ -298,4 +298,8 @@ fn the_ensemble_file_round_trips_and_bad_files_are_named() {
         .to_string();
     assert!(err.contains("member 0 maps"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+fn cube() -> trifinger::Task {
+    trifinger::Task::builtin("cube").unwrap()
 }

@@ -43,7 +43,7 @@ fn strip_wall(ms: &[IterMetrics]) -> Vec<IterMetrics> {
 #[test]
 fn lcs_rl_warms_up_then_runs_ppo_deterministically_and_resumes() {
     let task = trifinger::Task::builtin("cube").unwrap();
-    let mut a = RlRun::new(tiny(Method::LcsRl)).unwrap();
+    let mut a = RlRun::new(tiny(Method::LcsRl), &cube()).unwrap();
     assert_eq!(a.total_iterations(), 4);
     while !a.is_done() {
         a.step(&task).unwrap();
@@ -74,7 +74,7 @@ fn lcs_rl_warms_up_then_runs_ppo_deterministically_and_resumes() {
     assert_eq!(a.main_iter, 2);
 
     // Same seed: the same numbers; resumed from a checkpoint after every iteration.
-    let mut b = RlRun::new(tiny(Method::LcsRl)).unwrap();
+    let mut b = RlRun::new(tiny(Method::LcsRl), &cube()).unwrap();
     while !b.is_done() {
         b.step(&task).unwrap();
         b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
@@ -90,7 +90,7 @@ fn ppo_only_starts_in_the_main_phase() {
     let mut cfg = tiny(Method::Ppo);
     cfg.ppo.warmup_minutes = 0.0;
     cfg.ppo.total_minutes = 40.0 / 600.0;
-    let mut r = RlRun::new(cfg).unwrap();
+    let mut r = RlRun::new(cfg, &cube()).unwrap();
     let theta0 = r.theta.clone();
     assert_eq!(r.total_iterations(), 1);
     let m = r.step(&task).unwrap();
@@ -109,14 +109,16 @@ fn ppo_only_starts_in_the_main_phase() {
 fn bad_checkpoints_are_named() {
     let e = RlRun::from_checkpoint("{not json").unwrap_err().to_string();
     assert!(e.contains("malformed checkpoint"), "{e}");
-    let r = RlRun::new(tiny(Method::Ppo)).unwrap();
+    let r = RlRun::new(tiny(Method::Ppo), &cube()).unwrap();
     let mut v: serde_json::Value = serde_json::from_str(&r.to_checkpoint()).unwrap();
     v["log_std"] = serde_json::json!([0.0]);
     let e = RlRun::from_checkpoint(&v.to_string())
         .unwrap_err()
         .to_string();
     assert!(e.contains("log σ"), "{e}");
-    let e = RlRun::new(tiny(Method::Vio)).unwrap_err().to_string();
+    let e = RlRun::new(tiny(Method::Vio), &cube())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not an RL method"), "{e}");
 }
 
@@ -130,7 +132,7 @@ fn reused_samples_join_the_update_and_survive_a_resume() {
     cfg.ppo.warmup_minutes = 0.0;
     cfg.ppo.total_minutes = 120.0 / 600.0;
     cfg.ppo.reuse_iters = 1;
-    let mut a = RlRun::new(cfg.clone()).unwrap();
+    let mut a = RlRun::new(cfg.clone(), &cube()).unwrap();
     while !a.is_done() {
         a.step(&task).unwrap();
     }
@@ -148,7 +150,7 @@ fn reused_samples_join_the_update_and_survive_a_resume() {
     }
     assert_eq!(a.replay.len(), 1);
 
-    let mut b = RlRun::new(cfg.clone()).unwrap();
+    let mut b = RlRun::new(cfg.clone(), &cube()).unwrap();
     while !b.is_done() {
         b.step(&task).unwrap();
         b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
@@ -158,7 +160,7 @@ fn reused_samples_join_the_update_and_survive_a_resume() {
 
     // Without reuse the updates differ.
     cfg.ppo.reuse_iters = 0;
-    let mut c = RlRun::new(cfg).unwrap();
+    let mut c = RlRun::new(cfg, &cube()).unwrap();
     while !c.is_done() {
         c.step(&task).unwrap();
     }
@@ -178,7 +180,7 @@ fn rollout_groups_share_start_and_goal_and_change_the_update() {
     cfg.ppo.group_size = 2;
     cfg.ppo.reuse_iters = 1; // keeps the episodes to look at
     cfg.ppo.advantage = learn::ppo::Advantage::Rloo;
-    let mut a = RlRun::new(cfg.clone()).unwrap();
+    let mut a = RlRun::new(cfg.clone(), &cube()).unwrap();
     a.step(&task).unwrap();
     let eps = &a.replay[0];
     assert_eq!(eps.len(), 2);
@@ -189,16 +191,20 @@ fn rollout_groups_share_start_and_goal_and_change_the_update() {
     assert_ne!(u(0), u(1), "their own noise");
 
     cfg.ppo.advantage = learn::ppo::Advantage::Gae;
-    let mut b = RlRun::new(cfg.clone()).unwrap();
+    let mut b = RlRun::new(cfg.clone(), &cube()).unwrap();
     b.step(&task).unwrap();
     assert_eq!(b.replay[0][0].rewards, eps[0].rewards, "the same rollouts");
     assert_ne!(a.theta, b.theta, "another update");
 
     cfg.ppo.group_size = 3;
-    let e = RlRun::new(cfg.clone()).unwrap_err().to_string();
+    let e = RlRun::new(cfg.clone(), &cube()).unwrap_err().to_string();
     assert!(e.contains("ppo.group_size"), "{e}");
     cfg.ppo.group_size = 1;
     cfg.ppo.advantage = learn::ppo::Advantage::Rloo;
-    let e = RlRun::new(cfg).unwrap_err().to_string();
+    let e = RlRun::new(cfg, &cube()).unwrap_err().to_string();
     assert!(e.contains("ppo.advantage"), "{e}");
+}
+
+fn cube() -> trifinger::Task {
+    trifinger::Task::builtin("cube").unwrap()
 }

@@ -101,7 +101,9 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
     let mut fits = Vec::new();
     let mut ens = Ensemble::new(trifinger::NX, trifinger::NU, &s.hidden, s.ensemble, a.seed);
     let max_min = a.minutes.iter().cloned().fold(0.0, f64::max);
-    let n_eps = ((max_min * 600.0) / task.episode_len as f64).ceil() as usize;
+    let clock = learn::clock::TaskClock::of(&task);
+    let episodes_of = |minutes: f64| clock.steps(minutes).div_ceil(task.episode_len);
+    let n_eps = episodes_of(max_min);
     let specs: Vec<EpisodeSpec> = (0..n_eps)
         .map(|k| EpisodeSpec {
             seed: a.seed * 1_000_003 + k as u64,
@@ -112,7 +114,7 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
     let eps = collect(&task, Behaviour::Random, &specs)?;
     for &m in &a.minutes {
         anyhow::ensure!(m > 0.0, "--minutes: amounts must be positive (got {m})");
-        let n_ep = ((m * 600.0) / task.episode_len as f64).ceil() as usize;
+        let n_ep = episodes_of(m);
         let samples = samples_of(&eps[..n_ep]);
         let mut e = Ensemble::new(trifinger::NX, trifinger::NU, &s.hidden, s.ensemble, a.seed);
         let (t0, c0) = (Instant::now(), process_cpu_s());

@@ -137,8 +137,8 @@ pub fn run_with(
         let cfg = resolve_config(&args)?;
         // An unknown task, or one the configuration cannot run, fails before anything is
         // written.
-        cfg.check_task(&load_task(&cfg.task)?)?;
-        let mut run = Run::new(cfg)?;
+        let task = load_task(&cfg.task)?;
+        let mut run = Run::new(cfg, &task)?;
         if let Some(m) = &args.init_model {
             let params = lcs::LcsParams::load(m)?;
             run = run.with_initial_model(params)?;

@@ -13,11 +13,12 @@ use super::ensemble::{Ensemble, Sample};
 use super::mppi::{BatchDynamics, Mppi, Objective};
 use super::PddmSettings;
 use crate::buffer::{Buffer, Episode};
+use crate::clock::TaskClock;
 use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
 use crate::config::{Method, TrainConfig};
 use crate::eval::{eval_specs, summarise, EvalResult};
 use crate::seeds::{self, Purpose};
-use crate::vio::{minutes_of_data, IterMetrics};
+use crate::vio::IterMetrics;
 use crate::LearnError;
 
 /// Every transition (x_t, u_t, x_{t+1}) of these episodes, in order.
@@ -190,6 +191,9 @@ pub struct PddmRun {
     pub last_fit_s: Option<f64>,
     /// Median planning time per step of the last iteration's rollouts (s; none for random).
     pub last_plan_s: Option<f64>,
+    /// The task's control step and episode length, from the task the run was made for.
+    #[serde(flatten)]
+    pub clock: TaskClock,
 }
 
 /// The median (NaN for none).
@@ -202,8 +206,10 @@ pub fn median(v: &mut [f64]) -> f64 {
 }
 
 impl PddmRun {
-    pub fn new(cfg: TrainConfig) -> Result<Self, LearnError> {
+    /// A new run of `cfg` on `task`.
+    pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
         cfg.validate()?;
+        cfg.check_task(task)?;
         if cfg.method != Method::Pddm {
             return Err(LearnError::Config(format!(
                 "method {} is not pddm",
@@ -227,6 +233,7 @@ impl PddmRun {
             wall_s: 0.0,
             last_fit_s: None,
             last_plan_s: None,
+            clock: TaskClock::of(task),
             cfg,
         })
     }
@@ -242,6 +249,7 @@ impl PddmRun {
 
     /// Runs the next iteration and returns its metrics.
     pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
+        self.clock.check(task)?;
         let started = Instant::now();
         let i = self.iter;
         let w = self.cfg.warmup.clone();
@@ -309,7 +317,7 @@ impl PddmRun {
         let m = IterMetrics {
             iter: i,
             env_steps: self.env_steps,
-            minutes_of_data: minutes_of_data(self.env_steps),
+            minutes_of_data: self.clock.minutes(self.env_steps),
             success_rate: eval.as_ref().map(|e| e.success_rate),
             ci95: eval.as_ref().map(|e| e.ci95),
             mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
