@@ -2,7 +2,10 @@
 //! exploration noise. A batch of rollouts runs in parallel (rayon), each with its own
 //! seeded generator and environment, so results do not depend on the thread count.
 
+use std::time::Instant;
+
 use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
 
@@ -46,27 +49,56 @@ pub struct EpisodeSpec {
     pub noise_seed: Option<u64>,
 }
 
-/// Runs one episode of `task.episode_len` steps.
-pub fn run_episode(
+/// The seed of a policy's own random stream, from the episode's seed: apart from the
+/// environment's use of the same seed (the one place this mixing constant is written).
+pub fn policy_stream_seed(episode_seed: u64) -> u64 {
+    episode_seed ^ 0xA5A5_5A5A_F00D_BEEF
+}
+
+/// What acted at one step: the action, and for the Gaussian policy the sampled action and
+/// the MPC solution behind its mean (recorded in the episode).
+pub struct Act {
+    pub u: Vec<f64>,
+    pub record: Option<(Vec<f64>, Option<mpc::MpcSolution>)>,
+}
+
+/// A controller that the one episode loop ([`run_episode_with`]) drives.
+pub trait Actor {
+    /// Called once before the episode's first step.
+    fn reset(&mut self) {}
+    /// u_t for x_t (clipped to the action bound by the loop), drawing any noise from `rng`.
+    fn act(&mut self, x: &[f64; trifinger::NX], goal: &Goal, rng: &mut ChaCha8Rng) -> Act;
+    /// Failed solves so far (MPC fallbacks, degenerate MPPI weights).
+    fn failures(&self) -> usize {
+        0
+    }
+    /// Whether the episode records the sampled actions and plans (`Episode::sampled`,
+    /// `Episode::plans`).
+    fn records(&self) -> bool {
+        false
+    }
+}
+
+/// The one episode loop: reset with the spec's seed and goal, act, clip to ±action_bound, step;
+/// a simulation failure ends the episode there ([`Episode::stop_at_sim_failure`]). Also
+/// returns each step's `act` time (s).
+pub fn run_episode_with(
     env: &mut Env,
-    behaviour: Behaviour<'_>,
-    policy: Option<&mut MpcPolicy>,
+    actor: &mut dyn Actor,
     spec: EpisodeSpec,
-) -> Result<Episode, LearnError> {
+) -> Result<(Episode, Vec<f64>), LearnError> {
     let task = env.task().clone();
-    // The policy's own stream, apart from the environment's use of the same seed.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(
-        spec.noise_seed.unwrap_or(spec.seed ^ 0xA5A5_5A5A_F00D_BEEF),
+    let mut rng = ChaCha8Rng::seed_from_u64(
+        spec.noise_seed
+            .unwrap_or_else(|| policy_stream_seed(spec.seed)),
     );
     let mut x = env.reset(spec.seed, spec.goal);
     let goal = env.goal();
-    let mut policy = policy;
-    if let Some(p) = policy.as_deref_mut() {
-        p.reset();
-    }
-    let failures_before = policy.as_deref().map(|p| p.failures).unwrap_or(0);
+    actor.reset();
+    let failures_before = actor.failures();
+    let records = actor.records();
     let mut ep = Episode {
-        goal: [goal.pos[0], goal.pos[1], goal.yaw],
+        goal: goal.to_array(),
         states: vec![x.to_vec()],
         actions: Vec::with_capacity(task.episode_len),
         rewards: Vec::with_capacity(task.episode_len),
@@ -74,61 +106,31 @@ pub fn run_episode(
         final_pos_err: f64::NAN,
         final_yaw_err: f64::NAN,
         mpc_failures: 0,
-        sampled: matches!(behaviour, Behaviour::Gaussian { .. }).then(Vec::new),
-        plans: matches!(behaviour, Behaviour::Gaussian { .. }).then(Vec::new),
+        sampled: records.then(Vec::new),
+        plans: records.then(Vec::new),
         sim_failed: false,
     };
+    let mut times = Vec::with_capacity(task.episode_len);
     let b = task.action_bound;
     for _ in 0..task.episode_len {
-        let mut u: Vec<f64> = match behaviour {
-            Behaviour::Random => (0..trifinger::NU)
-                .map(|_| rng.random_range(-b..=b))
-                .collect(),
-            Behaviour::Mpc { explore_std, .. } => {
-                let p = policy
-                    .as_deref_mut()
-                    .expect("an MPC behaviour has a policy");
-                let mut u = p.act(&x, &goal);
-                if explore_std > 0.0 {
-                    let n = Normal::new(0.0, explore_std).expect("finite std");
-                    for ui in &mut u {
-                        *ui += n.sample(&mut rng);
-                    }
-                }
-                u
-            }
-            Behaviour::Gaussian { log_std, .. } => {
-                let p = policy
-                    .as_deref_mut()
-                    .expect("a Gaussian behaviour has a policy");
-                let (mu, plan) = p.act_with_plan(&x, &goal);
-                let u = crate::gaussian::sample(&mu, log_std, &mut rng);
-                if let Some(s) = ep.sampled.as_mut() {
-                    s.push(u.clone());
-                }
-                if let Some(s) = ep.plans.as_mut() {
-                    s.push(plan);
-                }
-                u
-            }
-        };
+        let t0 = Instant::now();
+        let Act { mut u, record } = actor.act(&x, &goal, &mut rng);
+        times.push(t0.elapsed().as_secs_f64());
         for ui in &mut u {
             *ui = ui.clamp(-b, b);
         }
         let step = match env.step(&u) {
             Ok(step) => step,
             Err(trifinger::TaskError::Simulation(_)) => {
-                if let Some(s) = ep.sampled.as_mut() {
-                    s.pop();
-                }
-                if let Some(s) = ep.plans.as_mut() {
-                    s.pop();
-                }
                 ep.stop_at_sim_failure(&x, &goal);
                 break;
             }
             Err(e) => return Err(e.into()),
         };
+        if let Some((sampled, plan)) = record {
+            ep.sampled.get_or_insert_with(Vec::new).push(sampled);
+            ep.plans.get_or_insert_with(Vec::new).push(plan);
+        }
         ep.actions.push(u);
         ep.rewards.push(step.reward);
         ep.states.push(step.state.to_vec());
@@ -140,8 +142,102 @@ pub fn run_episode(
             break;
         }
     }
-    ep.mpc_failures = policy.as_deref().map(|p| p.failures).unwrap_or(0) - failures_before;
-    Ok(ep)
+    ep.mpc_failures = actor.failures() - failures_before;
+    Ok((ep, times))
+}
+
+/// Each action uniform in ±action_bound.
+struct RandomActor {
+    bound: f64,
+}
+
+impl Actor for RandomActor {
+    fn act(&mut self, _x: &[f64; trifinger::NX], _goal: &Goal, rng: &mut ChaCha8Rng) -> Act {
+        let b = self.bound;
+        Act {
+            u: (0..trifinger::NU)
+                .map(|_| rng.random_range(-b..=b))
+                .collect(),
+            record: None,
+        }
+    }
+}
+
+/// The LCS-MPC policy plus N(0, explore_std²) noise per component.
+struct MpcActor<'p> {
+    policy: &'p mut MpcPolicy,
+    explore_std: f64,
+}
+
+impl Actor for MpcActor<'_> {
+    fn reset(&mut self) {
+        self.policy.reset();
+    }
+    fn act(&mut self, x: &[f64; trifinger::NX], goal: &Goal, rng: &mut ChaCha8Rng) -> Act {
+        let mut u = self.policy.act(x, goal);
+        if self.explore_std > 0.0 {
+            let n = Normal::new(0.0, self.explore_std).expect("finite std");
+            for ui in &mut u {
+                *ui += n.sample(rng);
+            }
+        }
+        Act { u, record: None }
+    }
+    fn failures(&self) -> usize {
+        self.policy.failures
+    }
+}
+
+/// The LCS-MPC stochastic policy (eq. 6).
+struct GaussianActor<'p> {
+    policy: &'p mut MpcPolicy,
+    log_std: &'p [f64],
+}
+
+impl Actor for GaussianActor<'_> {
+    fn reset(&mut self) {
+        self.policy.reset();
+    }
+    fn act(&mut self, x: &[f64; trifinger::NX], goal: &Goal, rng: &mut ChaCha8Rng) -> Act {
+        let (mu, plan) = self.policy.act_with_plan(x, goal);
+        let u = crate::gaussian::sample(&mu, self.log_std, rng);
+        Act {
+            u: u.clone(),
+            record: Some((u, plan)),
+        }
+    }
+    fn failures(&self) -> usize {
+        self.policy.failures
+    }
+    fn records(&self) -> bool {
+        true
+    }
+}
+
+/// Runs one episode of `task.episode_len` steps.
+pub fn run_episode(
+    env: &mut Env,
+    behaviour: Behaviour<'_>,
+    policy: Option<&mut MpcPolicy>,
+    spec: EpisodeSpec,
+) -> Result<Episode, LearnError> {
+    let bound = env.task().action_bound;
+    let mut actor: Box<dyn Actor + '_> = match (behaviour, policy) {
+        (Behaviour::Random, _) => Box::new(RandomActor { bound }),
+        (Behaviour::Mpc { explore_std, .. }, Some(policy)) => Box::new(MpcActor {
+            policy,
+            explore_std,
+        }),
+        (Behaviour::Gaussian { log_std, .. }, Some(policy)) => {
+            Box::new(GaussianActor { policy, log_std })
+        }
+        _ => {
+            return Err(LearnError::Config(
+                "an MPC behaviour needs its policy".into(),
+            ))
+        }
+    };
+    Ok(run_episode_with(env, actor.as_mut(), spec)?.0)
 }
 
 /// The episodes whose simulation stayed stable, and how many did not (training data holds

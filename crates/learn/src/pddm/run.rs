@@ -3,7 +3,7 @@
 
 use std::time::Instant;
 
-use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -14,7 +14,9 @@ use super::mppi::{BatchDynamics, Mppi, Objective};
 use super::PddmSettings;
 use crate::buffer::{Buffer, Episode};
 use crate::clock::TaskClock;
-use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
+use crate::collect::{
+    collect, drop_sim_failures, run_episode_with, Act, Actor, Behaviour, EpisodeSpec,
+};
 use crate::config::{Method, TrainConfig};
 use crate::eval::{eval_specs, summarise, EvalResult};
 use crate::seeds::{self, Purpose};
@@ -84,59 +86,39 @@ pub fn run_mppi_episode(
     s: &PddmSettings,
     spec: EpisodeSpec,
 ) -> Result<(Episode, Vec<f64>), LearnError> {
-    let task = env.task().clone();
-    // The planner's own stream, apart from the environment's use of the same seed.
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(spec.seed ^ 0xA5A5_5A5A_F00D_BEEF);
-    let mut x = env.reset(spec.seed, spec.goal);
-    let goal = env.goal();
-    let dynamics = EnsembleDynamics {
-        ensemble,
-        candle: s.candle_forward(),
-    };
-    let objective = TaskObjective {
+    let task = env.task();
+    let mut actor = MppiActor {
+        planner: Mppi::new(s.mppi(), trifinger::NU, task.action_bound),
+        dynamics: EnsembleDynamics {
+            ensemble,
+            candle: s.candle_forward(),
+        },
         weights: task.cost.clone(),
-        goal,
     };
-    let mut planner = Mppi::new(s.mppi(), trifinger::NU, task.action_bound);
-    let mut ep = Episode {
-        goal: goal.to_array(),
-        states: vec![x.to_vec()],
-        actions: Vec::with_capacity(task.episode_len),
-        rewards: Vec::with_capacity(task.episode_len),
-        success: false,
-        final_pos_err: f64::NAN,
-        final_yaw_err: f64::NAN,
-        mpc_failures: 0,
-        sampled: None,
-        plans: None,
-        sim_failed: false,
-    };
-    let mut times = Vec::with_capacity(task.episode_len);
-    for _ in 0..task.episode_len {
-        let t0 = Instant::now();
-        let u = planner.act(&dynamics, &objective, &x, &mut rng);
-        times.push(t0.elapsed().as_secs_f64());
-        let step = match env.step(&u) {
-            Ok(step) => step,
-            Err(trifinger::TaskError::Simulation(_)) => {
-                ep.stop_at_sim_failure(&x, &goal);
-                break;
-            }
-            Err(e) => return Err(e.into()),
+    run_episode_with(env, &mut actor, spec)
+}
+
+/// PDDM's controller: MPPI on the ensemble's predictions of the task's cost.
+struct MppiActor<'a> {
+    planner: Mppi,
+    dynamics: EnsembleDynamics<'a>,
+    weights: trifinger::CostWeights,
+}
+
+impl Actor for MppiActor<'_> {
+    fn act(&mut self, x: &[f64; trifinger::NX], goal: &Goal, rng: &mut ChaCha8Rng) -> Act {
+        let objective = TaskObjective {
+            weights: self.weights.clone(),
+            goal: *goal,
         };
-        ep.actions.push(u);
-        ep.rewards.push(step.reward);
-        ep.states.push(step.state.to_vec());
-        x = step.state;
-        if step.done {
-            ep.success = step.info.success;
-            ep.final_pos_err = step.info.pos_err;
-            ep.final_yaw_err = step.info.yaw_err;
-            break;
+        Act {
+            u: self.planner.act(&self.dynamics, &objective, x, rng),
+            record: None,
         }
     }
-    ep.mpc_failures = planner.degenerate;
-    Ok((ep, times))
+    fn failures(&self) -> usize {
+        self.planner.degenerate
+    }
 }
 
 /// Runs every episode of `specs` with the MPPI planner in parallel (results in the order of
