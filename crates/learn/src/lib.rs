@@ -14,6 +14,7 @@ pub mod pddm;
 pub mod policy;
 pub mod ppo;
 pub mod rl;
+pub mod run;
 pub mod seeds;
 pub mod stats;
 pub mod synthbench;

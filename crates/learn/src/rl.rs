@@ -34,9 +34,10 @@ use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
 use crate::policy::{solver_for, Bounds};
 use crate::ppo::{self, Advantage, MpcContext, Optimizer, PpoSettings, Resolve, Sample};
+use crate::run::IterMetrics;
 use crate::seeds::{self, Purpose};
 use crate::value::{value_features, ValueNet};
-use crate::vio::{IterMetrics, VioRun};
+use crate::vio::VioRun;
 use crate::LearnError;
 use lcs::Adam;
 
@@ -877,139 +878,6 @@ pub fn explained_variance(returns: &[f64], values: &[f64]) -> f64 {
         return f64::NAN;
     }
     1.0 - var(&mut returns.iter().zip(values).map(|(r, v)| r - v)) / vr
-}
-
-/// A run of any method (`vio`: [`VioRun`]; `lcs-rl`, `ppo`: [`RlRun`]) behind one interface,
-/// for the command line.
-#[derive(Clone, Debug)]
-pub enum Run {
-    Vio(Box<VioRun>),
-    Rl(Box<RlRun>),
-    Pddm(Box<crate::pddm::PddmRun>),
-}
-
-impl Run {
-    /// A new run of `cfg` on `task`.
-    pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
-        Ok(match cfg.method {
-            Method::Vio => Run::Vio(Box::new(VioRun::new(cfg, task)?)),
-            Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::new(cfg, task)?)),
-            Method::Pddm => Run::Pddm(Box::new(crate::pddm::PddmRun::new(cfg, task)?)),
-        })
-    }
-
-    pub fn with_initial_model(self, params: LcsParams) -> Result<Self, LearnError> {
-        Ok(match self {
-            Run::Vio(v) => Run::Vio(Box::new(v.with_initial_model(params)?)),
-            Run::Rl(r) => Run::Rl(Box::new(r.with_initial_model(params)?)),
-            Run::Pddm(_) => {
-                return Err(LearnError::Config(
-                    "an initial LCS model: method pddm learns no LCS".into(),
-                ))
-            }
-        })
-    }
-
-    pub fn cfg(&self) -> &TrainConfig {
-        match self {
-            Run::Vio(v) => &v.cfg,
-            Run::Rl(r) => &r.cfg,
-            Run::Pddm(p) => &p.cfg,
-        }
-    }
-
-    /// Completed iterations.
-    pub fn iter(&self) -> usize {
-        match self {
-            Run::Vio(v) => v.iter,
-            Run::Rl(r) => r.iter,
-            Run::Pddm(p) => p.iter,
-        }
-    }
-
-    pub fn metrics(&self) -> &[IterMetrics] {
-        match self {
-            Run::Vio(v) => &v.metrics,
-            Run::Rl(r) => &r.metrics,
-            Run::Pddm(p) => &p.metrics,
-        }
-    }
-
-    pub fn total_iterations(&self) -> usize {
-        match self {
-            Run::Vio(v) => v.total_iterations(),
-            Run::Rl(r) => r.total_iterations(),
-            Run::Pddm(p) => p.total_iterations(),
-        }
-    }
-
-    pub fn is_done(&self) -> bool {
-        match self {
-            Run::Vio(v) => v.is_done(),
-            Run::Rl(r) => r.is_done(),
-            Run::Pddm(p) => p.is_done(),
-        }
-    }
-
-    pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
-        match self {
-            Run::Vio(v) => v.step(task),
-            Run::Rl(r) => r.step(task),
-            Run::Pddm(p) => p.step(task),
-        }
-    }
-
-    /// The current LCS, `None` for `pddm`.
-    pub fn lcs_params(&mut self) -> Option<&LcsParams> {
-        match self {
-            Run::Vio(v) => Some(v.params()),
-            Run::Rl(r) => Some(r.params()),
-            Run::Pddm(_) => None,
-        }
-    }
-
-    /// The PDDM run, when this is one.
-    pub fn pddm(&self) -> Option<&crate::pddm::PddmRun> {
-        match self {
-            Run::Pddm(p) => Some(p),
-            _ => None,
-        }
-    }
-
-    pub fn bounds(&self, task: &Task) -> Bounds {
-        match self {
-            Run::Vio(v) => v.bounds(task),
-            Run::Rl(r) => r.bounds(task),
-            Run::Pddm(_) => Bounds::symmetric(trifinger::NU, task.action_bound),
-        }
-    }
-
-    pub fn to_checkpoint(&self) -> String {
-        match self {
-            Run::Vio(v) => v.to_checkpoint(),
-            Run::Rl(r) => r.to_checkpoint(),
-            Run::Pddm(p) => p.to_checkpoint(),
-        }
-    }
-
-    /// Restores either kind from its checkpoint (the method recorded in its configuration).
-    pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
-        #[derive(Deserialize)]
-        struct Probe {
-            cfg: ProbeCfg,
-        }
-        #[derive(Deserialize)]
-        struct ProbeCfg {
-            method: Method,
-        }
-        let probe: Probe = serde_json::from_str(text)
-            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
-        Ok(match probe.cfg.method {
-            Method::Vio => Run::Vio(Box::new(VioRun::from_checkpoint(text)?)),
-            Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::from_checkpoint(text)?)),
-            Method::Pddm => Run::Pddm(Box::new(crate::pddm::PddmRun::from_checkpoint(text)?)),
-        })
-    }
 }
 
 /// The norm of `g` (laid out like Θ) over each block of `blocks` ([`LcsParams::block_lens`]).

@@ -26,57 +26,9 @@ use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
 use crate::config::TrainConfig;
 use crate::eval::scheduled_evaluation;
 use crate::policy::Bounds;
+use crate::run::IterMetrics;
 use crate::seeds::{self, Purpose};
 use crate::LearnError;
-
-fn is_zero(n: &usize) -> bool {
-    *n == 0
-}
-
-/// One line of `metrics.jsonl`.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct IterMetrics {
-    pub iter: usize,
-    pub env_steps: usize,
-    pub minutes_of_data: f64,
-    /// On the fixed goal set; `null` where this iteration was not evaluated.
-    pub success_rate: Option<f64>,
-    pub ci95: Option<[f64; 2]>,
-    pub mean_pos_err: Option<f64>,
-    pub mean_yaw_err: Option<f64>,
-    /// Mean violation loss over the last training epoch.
-    pub train_loss: f64,
-    /// Failed MPC solves during this iteration's collection and evaluation.
-    pub mpc_failures: usize,
-    /// Episodes in which MuJoCo became unstable during this iteration's collection (dropped
-    /// from the data) and evaluation (counted as failures); absent when none.
-    #[serde(default, skip_serializing_if = "is_zero")]
-    pub sim_failures: usize,
-    /// Success of this iteration's training rollouts (with exploration noise).
-    pub rollout_success: f64,
-    /// Wall time since the run started (summed over resumed sessions), seconds.
-    pub wall_s: f64,
-    /// PPO's own figures (main phase of `lcs-rl`/`ppo`; absent otherwise), over the last
-    /// epoch's minibatches: the loss of eq. 4, the fraction of clipped ratios, the mean
-    /// approximate KL; the value network's MSE after fitting; the policy's mean σ.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub ppo_loss: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub clip_fraction: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub approx_kl: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub value_loss: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub sigma: Option<f64>,
-    /// Wall time of this iteration alone, seconds (0 in runs made before it was recorded).
-    #[serde(default)]
-    pub iter_wall_s: f64,
-    /// The main phase's per-iteration diagnostics (keys in [`crate::rl::DIAGNOSTICS`]), one
-    /// key of metrics.jsonl each; empty otherwise.
-    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
-    pub diagnostics: BTreeMap<String, f64>,
-}
 
 /// The whole state of a violation-loss run between iterations.
 #[derive(Clone, Debug, Serialize, Deserialize)]

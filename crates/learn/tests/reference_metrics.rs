@@ -8,7 +8,7 @@
 
 use std::path::PathBuf;
 
-use learn::rl::Run;
+use learn::run::Run;
 use learn::TrainConfig;
 
 fn reference(method: &str) {

@@ -4,7 +4,7 @@
 
 use learn::config::{Method, TrainConfig};
 use learn::rl::RlRun;
-use learn::vio::IterMetrics;
+use learn::run::IterMetrics;
 
 /// A tiny LCS-RL run on the real task: 80 warm-up steps (2 random rollouts, then one
 /// iteration of 2 MPC rollouts), then 2 main-phase iterations of 2 rollouts each.

@@ -14,8 +14,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 
 use lcs::io::write_atomic;
 use learn::config::{Method, TrainConfig};
-use learn::rl::Run;
-use learn::vio::IterMetrics;
+use learn::run::IterMetrics;
+use learn::run::Run;
 
 use crate::files::{foreign_folder_error, inspect_run_folder, Folder, RunLock, CONFIG_HEADER};
 use crate::plot::{success_curves, Curve};

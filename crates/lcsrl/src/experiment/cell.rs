@@ -14,7 +14,7 @@ use anyhow::{bail, Context, Result};
 use indicatif::ProgressBar;
 
 use learn::config::TrainConfig;
-use learn::rl::Run;
+use learn::run::Run;
 
 use super::grid::Cell;
 use crate::files::utc_now;

@@ -19,8 +19,8 @@ use crate::collect::{
 };
 use crate::config::{Method, TrainConfig};
 use crate::eval::{eval_specs, summarise, EvalResult};
+use crate::run::IterMetrics;
 use crate::seeds::{self, Purpose};
-use crate::vio::IterMetrics;
 use crate::LearnError;
 
 /// Every transition (x_t, u_t, x_{t+1}) of these episodes, in order.

@@ -1,0 +1,223 @@
+//! What every training method is to the command line and the experiment engine: one
+//! iteration at a time ([`TrainingRun::step`]) returning one line of `metrics.jsonl`
+//! ([`IterMetrics`]), until done, with a checkpoint between iterations. The methods:
+//! [`VioRun`] (the violation loss, Algorithm 1), [`RlRun`] (LCS-RL, Algorithm 2, and PPO
+//! only), [`PddmRun`]; [`Run`] holds one of them, made from a configuration or restored from
+//! its checkpoint.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use lcs::LcsParams;
+use trifinger::Task;
+
+use crate::config::{Method, TrainConfig};
+use crate::pddm::PddmRun;
+use crate::policy::Bounds;
+use crate::rl::RlRun;
+use crate::vio::VioRun;
+use crate::LearnError;
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
+}
+
+/// One line of `metrics.jsonl`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IterMetrics {
+    pub iter: usize,
+    pub env_steps: usize,
+    pub minutes_of_data: f64,
+    /// On the fixed goal set; `null` where this iteration was not evaluated.
+    pub success_rate: Option<f64>,
+    pub ci95: Option<[f64; 2]>,
+    pub mean_pos_err: Option<f64>,
+    pub mean_yaw_err: Option<f64>,
+    /// Mean violation loss over the last training epoch.
+    pub train_loss: f64,
+    /// Failed MPC solves during this iteration's collection and evaluation.
+    pub mpc_failures: usize,
+    /// Episodes in which MuJoCo became unstable during this iteration's collection (dropped
+    /// from the data) and evaluation (counted as failures); absent when none.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub sim_failures: usize,
+    /// Success of this iteration's training rollouts (with exploration noise).
+    pub rollout_success: f64,
+    /// Wall time since the run started (summed over resumed sessions), seconds.
+    pub wall_s: f64,
+    /// PPO's own figures (main phase of `lcs-rl`/`ppo`; absent otherwise), over the last
+    /// epoch's minibatches: the loss of eq. 4, the fraction of clipped ratios, the mean
+    /// approximate KL; the value network's MSE after fitting; the policy's mean σ.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ppo_loss: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub clip_fraction: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub approx_kl: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub value_loss: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sigma: Option<f64>,
+    /// Wall time of this iteration alone, seconds (0 in runs made before it was recorded).
+    #[serde(default)]
+    pub iter_wall_s: f64,
+    /// The main phase's per-iteration diagnostics (keys in [`crate::rl::DIAGNOSTICS`]), one
+    /// key of metrics.jsonl each; empty otherwise.
+    #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub diagnostics: BTreeMap<String, f64>,
+}
+
+/// One training method's run, between iterations.
+pub trait TrainingRun {
+    fn cfg(&self) -> &TrainConfig;
+    /// Completed iterations.
+    fn iter(&self) -> usize;
+    fn metrics(&self) -> &[IterMetrics];
+    /// Iterations of the whole run (estimated where the data per iteration decides).
+    fn total_iterations(&self) -> usize;
+    fn is_done(&self) -> bool;
+    /// Runs the next iteration on `task` (the one the run was made for) and returns its
+    /// metrics.
+    fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError>;
+    /// The current LCS; `None` for a method that learns none.
+    fn lcs_params(&mut self) -> Option<&LcsParams>;
+    /// The MPC's input bounds the current model plans with.
+    fn bounds(&self, task: &Task) -> Bounds;
+    /// The whole run state (JSON).
+    fn to_checkpoint(&self) -> String;
+}
+
+macro_rules! training_run {
+    ($t:ty, $params:path, $bounds:path) => {
+        impl TrainingRun for $t {
+            fn cfg(&self) -> &TrainConfig {
+                &self.cfg
+            }
+            fn iter(&self) -> usize {
+                self.iter
+            }
+            fn metrics(&self) -> &[IterMetrics] {
+                &self.metrics
+            }
+            fn total_iterations(&self) -> usize {
+                <$t>::total_iterations(self)
+            }
+            fn is_done(&self) -> bool {
+                <$t>::is_done(self)
+            }
+            fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
+                <$t>::step(self, task)
+            }
+            fn lcs_params(&mut self) -> Option<&LcsParams> {
+                $params(self)
+            }
+            fn bounds(&self, task: &Task) -> Bounds {
+                $bounds(self, task)
+            }
+            fn to_checkpoint(&self) -> String {
+                <$t>::to_checkpoint(self)
+            }
+        }
+    };
+}
+
+fn vio_lcs(r: &mut VioRun) -> Option<&LcsParams> {
+    Some(r.params())
+}
+fn rl_lcs(r: &mut RlRun) -> Option<&LcsParams> {
+    Some(r.params())
+}
+fn no_lcs(_: &mut PddmRun) -> Option<&LcsParams> {
+    None
+}
+/// PDDM plans within the robot's bounds.
+fn robot_bounds(_: &PddmRun, task: &Task) -> Bounds {
+    Bounds::symmetric(trifinger::NU, task.action_bound)
+}
+
+training_run!(VioRun, vio_lcs, VioRun::bounds);
+training_run!(RlRun, rl_lcs, RlRun::bounds);
+training_run!(PddmRun, no_lcs, robot_bounds);
+
+/// A run of any method behind one interface ([`TrainingRun`], through `Deref`), for the
+/// command line and the experiment engine.
+#[derive(Clone, Debug)]
+pub enum Run {
+    Vio(Box<VioRun>),
+    Rl(Box<RlRun>),
+    Pddm(Box<PddmRun>),
+}
+
+impl std::ops::Deref for Run {
+    type Target = dyn TrainingRun;
+    fn deref(&self) -> &Self::Target {
+        match self {
+            Run::Vio(v) => v.as_ref(),
+            Run::Rl(r) => r.as_ref(),
+            Run::Pddm(p) => p.as_ref(),
+        }
+    }
+}
+
+impl std::ops::DerefMut for Run {
+    fn deref_mut(&mut self) -> &mut Self::Target {
+        match self {
+            Run::Vio(v) => v.as_mut(),
+            Run::Rl(r) => r.as_mut(),
+            Run::Pddm(p) => p.as_mut(),
+        }
+    }
+}
+
+impl Run {
+    /// A new run of `cfg` on `task`.
+    pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
+        Ok(match cfg.method {
+            Method::Vio => Run::Vio(Box::new(VioRun::new(cfg, task)?)),
+            Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::new(cfg, task)?)),
+            Method::Pddm => Run::Pddm(Box::new(PddmRun::new(cfg, task)?)),
+        })
+    }
+
+    /// Starts from a given LCS (transfer: `--init-model`) instead of the random one.
+    pub fn with_initial_model(self, params: LcsParams) -> Result<Self, LearnError> {
+        Ok(match self {
+            Run::Vio(v) => Run::Vio(Box::new(v.with_initial_model(params)?)),
+            Run::Rl(r) => Run::Rl(Box::new(r.with_initial_model(params)?)),
+            Run::Pddm(_) => {
+                return Err(LearnError::Config(
+                    "an initial LCS model: method pddm learns no LCS".into(),
+                ))
+            }
+        })
+    }
+
+    /// The PDDM run, when this is one.
+    pub fn pddm(&self) -> Option<&PddmRun> {
+        match self {
+            Run::Pddm(p) => Some(p),
+            _ => None,
+        }
+    }
+
+    /// Restores any method's run from its checkpoint (the method recorded in its
+    /// configuration).
+    pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
+        #[derive(Deserialize)]
+        struct Probe {
+            cfg: ProbeCfg,
+        }
+        #[derive(Deserialize)]
+        struct ProbeCfg {
+            method: Method,
+        }
+        let probe: Probe = serde_json::from_str(text)
+            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
+        Ok(match probe.cfg.method {
+            Method::Vio => Run::Vio(Box::new(VioRun::from_checkpoint(text)?)),
+            Method::LcsRl | Method::Ppo => Run::Rl(Box::new(RlRun::from_checkpoint(text)?)),
+            Method::Pddm => Run::Pddm(Box::new(PddmRun::from_checkpoint(text)?)),
+        })
+    }
+}
