@@ -150,6 +150,64 @@ pub struct ReplayStep {
     pub warm: Option<mpc::MpcSolution>,
 }
 
+/// Algorithm 2 line 2's rollouts of one iteration (complete episodes only).
+struct Rollouts {
+    episodes: Vec<crate::buffer::Episode>,
+    /// Each episode's rollout group (`ppo.group_size`).
+    groups: Vec<usize>,
+    sim_failures: usize,
+    mpc_failures: usize,
+}
+
+impl Rollouts {
+    fn mean_return(&self) -> f64 {
+        self.episodes
+            .iter()
+            .map(|e| e.rewards.iter().sum::<f64>())
+            .sum::<f64>()
+            / self.episodes.len().max(1) as f64
+    }
+    fn success_rate(&self) -> f64 {
+        self.episodes.iter().filter(|e| e.success).count() as f64
+            / self.episodes.len().max(1) as f64
+    }
+}
+
+/// Algorithm 2 line 3's samples of this iteration's rollouts.
+struct Fresh {
+    samples: Vec<Sample>,
+    /// V_φ's inputs and targets R_t, and V_φ(x_t) before its fit.
+    feats: Vec<Vec<f64>>,
+    returns: Vec<f64>,
+    values_old: Vec<f64>,
+    /// The episodes kept for reuse (`ppo.reuse_iters`).
+    kept: Vec<ReplayEpisode>,
+    /// Failed cold re-solves of μ_old.
+    failures: usize,
+}
+
+/// What the policy-improvement steps did.
+struct Update {
+    theta: Vec<f64>,
+    log_std: Vec<f64>,
+    clip_fracs: Vec<f64>,
+    kls: Vec<f64>,
+    ppo_losses: Vec<f64>,
+    /// Mean gradient norm per block of Θ.
+    grad_norms: Vec<(String, f64)>,
+    natural_alpha: f64,
+    failures: usize,
+}
+
+/// The mean, NaN for none.
+fn mean(v: &[f64]) -> f64 {
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v.iter().sum::<f64>() / v.len() as f64
+    }
+}
+
 impl RlRun {
     /// A new run of `cfg` on `task`.
     pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
@@ -349,81 +407,25 @@ impl RlRun {
         self.main_step(task)
     }
 
+    /// One main-phase iteration (Algorithm 2): rollouts of π_θk, advantages, the
+    /// policy-improvement steps on Θ (and log σ), V_φ's fit, the scheduled evaluation.
     fn main_step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
         let started = Instant::now();
-        let i = self.iter;
         let s = self.cfg.ppo.clone();
         let bounds = self.main_phase_bounds(task, self.main_iter + 1);
         let mut params = self.params().clone();
         let log_std = self.current_log_std();
-        // Adam's rate per entry of Θ: `lr`, or the block's `lr_blocks` entry, times the
-        // fraction of the main phase's data still to come (`lr_anneal`), from before this
-        // iteration's rollouts.
-        let anneal = if s.lr_anneal {
-            let start = match self.cfg.method {
-                Method::LcsRl => self.clock.steps(s.warmup_minutes),
-                _ => 0,
-            };
-            let total = self.clock.steps(s.total_minutes);
-            let left = total.saturating_sub(self.env_steps) as f64;
-            (left / total.saturating_sub(start).max(1) as f64).clamp(0.0, 1.0)
-        } else {
-            1.0
-        };
-        let lr_theta: Vec<f64> = params
-            .block_lens()
-            .into_iter()
-            .flat_map(|(name, len)| {
-                let lr = s.lr_blocks.get(name).copied().unwrap_or(s.lr);
-                std::iter::repeat_n(anneal * lr, len)
-            })
-            .collect();
+        let lr_theta = self.learning_rates(&params);
 
         // Algorithm 2 line 2: N̄ new rollouts of π_θk (eq. 6).
         let lcs_now = params.to_lcs();
-        // Groups of K rollouts share the episode seed (start and goal), not the noise.
-        let group_of = |k: usize| k / s.group_size;
-        let specs: Vec<EpisodeSpec> = (0..s.rollouts_per_iter)
-            .map(|k| {
-                let g = if s.group_size > 1 { group_of(k) } else { k };
-                EpisodeSpec {
-                    seed: seeds::derive(self.cfg.seed, Purpose::Rollout, i as u64, g as u64),
-                    goal: None,
-                    noise_seed: (s.group_size > 1)
-                        .then(|| seeds::derive(self.cfg.seed, Purpose::Noise, i as u64, k as u64)),
-                }
-            })
-            .collect();
-        let behaviour = Behaviour::Gaussian {
-            lcs: &lcs_now,
-            settings: &self.cfg.mpc,
-            bounds: &bounds,
-            log_std: &log_std,
-        };
-        let mut sim_failures = 0;
-        let mut groups = Vec::new();
-        let mut episodes = Vec::new();
-        for (k, e) in collect(task, behaviour, &specs)?.into_iter().enumerate() {
-            // Training data holds complete episodes only.
-            if e.sim_failed {
-                sim_failures += 1;
-            } else {
-                groups.push(group_of(k));
-                episodes.push(e);
-            }
-        }
-        let mut mpc_failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
-        let episode_return = episodes
-            .iter()
-            .map(|e| e.rewards.iter().sum::<f64>())
-            .sum::<f64>()
-            / episodes.len().max(1) as f64;
-        let rollout_success =
-            episodes.iter().filter(|e| e.success).count() as f64 / episodes.len().max(1) as f64;
-        self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
+        let rollouts = self.rollouts(task, &lcs_now, &bounds, &log_std)?;
+        let mut mpc_failures = rollouts.mpc_failures;
+        let mut sim_failures = rollouts.sim_failures;
+        self.env_steps += rollouts.episodes.iter().map(|e| e.len()).sum::<usize>();
 
-        // μ_old: the rollout's own μ_Θk(x_t) (`resolve = "rollout"`), or a cold re-solve at Θ_k
-        // (`"cold"`), the same way as in the policy-improvement steps.
+        // μ_old and the improvement steps' μ_Θ: re-solves warm from the rollout's own
+        // solution (`resolve = "rollout"`) or cold (`"cold"`).
         let warm_resolve = s.resolve == Resolve::Rollout;
         let mut settings = self.cfg.mpc.clone();
         if warm_resolve && s.resolve_mu_warm > 0.0 {
@@ -439,129 +441,22 @@ impl RlRun {
             make_solver: &make,
             grad_barrier: s.grad_barrier,
         };
-        let points: Vec<(Vec<f64>, [f64; 3])> = episodes
-            .iter()
-            .flat_map(|e| (0..e.len()).map(|t| (e.states[t].clone(), e.goal)))
-            .collect();
-        let mu_old = if warm_resolve {
-            Vec::new()
-        } else {
-            ctx.means(&lcs_now, &points)
-        };
 
         // Algorithm 2 line 3: A_t by GAE (eq. 5; or a group estimator), R_t = GAE's A_t + V(x_t).
-        let mut samples: Vec<Sample> = Vec::new();
-        let mut feats = Vec::new();
-        let mut returns = Vec::new();
-        let mut values_old = Vec::new();
-        let mut k = 0;
-        let mut kept: Vec<ReplayEpisode> = Vec::new();
-        let ep_feats: Vec<Vec<Vec<f64>>> = episodes
-            .iter()
-            .map(|e| {
-                (0..=e.len())
-                    .map(|t| value_features(&e.states[t], &e.goal, t, task.episode_len))
-                    .collect()
-            })
-            .collect();
-        let est = advantages(
-            &self.value,
-            &ep_feats
-                .iter()
-                .zip(&episodes)
-                .zip(&groups)
-                .map(|((f, e), &g)| (f.as_slice(), e.rewards.as_slice(), g))
-                .collect::<Vec<_>>(),
-            &s,
-        );
-        for (((e, f), (adv, (v, gae_adv))), &group) in
-            episodes.iter().zip(ep_feats).zip(est).zip(&groups)
-        {
-            let t_len = e.len();
-            let mut steps = Vec::new();
-            let sampled = e.sampled.as_ref().expect("Gaussian rollouts record u");
-            let plans = e
-                .plans
-                .as_ref()
-                .expect("Gaussian rollouts record their plans");
-            for t in 0..t_len {
-                feats.push(f[t].clone());
-                returns.push(gae_adv[t] + v[t]);
-                values_old.push(v[t]);
-                let mu_rollout = plans[t].as_ref().map(|p| p.u[0].as_slice().to_vec());
-                let mu = if warm_resolve {
-                    // A step whose solve failed (counted in the rollout) acted by the
-                    // fallback, not by π_θ: it is no PPO sample.
-                    mu_rollout.clone()
-                } else {
-                    if mu_old[k].is_none() {
-                        mpc_failures += 1;
-                    }
-                    mu_old[k].clone()
-                };
-                if let Some(mu) = mu {
-                    let sample = Sample {
-                        x: e.states[t].clone(),
-                        goal: e.goal,
-                        u: sampled[t].clone(),
-                        logp_old: gaussian::log_density(&sampled[t], &mu, &log_std),
-                        logp_k: None,
-                        adv: adv[t],
-                        mu_rollout: mu_rollout.unwrap_or(mu),
-                        warm: if warm_resolve { plans[t].clone() } else { None },
-                    };
-                    if s.reuse_iters > 0 {
-                        steps.push(Some(ReplayStep {
-                            x: sample.x.clone(),
-                            u: sample.u.clone(),
-                            logp_old: sample.logp_old,
-                            mu_rollout: sample.mu_rollout.clone(),
-                            warm: sample.warm.clone(),
-                        }));
-                    }
-                    samples.push(sample);
-                } else if s.reuse_iters > 0 {
-                    steps.push(None);
-                }
-                k += 1;
-            }
-            if s.reuse_iters > 0 {
-                kept.push(ReplayEpisode {
-                    goal: e.goal,
-                    group,
-                    feats: f,
-                    rewards: e.rewards.clone(),
-                    steps,
-                });
-            }
-        }
+        let fresh = self.fresh_samples(task, &rollouts, &ctx, &lcs_now, &log_std)?;
+        mpc_failures += fresh.failures;
+        let Fresh {
+            mut samples,
+            feats,
+            returns,
+            values_old,
+            kept,
+            ..
+        } = fresh;
         let n_fresh = samples.len();
-
-        // GePPO: the kept iterations' samples, their advantages by GAE with the current V_φ.
-        let mut reused_at = Vec::new();
-        for (b, batch) in self.replay.iter().enumerate() {
-            let inputs: Vec<_> = batch
-                .iter()
-                .map(|e| (e.feats.as_slice(), e.rewards.as_slice(), e.group))
-                .collect();
-            let est = advantages(&self.value, &inputs, &s);
-            for (j, (e, (adv, _))) in batch.iter().zip(est).enumerate() {
-                for (t, st) in e.steps.iter().enumerate() {
-                    let Some(st) = st else { continue };
-                    samples.push(Sample {
-                        x: st.x.clone(),
-                        goal: e.goal,
-                        u: st.u.clone(),
-                        logp_old: st.logp_old,
-                        logp_k: None,
-                        adv: adv[t],
-                        mu_rollout: st.mu_rollout.clone(),
-                        warm: st.warm.clone(),
-                    });
-                    reused_at.push((b, j, t));
-                }
-            }
-        }
+        // GePPO: the kept iterations' samples, centred at π_θk/π_old.
+        let reuse_failures = self.add_reused_samples(&ctx, &params, &log_std, &mut samples)?;
+        let n_reused = samples.len() - n_fresh;
         if s.norm_adv {
             let mut a: Vec<f64> = samples.iter().map(|x| x.adv).collect();
             ppo::normalise(&mut a);
@@ -570,8 +465,10 @@ impl RlRun {
             }
         }
 
-        // L_vio's data (eq. 7, used when β < 1): this iteration's transitions.
-        let transitions: Vec<lcs::Transition> = episodes
+        // L_vio's data (eq. 7, used when β < 1): this iteration's transitions; its gradient at
+        // Θ_k beside L_PPO's (for β).
+        let transitions: Vec<lcs::Transition> = rollouts
+            .episodes
             .iter()
             .flat_map(|e| {
                 (0..e.len()).map(move |t| {
@@ -580,38 +477,6 @@ impl RlRun {
             })
             .collect();
         let vio_data = lcs::Dataset::new(trifinger::NX, trifinger::NU, &transitions)?;
-
-        // A reused sample's clip is centred at π_θk/π_old: its log π_θk by a re-solve at Θ_k
-        // (warm from its latest solution, which the kept copy then follows); a failed
-        // re-solve drops the sample.
-        let mut reuse_failures = 0;
-        if !reused_at.is_empty() {
-            let old: Vec<&Sample> = samples[n_fresh..].iter().collect();
-            let at_k = ppo::ppo_loss_with(&ctx, &params, &log_std, &old, s.clip, false, true)?;
-            reuse_failures = at_k.failures;
-            let mut keep = vec![true; samples.len()];
-            for (n, (r, &(b, j, t))) in at_k.per_sample.into_iter().zip(&reused_at).enumerate() {
-                let sample = &mut samples[n_fresh + n];
-                match r {
-                    Some((logp, sol)) => {
-                        sample.logp_k = Some(logp);
-                        if warm_resolve {
-                            let step = self.replay[b][j].steps[t].as_mut().expect("kept step");
-                            step.warm = Some(sol.clone());
-                            sample.warm = Some(sol);
-                        }
-                    }
-                    None => keep[n_fresh + n] = false,
-                }
-            }
-            let mut n = 0;
-            samples.retain(|_| {
-                n += 1;
-                keep[n - 1]
-            });
-        }
-        let n_reused = samples.len() - n_fresh;
-        // L_vio's gradient at Θ_k on this iteration's transitions, beside L_PPO's (for β).
         let (_, g_vio0) = lcs::violation_loss_and_grad(&params, &vio_data, &self.cfg.vio)?;
         let grad_norm_vio = g_vio0.iter().map(|g| g * g).sum::<f64>().sqrt();
 
@@ -619,101 +484,46 @@ impl RlRun {
         // policy that acted), pinned first actions, the re-solve's distance from the rollout's μ.
         let all: Vec<&Sample> = samples[..n_fresh].iter().collect();
         let before = ppo::ppo_loss(&ctx, &params, &log_std, &all, s.clip, false)?;
-        let blocks = params.block_lens();
-        let mut grad_norms = vec![0.0; blocks.len()];
-        let mut n_grads = 0usize;
 
         // Algorithm 2 lines 4–7: N̄_p policy-improvement steps on L_c (eq. 7).
-        let mut theta = params.theta();
-        let mut ls = self.log_std.clone();
-        let (mut clip_fracs, mut kls, mut ppo_losses) = (Vec::new(), Vec::new(), Vec::new());
-        let mut idx: Vec<usize> = (0..samples.len()).collect();
-        let mut natural_alpha = f64::NAN;
-        if s.optimizer == Optimizer::Natural {
-            let step = natural_update(
-                &ctx,
-                &mut params,
-                &mut theta,
-                &log_std,
-                &all,
-                before.loss,
-                &s,
-            )?;
-            mpc_failures += step.failures;
-            grad_norms = block_norms(&step.g, &blocks);
-            n_grads = 1;
-            natural_alpha = step.alpha;
-        }
-        let epochs = match s.optimizer {
-            Optimizer::Adam => s.epochs,
-            Optimizer::Natural => 0,
-        };
-        'epochs: for epoch in 0..epochs {
-            idx.shuffle(&mut seeds::rng(
-                self.cfg.seed,
-                Purpose::Ppo,
-                i as u64,
-                epoch as u64,
-            ));
-            for chunk in idx.chunks(s.minibatch) {
-                let batch: Vec<&Sample> = chunk.iter().map(|&j| &samples[j]).collect();
-                let cur_ls = match s.sigma_mode {
-                    SigmaMode::Schedule => log_std.clone(),
-                    SigmaMode::Learned => ls.clone(),
-                };
-                let r = ppo::ppo_loss(&ctx, &params, &cur_ls, &batch, s.clip, true)?;
-                mpc_failures += r.failures;
-                clip_fracs.push(r.clip_fraction);
-                kls.push(r.approx_kl);
-                ppo_losses.push(r.loss);
-                for (gn, b) in grad_norms.iter_mut().zip(block_norms(&r.d_theta, &blocks)) {
-                    *gn += b;
-                }
-                n_grads += 1;
-                let mut g_theta: Vec<f64> = r.d_theta.iter().map(|g| s.beta * g).collect();
-                if s.beta < 1.0 {
-                    let (_, g_vio) =
-                        lcs::violation_loss_and_grad(&params, &vio_data, &self.cfg.vio)?;
-                    for (g, gv) in g_theta.iter_mut().zip(g_vio) {
-                        *g += (1.0 - s.beta) * gv;
-                    }
-                }
-                let mut g_ls: Vec<f64> = match s.sigma_mode {
-                    SigmaMode::Schedule => vec![0.0; ls.len()],
-                    SigmaMode::Learned => r.d_log_std.iter().map(|g| s.beta * g).collect(),
-                };
-                ppo::clip_grad_norm(&mut [&mut g_theta, &mut g_ls], s.max_grad_norm);
-                self.theta_adam.step_with(&mut theta, &g_theta, &lr_theta)?;
-                params.set_theta(&theta)?;
-                if s.sigma_mode == SigmaMode::Learned {
-                    self.log_std_adam.step(&mut ls, &g_ls)?;
-                    let floor = s.sigma_floor.ln();
-                    for l in &mut ls {
-                        *l = l.max(floor);
-                    }
-                }
-                if s.target_kl > 0.0 && r.approx_kl > s.target_kl {
-                    break 'epochs;
-                }
-            }
-        }
+        let update = self.improve(
+            &ctx,
+            &mut params,
+            &log_std,
+            &samples,
+            n_fresh,
+            before.loss,
+            &lr_theta,
+            &vio_data,
+        )?;
+        mpc_failures += update.failures;
         // The same batch after the update: has the surrogate improved, and how far did π move?
         let after_ls = match s.sigma_mode {
             SigmaMode::Schedule => log_std.clone(),
-            SigmaMode::Learned => ls.clone(),
+            SigmaMode::Learned => update.log_std.clone(),
         };
         let after = ppo::ppo_loss(&ctx, &params, &after_ls, &all, s.clip, false)?;
+        let Update {
+            theta,
+            log_std: ls,
+            mut clip_fracs,
+            mut kls,
+            mut ppo_losses,
+            grad_norms,
+            natural_alpha,
+            ..
+        } = update;
         if s.optimizer == Optimizer::Natural {
             ppo_losses.push(after.loss);
             clip_fracs.push(after.clip_fraction);
             kls.push(after.approx_kl);
         }
-        let explained_variance = explained_variance(&returns, &values_old);
         self.theta = theta;
         self.params = Some(params);
         self.log_std = ls;
 
         // Algorithm 2 lines 8–9: fit V_φ by MSE to R_t.
+        let i = self.iter;
         let value_loss = self.value.fit(
             &feats,
             &returns,
@@ -739,13 +549,6 @@ impl RlRun {
             sim_failures += e.sim_failures;
         }
         self.wall_s += started.elapsed().as_secs_f64();
-        let mean = |v: &[f64]| {
-            if v.is_empty() {
-                f64::NAN
-            } else {
-                v.iter().sum::<f64>() / v.len() as f64
-            }
-        };
         let n_last = samples.len().div_ceil(s.minibatch).min(clip_fracs.len());
         let tail = |v: &[f64]| mean(&v[v.len() - n_last..]);
         let mut diagnostics = BTreeMap::new();
@@ -755,7 +558,7 @@ impl RlRun {
                 diagnostics.insert(k.to_string(), v);
             }
         };
-        put("episode_return", episode_return);
+        put("episode_return", rollouts.mean_return());
         put("ppo_samples", samples.len() as f64);
         put("reused_samples", n_reused as f64);
         put("grad_norm_vio", grad_norm_vio);
@@ -773,9 +576,12 @@ impl RlRun {
             "ppo_solve_failures",
             (before.failures + after.failures + reuse_failures) as f64,
         );
-        put("explained_variance", explained_variance);
-        for ((name, _), gn) in blocks.iter().zip(&grad_norms) {
-            put(&format!("grad_norm_{name}"), gn / n_grads.max(1) as f64);
+        put(
+            "explained_variance",
+            explained_variance(&returns, &values_old),
+        );
+        for (name, gn) in &grad_norms {
+            put(&format!("grad_norm_{name}"), *gn);
         }
         let m = IterMetrics {
             iter: i,
@@ -788,7 +594,7 @@ impl RlRun {
             train_loss,
             mpc_failures,
             sim_failures,
-            rollout_success,
+            rollout_success: rollouts.success_rate(),
             wall_s: self.wall_s,
             ppo_loss: Some(tail(&ppo_losses)),
             clip_fraction: Some(tail(&clip_fracs)),
@@ -800,6 +606,362 @@ impl RlRun {
         };
         self.metrics.push(m.clone());
         Ok(m)
+    }
+
+    /// Adam's rate per entry of Θ: `lr`, or the block's `lr_blocks` entry, times the fraction
+    /// of the main phase's data still to come (`lr_anneal`), from before this iteration's
+    /// rollouts.
+    fn learning_rates(&self, params: &LcsParams) -> Vec<f64> {
+        let s = &self.cfg.ppo;
+        let anneal = if s.lr_anneal {
+            let start = match self.cfg.method {
+                Method::LcsRl => self.clock.steps(s.warmup_minutes),
+                _ => 0,
+            };
+            let total = self.clock.steps(s.total_minutes);
+            let left = total.saturating_sub(self.env_steps) as f64;
+            (left / total.saturating_sub(start).max(1) as f64).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
+        params
+            .block_lens()
+            .into_iter()
+            .flat_map(|(name, len)| {
+                let lr = s.lr_blocks.get(name).copied().unwrap_or(s.lr);
+                std::iter::repeat_n(anneal * lr, len)
+            })
+            .collect()
+    }
+
+    /// Algorithm 2 line 2: this iteration's rollouts of the Gaussian LCS-MPC policy; rollout
+    /// groups of `group_size` share the episode seed (start and goal), not the noise.
+    fn rollouts(
+        &self,
+        task: &Task,
+        lcs_now: &lcs::Lcs,
+        bounds: &Bounds,
+        log_std: &[f64],
+    ) -> Result<Rollouts, LearnError> {
+        let s = &self.cfg.ppo;
+        let i = self.iter as u64;
+        let group_of = |k: usize| k / s.group_size;
+        let specs: Vec<EpisodeSpec> = (0..s.rollouts_per_iter)
+            .map(|k| {
+                let g = if s.group_size > 1 { group_of(k) } else { k };
+                EpisodeSpec {
+                    seed: seeds::derive(self.cfg.seed, Purpose::Rollout, i, g as u64),
+                    goal: None,
+                    noise_seed: (s.group_size > 1)
+                        .then(|| seeds::derive(self.cfg.seed, Purpose::Noise, i, k as u64)),
+                }
+            })
+            .collect();
+        let behaviour = Behaviour::Gaussian {
+            lcs: lcs_now,
+            settings: &self.cfg.mpc,
+            bounds,
+            log_std,
+        };
+        let mut out = Rollouts {
+            episodes: Vec::new(),
+            groups: Vec::new(),
+            sim_failures: 0,
+            mpc_failures: 0,
+        };
+        for (k, e) in collect(task, behaviour, &specs)?.into_iter().enumerate() {
+            // Training data holds complete episodes only.
+            if e.sim_failed {
+                out.sim_failures += 1;
+            } else {
+                out.groups.push(group_of(k));
+                out.episodes.push(e);
+            }
+        }
+        out.mpc_failures = out.episodes.iter().map(|e| e.mpc_failures).sum();
+        Ok(out)
+    }
+
+    /// The PPO samples of this iteration's rollouts (μ_old from the rollout's solution, or a
+    /// cold re-solve at Θ_k), V_φ's inputs and targets, and the episodes to keep for reuse.
+    fn fresh_samples(
+        &self,
+        task: &Task,
+        rollouts: &Rollouts,
+        ctx: &MpcContext<'_>,
+        lcs_now: &lcs::Lcs,
+        log_std: &[f64],
+    ) -> Result<Fresh, LearnError> {
+        let s = &self.cfg.ppo;
+        let warm_resolve = s.resolve == Resolve::Rollout;
+        let episodes = &rollouts.episodes;
+        let mu_old = if warm_resolve {
+            Vec::new()
+        } else {
+            let points: Vec<(Vec<f64>, [f64; 3])> = episodes
+                .iter()
+                .flat_map(|e| (0..e.len()).map(|t| (e.states[t].clone(), e.goal)))
+                .collect();
+            ctx.means(lcs_now, &points)
+        };
+        let ep_feats: Vec<Vec<Vec<f64>>> = episodes
+            .iter()
+            .map(|e| {
+                (0..=e.len())
+                    .map(|t| value_features(&e.states[t], &e.goal, t, task.episode_len))
+                    .collect()
+            })
+            .collect();
+        let est = advantages(
+            &self.value,
+            &ep_feats
+                .iter()
+                .zip(episodes)
+                .zip(&rollouts.groups)
+                .map(|((f, e), &g)| (f.as_slice(), e.rewards.as_slice(), g))
+                .collect::<Vec<_>>(),
+            s,
+        );
+        let mut out = Fresh {
+            samples: Vec::new(),
+            feats: Vec::new(),
+            returns: Vec::new(),
+            values_old: Vec::new(),
+            kept: Vec::new(),
+            failures: 0,
+        };
+        let mut k = 0;
+        for (((e, f), (adv, (v, gae_adv))), &group) in
+            episodes.iter().zip(ep_feats).zip(est).zip(&rollouts.groups)
+        {
+            let mut steps = Vec::new();
+            let sampled = e.sampled.as_ref().expect("Gaussian rollouts record u");
+            let plans = e
+                .plans
+                .as_ref()
+                .expect("Gaussian rollouts record their plans");
+            for t in 0..e.len() {
+                out.feats.push(f[t].clone());
+                out.returns.push(gae_adv[t] + v[t]);
+                out.values_old.push(v[t]);
+                let mu_rollout = plans[t].as_ref().map(|p| p.u[0].as_slice().to_vec());
+                let mu = if warm_resolve {
+                    // A step whose solve failed (counted in the rollout) acted by the
+                    // fallback, not by π_θ: it is no PPO sample.
+                    mu_rollout.clone()
+                } else {
+                    if mu_old[k].is_none() {
+                        out.failures += 1;
+                    }
+                    mu_old[k].clone()
+                };
+                k += 1;
+                let Some(mu) = mu else {
+                    if s.reuse_iters > 0 {
+                        steps.push(None);
+                    }
+                    continue;
+                };
+                let sample = Sample {
+                    x: e.states[t].clone(),
+                    goal: e.goal,
+                    u: sampled[t].clone(),
+                    logp_old: gaussian::log_density(&sampled[t], &mu, log_std),
+                    logp_k: None,
+                    adv: adv[t],
+                    mu_rollout: mu_rollout.unwrap_or(mu),
+                    warm: if warm_resolve { plans[t].clone() } else { None },
+                };
+                if s.reuse_iters > 0 {
+                    steps.push(Some(ReplayStep {
+                        x: sample.x.clone(),
+                        u: sample.u.clone(),
+                        logp_old: sample.logp_old,
+                        mu_rollout: sample.mu_rollout.clone(),
+                        warm: sample.warm.clone(),
+                    }));
+                }
+                out.samples.push(sample);
+            }
+            if s.reuse_iters > 0 {
+                out.kept.push(ReplayEpisode {
+                    goal: e.goal,
+                    group,
+                    feats: f,
+                    rewards: e.rewards.clone(),
+                    steps,
+                });
+            }
+        }
+        Ok(out)
+    }
+
+    /// GePPO: appends the kept iterations' samples, their advantages by GAE with the current
+    /// V_φ; a reused sample's clip is centred at π_θk/π_old, its log π_θk by a re-solve at Θ_k
+    /// (warm from its latest solution, which the kept copy then follows); a failed re-solve
+    /// drops the sample. Returns the failed re-solves.
+    fn add_reused_samples(
+        &mut self,
+        ctx: &MpcContext<'_>,
+        params: &LcsParams,
+        log_std: &[f64],
+        samples: &mut Vec<Sample>,
+    ) -> Result<usize, LearnError> {
+        let s = self.cfg.ppo.clone();
+        let n_fresh = samples.len();
+        let mut reused_at = Vec::new();
+        for (b, batch) in self.replay.iter().enumerate() {
+            let inputs: Vec<_> = batch
+                .iter()
+                .map(|e| (e.feats.as_slice(), e.rewards.as_slice(), e.group))
+                .collect();
+            let est = advantages(&self.value, &inputs, &s);
+            for (j, (e, (adv, _))) in batch.iter().zip(est).enumerate() {
+                for (t, st) in e.steps.iter().enumerate() {
+                    let Some(st) = st else { continue };
+                    samples.push(Sample {
+                        x: st.x.clone(),
+                        goal: e.goal,
+                        u: st.u.clone(),
+                        logp_old: st.logp_old,
+                        logp_k: None,
+                        adv: adv[t],
+                        mu_rollout: st.mu_rollout.clone(),
+                        warm: st.warm.clone(),
+                    });
+                    reused_at.push((b, j, t));
+                }
+            }
+        }
+        if reused_at.is_empty() {
+            return Ok(0);
+        }
+        let warm_resolve = s.resolve == Resolve::Rollout;
+        let old: Vec<&Sample> = samples[n_fresh..].iter().collect();
+        let at_k = ppo::ppo_loss_with(ctx, params, log_std, &old, s.clip, false, true)?;
+        let mut keep = vec![true; samples.len()];
+        for (n, (r, &(b, j, t))) in at_k.per_sample.into_iter().zip(&reused_at).enumerate() {
+            let sample = &mut samples[n_fresh + n];
+            match r {
+                Some((logp, sol)) => {
+                    sample.logp_k = Some(logp);
+                    if warm_resolve {
+                        let step = self.replay[b][j].steps[t].as_mut().expect("kept step");
+                        step.warm = Some(sol.clone());
+                        sample.warm = Some(sol);
+                    }
+                }
+                None => keep[n_fresh + n] = false,
+            }
+        }
+        let mut n = 0;
+        samples.retain(|_| {
+            n += 1;
+            keep[n - 1]
+        });
+        Ok(at_k.failures)
+    }
+
+    /// Algorithm 2 lines 4–7: the policy-improvement steps on L_c (eq. 7) — Adam's epochs over
+    /// minibatches of `samples`, or one natural step on this iteration's own (the first
+    /// `n_fresh`, whose surrogate at Θ_k is `before_loss`). Moves `params`; returns θ and the
+    /// figures.
+    #[allow(clippy::too_many_arguments)]
+    fn improve(
+        &mut self,
+        ctx: &MpcContext<'_>,
+        params: &mut LcsParams,
+        log_std: &[f64],
+        samples: &[Sample],
+        n_fresh: usize,
+        before_loss: f64,
+        lr_theta: &[f64],
+        vio_data: &lcs::Dataset,
+    ) -> Result<Update, LearnError> {
+        let s = self.cfg.ppo.clone();
+        let i = self.iter as u64;
+        let blocks = params.block_lens();
+        let mut grad_norms = vec![0.0; blocks.len()];
+        let mut n_grads = 0usize;
+        let mut up = Update {
+            theta: params.theta(),
+            log_std: self.log_std.clone(),
+            clip_fracs: Vec::new(),
+            kls: Vec::new(),
+            ppo_losses: Vec::new(),
+            grad_norms: Vec::new(),
+            natural_alpha: f64::NAN,
+            failures: 0,
+        };
+        if s.optimizer == Optimizer::Natural {
+            let fresh: Vec<&Sample> = samples[..n_fresh].iter().collect();
+            let step =
+                natural_update(ctx, params, &mut up.theta, log_std, &fresh, before_loss, &s)?;
+            up.failures += step.failures;
+            grad_norms = block_norms(&step.g, &blocks);
+            n_grads = 1;
+            up.natural_alpha = step.alpha;
+        }
+        let epochs = match s.optimizer {
+            Optimizer::Adam => s.epochs,
+            Optimizer::Natural => 0,
+        };
+        let mut idx: Vec<usize> = (0..samples.len()).collect();
+        'epochs: for epoch in 0..epochs {
+            idx.shuffle(&mut seeds::rng(
+                self.cfg.seed,
+                Purpose::Ppo,
+                i,
+                epoch as u64,
+            ));
+            for chunk in idx.chunks(s.minibatch) {
+                let batch: Vec<&Sample> = chunk.iter().map(|&j| &samples[j]).collect();
+                let cur_ls = match s.sigma_mode {
+                    SigmaMode::Schedule => log_std.to_vec(),
+                    SigmaMode::Learned => up.log_std.clone(),
+                };
+                let r = ppo::ppo_loss(ctx, params, &cur_ls, &batch, s.clip, true)?;
+                up.failures += r.failures;
+                up.clip_fracs.push(r.clip_fraction);
+                up.kls.push(r.approx_kl);
+                up.ppo_losses.push(r.loss);
+                for (gn, b) in grad_norms.iter_mut().zip(block_norms(&r.d_theta, &blocks)) {
+                    *gn += b;
+                }
+                n_grads += 1;
+                let mut g_theta: Vec<f64> = r.d_theta.iter().map(|g| s.beta * g).collect();
+                if s.beta < 1.0 {
+                    let (_, g_vio) = lcs::violation_loss_and_grad(params, vio_data, &self.cfg.vio)?;
+                    for (g, gv) in g_theta.iter_mut().zip(g_vio) {
+                        *g += (1.0 - s.beta) * gv;
+                    }
+                }
+                let mut g_ls: Vec<f64> = match s.sigma_mode {
+                    SigmaMode::Schedule => vec![0.0; up.log_std.len()],
+                    SigmaMode::Learned => r.d_log_std.iter().map(|g| s.beta * g).collect(),
+                };
+                ppo::clip_grad_norm(&mut [&mut g_theta, &mut g_ls], s.max_grad_norm);
+                self.theta_adam
+                    .step_with(&mut up.theta, &g_theta, lr_theta)?;
+                params.set_theta(&up.theta)?;
+                if s.sigma_mode == SigmaMode::Learned {
+                    self.log_std_adam.step(&mut up.log_std, &g_ls)?;
+                    let floor = s.sigma_floor.ln();
+                    for l in &mut up.log_std {
+                        *l = l.max(floor);
+                    }
+                }
+                if s.target_kl > 0.0 && r.approx_kl > s.target_kl {
+                    break 'epochs;
+                }
+            }
+        }
+        up.grad_norms = blocks
+            .iter()
+            .zip(grad_norms)
+            .map(|((name, _), gn)| (name.to_string(), gn / n_grads.max(1) as f64))
+            .collect();
+        Ok(up)
     }
 
     /// Serialises the whole run state (JSON) for a checkpoint.
