@@ -390,13 +390,16 @@ impl TrainConfig {
         toml::to_string_pretty(self).expect("configuration serialises")
     }
 
-    /// Checks what depends on the task: `warmup.mirror_data` needs a mirror-symmetric
-    /// object.
+    /// Checks what depends on the task: `warmup.mirror_data` and `ppo.mirror_samples` need
+    /// a mirror-symmetric object.
     pub fn check_task(&self, task: &trifinger::Task) -> Result<(), LearnError> {
-        if self.warmup.mirror_data {
-            if let Some(why) = trifinger::symmetry::mirror_asymmetry(task) {
+        for (key, on) in [
+            ("warmup.mirror_data", self.warmup.mirror_data),
+            ("ppo.mirror_samples", self.ppo.mirror_samples),
+        ] {
+            if let (true, Some(why)) = (on, trifinger::symmetry::mirror_asymmetry(task)) {
                 return Err(LearnError::Config(format!(
-                    "warmup.mirror_data = true needs a mirror-symmetric object: {why}"
+                    "{key} = true needs a mirror-symmetric object: {why}"
                 )));
             }
         }

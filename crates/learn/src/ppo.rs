@@ -109,6 +109,12 @@ pub struct PpoSettings {
     /// `optimizer = "natural"`: the Fisher matrix's damping, relative to the mean of its
     /// diagonal.
     pub natural_damping: f64,
+    /// Each of the iteration's samples also joins the update reflected (x, goal, u → their
+    /// mirror images, `trifinger::symmetry`; the same advantage), its π_old the Gaussian
+    /// around μ_Θk at the reflected state (a cold solve): what the policy learns in one
+    /// direction it is taught in the mirrored one. Only for mirror-symmetric tasks. Adds the
+    /// diagnostics `mirrored_samples` and `mirror_gap` (the RMS of (μ_Θk(Mx) − M μ(x)) / σ).
+    pub mirror_samples: bool,
 }
 
 /// How the main phase updates Θ.
@@ -200,6 +206,7 @@ impl Default for PpoSettings {
             optimizer: Optimizer::Adam,
             natural_kl: 0.02,
             natural_damping: 1e-3,
+            mirror_samples: false,
         }
     }
 }

@@ -186,6 +186,15 @@ struct Fresh {
     failures: usize,
 }
 
+/// What `ppo.mirror_samples` added.
+struct Mirrored {
+    added: usize,
+    failures: usize,
+    /// Mean over the added samples of the RMS of (μ_Θk(Mx) − M μ_rollout(x)) / σ: how far the
+    /// model is from planning the mirror image of what it planned.
+    gap: f64,
+}
+
 /// What the policy-improvement steps did.
 struct Update {
     theta: Vec<f64>,
@@ -453,6 +462,12 @@ impl RlRun {
             kept,
             ..
         } = fresh;
+        let mirrored = if s.mirror_samples {
+            Some(self.add_mirrored_samples(&ctx, &params, &log_std, &mut samples)?)
+        } else {
+            None
+        };
+        let mirror_failures = mirrored.as_ref().map_or(0, |m| m.failures);
         let n_fresh = samples.len();
         // GePPO: the kept iterations' samples, centred at π_θk/π_old.
         let reuse_failures = self.add_reused_samples(&ctx, &params, &log_std, &mut samples)?;
@@ -561,6 +576,10 @@ impl RlRun {
         put("episode_return", rollouts.mean_return());
         put("ppo_samples", samples.len() as f64);
         put("reused_samples", n_reused as f64);
+        if let Some(m) = &mirrored {
+            put("mirrored_samples", m.added as f64);
+            put("mirror_gap", m.gap);
+        }
         put("grad_norm_vio", grad_norm_vio);
         put("surrogate_before", before.loss);
         put("surrogate_after", after.loss);
@@ -574,7 +593,7 @@ impl RlRun {
         put("pinned_fraction", before.pinned_fraction);
         put(
             "ppo_solve_failures",
-            (before.failures + after.failures + reuse_failures) as f64,
+            (before.failures + after.failures + reuse_failures + mirror_failures) as f64,
         );
         put(
             "explained_variance",
@@ -794,6 +813,56 @@ impl RlRun {
             }
         }
         Ok(out)
+    }
+
+    /// `ppo.mirror_samples`: appends each sample's reflection (state, goal and action
+    /// mirrored, the same advantage), its log π_old and warm start from a cold solve at Θ_k at
+    /// the reflected state; a failed solve drops it.
+    fn add_mirrored_samples(
+        &self,
+        ctx: &MpcContext<'_>,
+        params: &LcsParams,
+        log_std: &[f64],
+        samples: &mut Vec<Sample>,
+    ) -> Result<Mirrored, LearnError> {
+        use trifinger::symmetry::{mirror_action, mirror_state};
+        let mirrored: Vec<Sample> = samples
+            .iter()
+            .map(|x| Sample {
+                x: mirror_state(&x.x).to_vec(),
+                goal: [x.goal[0], -x.goal[1], -x.goal[2]],
+                u: mirror_action(&x.u).to_vec(),
+                logp_old: 0.0,
+                logp_k: None,
+                adv: x.adv,
+                mu_rollout: Vec::new(),
+                warm: None,
+            })
+            .collect();
+        let refs: Vec<&Sample> = mirrored.iter().collect();
+        let at_k = ppo::ppo_loss_with(ctx, params, log_std, &refs, self.cfg.ppo.clip, false, true)?;
+        let warm_resolve = self.cfg.ppo.resolve == Resolve::Rollout;
+        let n = samples.len();
+        let (mut gap, mut n_gap) = (0.0, 0usize);
+        for (k, (mut m, r)) in mirrored.into_iter().zip(at_k.per_sample).enumerate() {
+            let Some((logp, sol)) = r else { continue };
+            m.logp_old = logp;
+            m.mu_rollout = sol.u[0].as_slice().to_vec();
+            // The model's asymmetry here: μ_Θk(Mx) against M μ_rollout(x), in σ.
+            let reflected = mirror_action(&samples[k].mu_rollout);
+            let sq: f64 = (0..log_std.len())
+                .map(|j| ((m.mu_rollout[j] - reflected[j]) / log_std[j].exp()).powi(2))
+                .sum();
+            gap += (sq / log_std.len() as f64).sqrt();
+            n_gap += 1;
+            m.warm = warm_resolve.then_some(sol);
+            samples.push(m);
+        }
+        Ok(Mirrored {
+            added: samples.len() - n,
+            failures: at_k.failures,
+            gap: gap / n_gap.max(1) as f64,
+        })
     }
 
     /// GePPO: appends the kept iterations' samples, their advantages by GAE with the current

@@ -205,6 +205,60 @@ fn rollout_groups_share_start_and_goal_and_change_the_update() {
     assert!(e.contains("ppo.advantage"), "{e}");
 }
 
+/// The task's mirror symmetry in training: `warmup.mirror_data` fits the violation loss to
+/// twice the transitions and centres the trust region on the mirrored actions too;
+/// `ppo.mirror_samples` doubles PPO's samples, each reflection starting at ratio 1 (its
+/// π_old solved at Θ_k); both change the run, and both are refused on an asymmetric object
+/// before any work.
+#[test]
+fn mirrored_data_and_samples_join_training_and_need_a_symmetric_object() {
+    let task = cube();
+    let mut cfg = tiny(Method::LcsRl);
+    let mut plain = RlRun::new(cfg.clone(), &task).unwrap();
+    cfg.warmup.mirror_data = true;
+    cfg.ppo.mirror_samples = true;
+    let mut mirrored = RlRun::new(cfg.clone(), &task).unwrap();
+    plain.step(&task).unwrap();
+    mirrored.step(&task).unwrap();
+    // After the random phase, the warm-up's trust region: around the actions and their
+    // reflections it is symmetric (fingertip 0's y centred on 0, fingertips 1 and 2 mirror
+    // images), around the actions alone it is not.
+    let b = mirrored.bounds(&task);
+    let symmetric = |b: &learn::policy::Bounds| {
+        (b.lo[1] + b.hi[1]).abs() < 1e-12
+            && (b.lo[2] - b.lo[4]).abs() < 1e-12
+            && (b.hi[3] + b.lo[5]).abs() < 1e-12
+    };
+    assert!(symmetric(&b), "{b:?}");
+    let bp = plain.bounds(&task);
+    assert!(!symmetric(&bp), "{bp:?}");
+    assert!(
+        b.hi[0] < task.action_bound,
+        "a trust region, not the robot's bounds: {b:?}"
+    );
+    plain.step(&task).unwrap();
+    mirrored.step(&task).unwrap();
+    assert_ne!(plain.theta, mirrored.theta, "the warm-up fits other data");
+    let m = mirrored.step(&task).unwrap();
+    let d = &m.diagnostics;
+    assert!(d["mirrored_samples"] > 0.0, "{d:?}");
+    let fresh = d["ppo_samples"] - d["mirrored_samples"];
+    assert!(d["mirrored_samples"] <= fresh, "{d:?}");
+    assert!(d["kl_before"] < 1e-6 && d["mu_gap_before"] < 1e-4, "{d:?}");
+    assert!(d["mirror_gap"].is_finite(), "{d:?}");
+    let p = plain.step(&task).unwrap();
+    assert!(!p.diagnostics.contains_key("mirrored_samples"));
+
+    let banana = trifinger::Task::builtin("banana").unwrap();
+    for key in ["warmup.mirror_data", "ppo.mirror_samples"] {
+        let mut c = tiny(Method::LcsRl);
+        c.warmup.mirror_data = key == "warmup.mirror_data";
+        c.ppo.mirror_samples = key == "ppo.mirror_samples";
+        let e = RlRun::new(c, &banana).unwrap_err().to_string();
+        assert!(e.contains(key) && e.contains("not mirror-symmetric"), "{e}");
+    }
+}
+
 fn cube() -> trifinger::Task {
     trifinger::Task::builtin("cube").unwrap()
 }
