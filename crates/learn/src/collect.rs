@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 use rayon::prelude::*;
@@ -146,18 +146,15 @@ pub fn run_episode_with(
     Ok((ep, times))
 }
 
-/// Each action uniform in ±action_bound.
+/// Each action uniform in ±action_bound (trifinger's random policy on the loop's stream).
 struct RandomActor {
     bound: f64,
 }
 
 impl Actor for RandomActor {
     fn act(&mut self, _x: &[f64; trifinger::NX], _goal: &Goal, rng: &mut ChaCha8Rng) -> Act {
-        let b = self.bound;
         Act {
-            u: (0..trifinger::NU)
-                .map(|_| rng.random_range(-b..=b))
-                .collect(),
+            u: trifinger::policy::random_action(self.bound, rng).to_vec(),
             record: None,
         }
     }
@@ -184,7 +181,7 @@ impl Actor for MpcActor<'_> {
         Act { u, record: None }
     }
     fn failures(&self) -> usize {
-        self.policy.failures
+        self.policy.failures()
     }
 }
 
@@ -207,7 +204,7 @@ impl Actor for GaussianActor<'_> {
         }
     }
     fn failures(&self) -> usize {
-        self.policy.failures
+        self.policy.failures()
     }
     fn records(&self) -> bool {
         true

@@ -166,12 +166,12 @@ fn replay(
     for (goal, xs) in states {
         pol.reset();
         for x in xs {
-            let before = pol.failures;
+            let before = pol.failures();
             let t = Instant::now();
             let (_, sol) = pol.act_with_plan(x, goal);
             r.times.push(t.elapsed().as_secs_f64() * 1e3);
             match sol {
-                Some(sol) if pol.failures == before => {
+                Some(sol) if pol.failures() == before => {
                     r.iters.push(sol.iterations as f64);
                     r.restarted += (sol.restarts > 0) as usize;
                     r.objs.push(sol.objective);

@@ -3,7 +3,7 @@
 
 use nalgebra::DVector;
 
-use mpc::{MpcError, MpcProblem, MpcSolution, MpcSolver};
+use mpc::{MpcError, MpcProblem, MpcSolution, MpcSolver, Planner};
 
 use crate::config::MpcSettings;
 use crate::cost::{quad_cost, x_ref_for_goal};
@@ -50,14 +50,12 @@ impl Bounds {
     }
 }
 
-/// μ_Θ(x): the LCS-MPC mean action, with its solver and warm start.
+/// μ_Θ(x): the LCS-MPC mean action, planned along an episode by [`mpc::Planner`] (warm
+/// starts from the shifted previous plan, a counted fallback to it when a solve fails).
 pub struct MpcPolicy {
     problem: MpcProblem,
     weights: trifinger::CostWeights,
-    solver: Box<dyn MpcSolver>,
-    warm: Option<MpcSolution>,
-    /// Solves that failed since construction (each replaced by the fallback action).
-    pub failures: usize,
+    planner: Planner<Box<dyn MpcSolver>>,
 }
 
 impl MpcPolicy {
@@ -82,15 +80,19 @@ impl MpcPolicy {
         Ok(Self {
             problem,
             weights,
-            solver: solver_for(settings)?,
-            warm: None,
-            failures: 0,
+            planner: Planner::new(solver_for(settings)?),
         })
+    }
+
+    /// Solves that failed since construction (in [`MpcPolicy::act`] each replaced by the
+    /// fallback action).
+    pub fn failures(&self) -> usize {
+        self.planner.failures
     }
 
     /// Forgets the warm start (call at the start of an episode).
     pub fn reset(&mut self) {
-        self.warm = None;
+        self.planner.reset();
     }
 
     /// The problem at state x for goal g.
@@ -105,13 +107,10 @@ impl MpcPolicy {
         &self.problem
     }
 
-    /// Solves the MPC at (x, goal); the error is returned to the caller.
+    /// Solves the MPC at (x, goal), warm-started; the error is returned to the caller.
     pub fn solve(&mut self, x: &[f64], goal: &trifinger::Goal) -> Result<MpcSolution, MpcError> {
         self.set(x, goal);
-        let warm = self.warm.as_ref().map(|w| w.shifted());
-        let sol = self.solver.solve(&self.problem, warm.as_ref())?;
-        self.warm = Some(sol.clone());
-        Ok(sol)
+        self.planner.solve(&self.problem)
     }
 
     /// The action μ_Θ(x). A failed solve is counted and replaced by the previous plan's next
@@ -126,21 +125,10 @@ impl MpcPolicy {
         x: &[f64],
         goal: &trifinger::Goal,
     ) -> (Vec<f64>, Option<MpcSolution>) {
-        match self.solve(x, goal) {
-            Ok(sol) => (sol.u[0].as_slice().to_vec(), Some(sol)),
-            Err(_) => {
-                self.failures += 1;
-                let fallback = match self.warm.take() {
-                    Some(prev) if prev.u.len() > 1 => {
-                        let s = prev.shifted();
-                        let u = s.u[0].as_slice().to_vec();
-                        self.warm = Some(s);
-                        u
-                    }
-                    _ => vec![0.0; self.problem.nu()],
-                };
-                (fallback, None)
-            }
+        self.set(x, goal);
+        match self.planner.plan(&self.problem) {
+            Ok(plan) => (plan.u0.as_slice().to_vec(), plan.solution),
+            Err(_) => (vec![0.0; self.problem.nu()], None),
         }
     }
 

@@ -58,6 +58,19 @@ pub trait MpcSolver: Send {
     ) -> Result<MpcSolution, MpcError>;
 }
 
+impl<S: MpcSolver + ?Sized> MpcSolver for Box<S> {
+    fn name(&self) -> &'static str {
+        (**self).name()
+    }
+    fn solve(
+        &mut self,
+        p: &MpcProblem,
+        warm: Option<&MpcSolution>,
+    ) -> Result<MpcSolution, MpcError> {
+        (**self).solve(p, warm)
+    }
+}
+
 /// Errors of this crate; each names the problem.
 #[derive(Debug, thiserror::Error)]
 pub enum MpcError {

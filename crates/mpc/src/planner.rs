@@ -56,11 +56,7 @@ impl<S: MpcSolver> Planner<S> {
     pub fn plan(&mut self, p: &MpcProblem) -> Result<Plan, MpcError> {
         p.validate()?;
         self.solves += 1;
-        let warm = self
-            .last
-            .as_ref()
-            .filter(|l| l.check_fits(p).is_ok())
-            .map(|l| l.shifted());
+        let warm = self.warm_start(p);
         match self.solver.solve(p, warm.as_ref()) {
             Ok(sol) => {
                 self.last = Some(sol.clone());
@@ -83,6 +79,34 @@ impl<S: MpcSolver> Planner<S> {
                     source: PlanSource::Fallback(e.to_string()),
                     solution: None,
                 })
+            }
+        }
+    }
+}
+
+impl<S: MpcSolver> Planner<S> {
+    /// The previous plan shifted by one step, when it fits `p`.
+    fn warm_start(&self, p: &MpcProblem) -> Option<MpcSolution> {
+        self.last
+            .as_ref()
+            .filter(|l| l.check_fits(p).is_ok())
+            .map(|l| l.shifted())
+    }
+
+    /// Solves `p` warm-started from the previous plan, without the fallback: a failed solve
+    /// is counted and returned, and the previous plan stays.
+    pub fn solve(&mut self, p: &MpcProblem) -> Result<MpcSolution, MpcError> {
+        p.validate()?;
+        self.solves += 1;
+        let warm = self.warm_start(p);
+        match self.solver.solve(p, warm.as_ref()) {
+            Ok(sol) => {
+                self.last = Some(sol.clone());
+                Ok(sol)
+            }
+            Err(e) => {
+                self.failures += 1;
+                Err(e)
             }
         }
     }

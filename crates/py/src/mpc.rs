@@ -378,7 +378,7 @@ impl PyMpc {
     /// Failed solves replaced by a fallback action in `act` since construction.
     #[getter]
     fn failures(&self) -> usize {
-        self.lock_policy().failures
+        self.lock_policy().failures()
     }
 
     /// Forgets the warm start (call at the start of an episode).

@@ -23,9 +23,13 @@ impl RandomPolicy {
     }
 
     pub fn act(&mut self, _x: &[f64; NX]) -> [f64; NU] {
-        let b = self.bound;
-        std::array::from_fn(|_| self.rng.random_range(-b..=b))
+        random_action(self.bound, &mut self.rng)
     }
+}
+
+/// One uniform random action in [−bound, bound]^6 (the components drawn in order).
+pub fn random_action(bound: f64, rng: &mut impl Rng) -> [f64; NU] {
+    std::array::from_fn(|_| rng.random_range(-bound..=bound))
 }
 
 /// Push the object toward the goal position with one fingertip: the fingertip nearest the
