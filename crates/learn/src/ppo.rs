@@ -214,6 +214,12 @@ impl Default for PpoSettings {
 impl PpoSettings {
     /// Checks every value's range, naming the key and the allowed range.
     pub fn validate(&self) -> Result<(), LearnError> {
+        self.validate_ranges()?;
+        self.validate_combinations()
+    }
+
+    /// Each value within its range (docs/validation.md).
+    fn validate_ranges(&self) -> Result<(), LearnError> {
         use crate::config::{check_int, check_real, Range, MAX_COUNT};
         let bad = |key: &str, why: &str| Err(LearnError::Config(format!("ppo.{key}: {why}")));
         // A run of more than a week of simulated data is a typo.
@@ -291,12 +297,6 @@ impl PpoSettings {
         ] {
             check_real(k, v, Range::closed(0.0, 1.0))?;
         }
-        if self.keep_warmup_bounds && self.bounds_widen_iters > 0 {
-            return bad(
-                "bounds_widen_iters",
-                "widens the trust region to the robot's bounds: it contradicts keep_warmup_bounds = true",
-            );
-        }
         // 0: mpc.native_mu_warm.
         check_real(
             "ppo.resolve_mu_warm",
@@ -308,6 +308,31 @@ impl PpoSettings {
             self.grad_barrier,
             Range::closed(0.0, 1.0),
         )?;
+        // 0: off.
+        check_real("ppo.target_kl", self.target_kl, Range::closed(0.0, 1e6))?;
+        check_real(
+            "ppo.natural_kl",
+            self.natural_kl,
+            Range::open_closed(0.0, 10.0),
+        )?;
+        check_real(
+            "ppo.natural_damping",
+            self.natural_damping,
+            Range::open_closed(0.0, 1e3),
+        )?;
+        Ok(())
+    }
+
+    /// Settings that contradict each other.
+    fn validate_combinations(&self) -> Result<(), LearnError> {
+        use crate::config::check_int;
+        let bad = |key: &str, why: &str| Err(LearnError::Config(format!("ppo.{key}: {why}")));
+        if self.keep_warmup_bounds && self.bounds_widen_iters > 0 {
+            return bad(
+                "bounds_widen_iters",
+                "widens the trust region to the robot's bounds: it contradicts keep_warmup_bounds = true",
+            );
+        }
         check_int("ppo.group_size", self.group_size, 1, self.rollouts_per_iter)?;
         if !self.rollouts_per_iter.is_multiple_of(self.group_size) {
             return bad(
@@ -330,18 +355,6 @@ impl PpoSettings {
                 &format!("must be at most {MAX_REUSE_ITERS} (each kept iteration is re-solved at every update)"),
             );
         }
-        // 0: off.
-        check_real("ppo.target_kl", self.target_kl, Range::closed(0.0, 1e6))?;
-        check_real(
-            "ppo.natural_kl",
-            self.natural_kl,
-            Range::open_closed(0.0, 10.0),
-        )?;
-        check_real(
-            "ppo.natural_damping",
-            self.natural_damping,
-            Range::open_closed(0.0, 1e3),
-        )?;
         if self.optimizer == Optimizer::Natural {
             // The natural step is L_PPO's alone, on this iteration's samples, Σ fixed.
             let why = |what: &str| format!("optimizer = \"natural\" needs {what}");
