@@ -239,56 +239,14 @@ pub fn report(dir: &Path) -> Result<Report> {
         .map(|((t, m), runs)| aggregate(t, m, runs))
         .collect();
     groups.sort_by_key(|g| (task_rank(&g.task), method_rank(&g.method)));
-    let get = |t: &str, m: &str| groups.iter().find(|g| g.task == t && g.method == m);
     let mut tasks: Vec<String> = Vec::new();
     for g in &groups {
         if !tasks.contains(&g.task) {
             tasks.push(g.task.clone());
         }
     }
+    let pictures = draw_curves(dir, &tasks, &groups)?;
 
-    // Pictures: per task the from-scratch methods; per transferred method scratch vs cube.
-    let mut pictures = Vec::new();
-    for t in &tasks {
-        let scratch: Vec<Curve> = groups
-            .iter()
-            .filter(|g| &g.task == t && !g.method.ends_with(TRANSFER_SUFFIX))
-            .map(to_curve)
-            .collect();
-        if !scratch.is_empty() {
-            let p = dir.join(format!("curves-{t}.png"));
-            success_curves(
-                &p,
-                &format!("{t}: success, mean and 95% t-interval over seeds"),
-                &scratch,
-            )?;
-            pictures.push(p);
-        }
-        let mut transfer = Vec::new();
-        for g in groups.iter().filter(|g| &g.task == t) {
-            if let Some(base) = g.method.strip_suffix(TRANSFER_SUFFIX) {
-                if let Some(s) = get(t, base) {
-                    transfer.push(to_curve(s));
-                }
-                transfer.push(to_curve(g));
-            }
-        }
-        if !transfer.is_empty() {
-            let p = dir.join(format!("transfer-{t}.png"));
-            success_curves(
-                &p,
-                &format!("{t}: from scratch and from the cube's LCS (95% t-interval)"),
-                &transfer,
-            )?;
-            pictures.push(p);
-        }
-    }
-
-    let ours = |g: Option<&Group>, peak: bool| match g {
-        Some(g) if peak => pct(g.peak_mean, g.peak_ci95, g.seeds),
-        Some(g) => pct(g.final_mean, g.final_ci95, g.seeds),
-        None => "–".into(),
-    };
     let mut md = String::new();
     let goals = eval_goals(dir);
     md.push_str(&format!(
@@ -296,92 +254,11 @@ pub fn report(dir: &Path) -> Result<Report> {
          each model evaluated on {goals} fixed goals during training; peak = each seed's best evaluation, \
          final = its last. The paper: 10 seeds, 1000 goals.\n\n"
     ));
-    // Table I.
-    let objects: Vec<&String> = tasks.iter().filter(|t| *t != CUBE).collect();
-    if !objects.is_empty() {
-        md.push_str("## Table I: the objects, violation loss only against LCS-RL\n\n");
-        md.push_str(
-            "| object | | peak, L_vio only | peak, LCS-RL | final, L_vio only | final, LCS-RL |\n",
-        );
-        md.push_str("|---|---|---|---|---|---|\n");
-        for t in &objects {
-            let paper = PAPER_TABLE1.iter().find(|(n, _)| n == t).map(|(_, v)| v);
-            let p = |k: usize| {
-                paper
-                    .map(|v| format!("{:.1} ± {:.1}", v[k].0, v[k].1))
-                    .unwrap_or("–".into())
-            };
-            md.push_str(&format!(
-                "| {} | paper | {} | {} | {} | {} |\n",
-                t.replace('-', " "),
-                p(0),
-                p(1),
-                p(2),
-                p(3)
-            ));
-            let (v, l) = (get(t, "vio"), get(t, "lcs-rl"));
-            md.push_str(&format!(
-                "| | ours | {} | {} | {} | {} |\n",
-                ours(v, true),
-                ours(l, true),
-                ours(v, false),
-                ours(l, false)
-            ));
-        }
-        md.push('\n');
-    }
-    // Fig. 3: the cube.
+    md.push_str(&table_objects(&tasks, &groups));
     if tasks.iter().any(|t| t == CUBE) {
-        md.push_str("## Fig. 3: the cube\n\n");
-        md.push_str("| method | paper | ours: peak | ours: final | minutes of data |\n|---|---|---|---|---|\n");
-        for g in groups.iter().filter(|g| g.task == CUBE) {
-            let paper = PAPER_CUBE
-                .iter()
-                .find(|(n, _)| *n == g.method)
-                .map(|(_, s)| *s)
-                .unwrap_or("–");
-            md.push_str(&format!(
-                "| {} | {paper} | {} | {} | {:.1} |\n",
-                method_name(&g.method),
-                ours(Some(g), true),
-                ours(Some(g), false),
-                g.final_minutes
-            ));
-        }
-        md.push('\n');
+        md.push_str(&table_cube(&groups));
     }
-    // Fig. 4: transfer.
-    let transfers: Vec<&Group> = groups
-        .iter()
-        .filter(|g| g.method.ends_with(TRANSFER_SUFFIX))
-        .collect();
-    if !transfers.is_empty() {
-        md.push_str("## Fig. 4: transfer from the cube's learned LCS (same seed)\n\n");
-        md.push_str("The paper: starting from the cube's model speeds up every object and ends higher on all but the sugar box. \
-                     \"Mean over the run\" averages each seed's evaluations (higher = learns faster).\n\n");
-        md.push_str("| object | method | peak: scratch | peak: from cube | final: scratch | final: from cube | mean over the run: scratch | from cube |\n");
-        md.push_str("|---|---|---|---|---|---|---|---|\n");
-        for g in transfers {
-            let base = g.method.trim_end_matches(TRANSFER_SUFFIX);
-            let s = get(&g.task, base);
-            let mean = |g: Option<&Group>| {
-                g.map(|g| pct(g.curve_mean, g.curve_mean_ci95, g.seeds))
-                    .unwrap_or("–".into())
-            };
-            md.push_str(&format!(
-                "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
-                g.task.replace('-', " "),
-                method_name(base),
-                ours(s, true),
-                ours(Some(g), true),
-                ours(s, false),
-                ours(Some(g), false),
-                mean(s),
-                mean(Some(g))
-            ));
-        }
-        md.push('\n');
-    }
+    md.push_str(&table_transfer(&groups));
     if !unfinished.is_empty() {
         md.push_str(&format!(
             "Not included (unfinished): {}\n\n",
@@ -407,6 +284,162 @@ pub fn report(dir: &Path) -> Result<Report> {
         markdown: full,
         pictures,
     })
+}
+
+/// The group of (task, method), if any seed of it finished.
+fn find<'a>(groups: &'a [Group], task: &str, method: &str) -> Option<&'a Group> {
+    groups.iter().find(|g| g.task == task && g.method == method)
+}
+
+/// A table entry: the group's peak or final success, mean ± t-interval (seeds).
+fn ours(g: Option<&Group>, peak: bool) -> String {
+    match g {
+        Some(g) if peak => pct(g.peak_mean, g.peak_ci95, g.seeds),
+        Some(g) => pct(g.final_mean, g.final_ci95, g.seeds),
+        None => "–".into(),
+    }
+}
+
+/// Pictures: per task the from-scratch methods; per transferred method scratch vs cube.
+fn draw_curves(dir: &Path, tasks: &[String], groups: &[Group]) -> Result<Vec<PathBuf>> {
+    let mut pictures = Vec::new();
+    for t in tasks {
+        let scratch: Vec<Curve> = groups
+            .iter()
+            .filter(|g| &g.task == t && !g.method.ends_with(TRANSFER_SUFFIX))
+            .map(to_curve)
+            .collect();
+        if !scratch.is_empty() {
+            let p = dir.join(format!("curves-{t}.png"));
+            success_curves(
+                &p,
+                &format!("{t}: success, mean and 95% t-interval over seeds"),
+                &scratch,
+            )?;
+            pictures.push(p);
+        }
+        let mut transfer = Vec::new();
+        for g in groups.iter().filter(|g| &g.task == t) {
+            if let Some(base) = g.method.strip_suffix(TRANSFER_SUFFIX) {
+                if let Some(s) = find(groups, t, base) {
+                    transfer.push(to_curve(s));
+                }
+                transfer.push(to_curve(g));
+            }
+        }
+        if !transfer.is_empty() {
+            let p = dir.join(format!("transfer-{t}.png"));
+            success_curves(
+                &p,
+                &format!("{t}: from scratch and from the cube's LCS (95% t-interval)"),
+                &transfer,
+            )?;
+            pictures.push(p);
+        }
+    }
+    Ok(pictures)
+}
+
+/// Table I: the objects, violation loss only against LCS-RL, beside the paper's.
+fn table_objects(tasks: &[String], groups: &[Group]) -> String {
+    let objects: Vec<&String> = tasks.iter().filter(|t| *t != CUBE).collect();
+    let mut md = String::new();
+    if objects.is_empty() {
+        return md;
+    }
+    md.push_str("## Table I: the objects, violation loss only against LCS-RL\n\n");
+    md.push_str(
+        "| object | | peak, L_vio only | peak, LCS-RL | final, L_vio only | final, LCS-RL |\n",
+    );
+    md.push_str("|---|---|---|---|---|---|\n");
+    for t in &objects {
+        let paper = PAPER_TABLE1.iter().find(|(n, _)| n == t).map(|(_, v)| v);
+        let p = |k: usize| {
+            paper
+                .map(|v| format!("{:.1} ± {:.1}", v[k].0, v[k].1))
+                .unwrap_or("–".into())
+        };
+        md.push_str(&format!(
+            "| {} | paper | {} | {} | {} | {} |\n",
+            t.replace('-', " "),
+            p(0),
+            p(1),
+            p(2),
+            p(3)
+        ));
+        let (v, l) = (find(groups, t, "vio"), find(groups, t, "lcs-rl"));
+        md.push_str(&format!(
+            "| | ours | {} | {} | {} | {} |\n",
+            ours(v, true),
+            ours(l, true),
+            ours(v, false),
+            ours(l, false)
+        ));
+    }
+    md.push('\n');
+    md
+}
+
+/// Fig. 3: the cube's methods beside the paper's figures.
+fn table_cube(groups: &[Group]) -> String {
+    let mut md = String::from("## Fig. 3: the cube\n\n");
+    md.push_str(
+        "| method | paper | ours: peak | ours: final | minutes of data |\n|---|---|---|---|---|\n",
+    );
+    for g in groups.iter().filter(|g| g.task == CUBE) {
+        let paper = PAPER_CUBE
+            .iter()
+            .find(|(n, _)| *n == g.method)
+            .map(|(_, s)| *s)
+            .unwrap_or("–");
+        md.push_str(&format!(
+            "| {} | {paper} | {} | {} | {:.1} |\n",
+            method_name(&g.method),
+            ours(Some(g), true),
+            ours(Some(g), false),
+            g.final_minutes
+        ));
+    }
+    md.push('\n');
+    md
+}
+
+/// Fig. 4: transfer from the cube's learned LCS, scratch against from-cube per object.
+fn table_transfer(groups: &[Group]) -> String {
+    let transfers: Vec<&Group> = groups
+        .iter()
+        .filter(|g| g.method.ends_with(TRANSFER_SUFFIX))
+        .collect();
+    let mut md = String::new();
+    if transfers.is_empty() {
+        return md;
+    }
+    md.push_str("## Fig. 4: transfer from the cube's learned LCS (same seed)\n\n");
+    md.push_str("The paper: starting from the cube's model speeds up every object and ends higher on all but the sugar box. \
+                 \"Mean over the run\" averages each seed's evaluations (higher = learns faster).\n\n");
+    md.push_str("| object | method | peak: scratch | peak: from cube | final: scratch | final: from cube | mean over the run: scratch | from cube |\n");
+    md.push_str("|---|---|---|---|---|---|---|---|\n");
+    for g in transfers {
+        let base = g.method.trim_end_matches(TRANSFER_SUFFIX);
+        let s = find(groups, &g.task, base);
+        let mean = |g: Option<&Group>| {
+            g.map(|g| pct(g.curve_mean, g.curve_mean_ci95, g.seeds))
+                .unwrap_or("–".into())
+        };
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            g.task.replace('-', " "),
+            method_name(base),
+            ours(s, true),
+            ours(Some(g), true),
+            ours(s, false),
+            ours(Some(g), false),
+            mean(s),
+            mean(Some(g))
+        ));
+    }
+    md.push('\n');
+    md
 }
 
 /// The evaluation's goal count of the cells (from their config.toml), e.g. "100" or "6–100".
