@@ -11,7 +11,7 @@ use indicatif::ProgressBar;
 
 use crate::experiment::cell::{run_cell, Log, Status};
 use crate::experiment::grid::{
-    build_grid, find_cell, load_grid, save_grid, GridSpec, GRID_METHODS,
+    build_grid, find_cell, load_grid, save_grid, Cell, GridSpec, GRID_METHODS,
 };
 use crate::experiment::local::{progress_bar, run_local};
 use crate::experiment::report::report;
@@ -115,32 +115,7 @@ pub fn run(c: ExperimentCmd) -> Result<()> {
 
 fn paper(args: PaperArgs) -> Result<()> {
     let wall = Instant::now();
-    // Everything the chosen executor reads is checked before any cell starts.
-    let slurm = match args.executor {
-        Executor::Local => {
-            if !args.sbatch.is_empty() || args.sbatch_file.is_some() {
-                bail!("--sbatch and --sbatch-file are options of --executor slurm");
-            }
-            None
-        }
-        Executor::Slurm => {
-            if args.jobs.is_some() {
-                bail!("--jobs is an option of the local executor (Slurm runs what its cluster has room for; --cpus-per-cell sets each cell's CPUs)");
-            }
-            let mut sbatch_args = match &args.sbatch_file {
-                Some(f) => read_sbatch_file(f).context("--sbatch-file")?,
-                None => Vec::new(),
-            };
-            sbatch_args.extend(args.sbatch.iter().cloned());
-            check_sbatch_args(&sbatch_args)?;
-            let exe = std::env::current_exe().context("the lcsrl binary's own path")?;
-            Some(SlurmOptions {
-                exe,
-                cpus_per_cell: args.cpus_per_cell,
-                sbatch_args,
-            })
-        }
-    };
+    let slurm = executor_options(&args)?;
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let spec = GridSpec {
@@ -165,42 +140,7 @@ fn paper(args: PaperArgs) -> Result<()> {
     save_grid(&args.out, &cells)?;
 
     if let Some(opts) = slurm {
-        let log = Log::open(&args.out, ProgressBar::hidden())?;
-        let s = submit(&args.out, &cells, &opts, &log)?;
-        let n_sub: usize = s.submitted.iter().map(|b| b.cells.len()).sum();
-        println!(
-            "== lcsrl experiment paper --executor slurm: {}",
-            args.out.display()
-        );
-        println!(
-            "cells           {} total: {} done, {} already queued, {n_sub} submitted now",
-            cells.len(),
-            s.done.len(),
-            s.queued.len()
-        );
-        for b in &s.submitted {
-            let c = &cells[b.cells[0]];
-            let seeds: Vec<String> = b.cells.iter().map(|&i| cells[i].seed.to_string()).collect();
-            println!(
-                "job {:<11} {}/{} seeds {}{}",
-                b.job,
-                crate::cmd::train::task_label(&c.task),
-                c.method.label(),
-                seeds.join(","),
-                b.dependency
-                    .as_ref()
-                    .map(|d| format!("  after {d}"))
-                    .unwrap_or_default()
-            );
-        }
-        for (i, j) in &s.queued {
-            println!("queued          {} (job {j})", cells[*i].name());
-        }
-        println!(
-            "next            lcsrl experiment status {0}; once all are done: lcsrl experiment report {0}",
-            args.out.display()
-        );
-        return Ok(());
+        return paper_on_slurm(&args, &cells, &opts);
     }
 
     let cores = std::thread::available_parallelism()
@@ -221,6 +161,89 @@ fn paper(args: PaperArgs) -> Result<()> {
     let st = run_local(&args.out, &cells, jobs, threads, &exe, &log, &bar);
     bar.finish_and_clear();
 
+    print_local_summary(&args, &cells, &st, jobs, threads, wall)
+}
+
+/// The Slurm executor's options, checked (`None` for the local executor, whose own options
+/// are checked too): everything the chosen executor reads, before any cell starts.
+fn executor_options(args: &PaperArgs) -> Result<Option<SlurmOptions>> {
+    Ok(match args.executor {
+        Executor::Local => {
+            if !args.sbatch.is_empty() || args.sbatch_file.is_some() {
+                bail!("--sbatch and --sbatch-file are options of --executor slurm");
+            }
+            None
+        }
+        Executor::Slurm => {
+            if args.jobs.is_some() {
+                bail!("--jobs is an option of the local executor (Slurm runs what its cluster has room for; --cpus-per-cell sets each cell's CPUs)");
+            }
+            let mut sbatch_args = match &args.sbatch_file {
+                Some(f) => read_sbatch_file(f).context("--sbatch-file")?,
+                None => Vec::new(),
+            };
+            sbatch_args.extend(args.sbatch.iter().cloned());
+            check_sbatch_args(&sbatch_args)?;
+            let exe = std::env::current_exe().context("the lcsrl binary's own path")?;
+            Some(SlurmOptions {
+                exe,
+                cpus_per_cell: args.cpus_per_cell,
+                sbatch_args,
+            })
+        }
+    })
+}
+
+/// Submits the grid's cells to Slurm and prints what was submitted.
+fn paper_on_slurm(args: &PaperArgs, cells: &[Cell], opts: &SlurmOptions) -> Result<()> {
+    let log = Log::open(&args.out, ProgressBar::hidden())?;
+    let s = submit(&args.out, cells, opts, &log)?;
+    let n_sub: usize = s.submitted.iter().map(|b| b.cells.len()).sum();
+    println!(
+        "== lcsrl experiment paper --executor slurm: {}",
+        args.out.display()
+    );
+    println!(
+        "cells           {} total: {} done, {} already queued, {n_sub} submitted now",
+        cells.len(),
+        s.done.len(),
+        s.queued.len()
+    );
+    for b in &s.submitted {
+        let c = &cells[b.cells[0]];
+        let seeds: Vec<String> = b.cells.iter().map(|&i| cells[i].seed.to_string()).collect();
+        println!(
+            "job {:<11} {}/{} seeds {}{}",
+            b.job,
+            crate::cmd::train::task_label(&c.task),
+            c.method.label(),
+            seeds.join(","),
+            b.dependency
+                .as_ref()
+                .map(|d| format!("  after {d}"))
+                .unwrap_or_default()
+        );
+    }
+    for (i, j) in &s.queued {
+        println!("queued          {} (job {j})", cells[*i].name());
+    }
+    println!(
+        "next            lcsrl experiment status {0}; once all are done: lcsrl experiment report {0}",
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// The local executor's one-screen summary: cells trained, skipped and failed, wall time,
+/// the report's tables.
+fn print_local_summary(
+    args: &PaperArgs,
+    cells: &[Cell],
+    st: &[Status],
+    jobs: usize,
+    threads: usize,
+    wall: Instant,
+) -> Result<()> {
     let ran = st
         .iter()
         .filter(|x| matches!(x, Status::Done { ran: true, .. }))
