@@ -198,37 +198,7 @@ pub fn submit(root: &Path, cells: &[Cell], opts: &SlurmOptions, log: &Log) -> Re
     let root = std::path::absolute(root).context("the experiment folder's absolute path")?;
     let cwd = std::env::current_dir().context("the current folder")?;
     let mut jobs = load_jobs(&root)?;
-    let q = queue()?;
-
-    // Each cell: done, queued, or to submit.
-    #[derive(Clone, PartialEq)]
-    enum St {
-        Done,
-        Queued(String),
-        Submit,
-    }
-    let mut st = Vec::with_capacity(cells.len());
-    for c in cells {
-        let dir = c.dir(&root);
-        let expected = expected_config(c).with_context(|| c.name())?;
-        let s = cell_state(&dir, Some(&expected))?;
-        if s == CellState::Finished {
-            st.push(St::Done);
-            continue;
-        }
-        match jobs.get(&c.name()) {
-            Some(j) if q.get(j).is_some_and(|s| is_active(s)) => st.push(St::Queued(j.clone())),
-            _ => {
-                if let Some(who) = live_trainer(&dir) {
-                    bail!(
-                        "{}: {who} is training it outside this grid's jobs; wait for it or end it",
-                        c.name()
-                    );
-                }
-                st.push(St::Submit)
-            }
-        }
-    }
+    let st = standings(&root, cells, &jobs)?;
 
     let mut out = Submission::default();
     for (i, s) in st.iter().enumerate() {
@@ -277,17 +247,7 @@ pub fn submit(root: &Path, cells: &[Cell], opts: &SlurmOptions, log: &Log) -> Re
                 None => batches.push((w, vec![i])),
             }
         }
-        let script = root.join("slurm").join(format!("{task}-{method}.sh"));
-        let text = format!(
-            "#!/bin/sh\n\
-             # Written by `lcsrl experiment paper --executor slurm`: the cells {task}/{method}/seed<k>\n\
-             # of this experiment, k = the array index; each trains as a local cell does.\n\
-             export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n\
-             exec {} experiment cell {} \"{task}/{method}/seed${{SLURM_ARRAY_TASK_ID}}\"\n",
-            shell_quote(&opts.exe.to_string_lossy()),
-            shell_quote(&root.to_string_lossy()),
-        );
-        lcs::io::write_atomic(&script, text.as_bytes())?;
+        let script = job_script(&root, task, method, opts)?;
         for (w, batch) in batches {
             let seeds: Vec<String> = batch.iter().map(|&i| cells[i].seed.to_string()).collect();
             let dependency = match &w {
@@ -295,46 +255,14 @@ pub fn submit(root: &Path, cells: &[Cell], opts: &SlurmOptions, log: &Log) -> Re
                 Wait::Array(k) => Some(format!("aftercorr:{}", out.submitted[*k].job)),
                 Wait::Job(j) => Some(format!("afterok:{j}")),
             };
-            let mut cmd = Command::new("sbatch");
-            cmd.arg("--parsable")
-                .arg(format!("--job-name=lcsrl/{task}/{method}"))
-                .arg(format!("--array={}", seeds.join(",")))
-                .arg(format!("--cpus-per-task={}", opts.cpus_per_cell))
-                .arg(format!("--chdir={}", cwd.display()))
-                .arg(format!(
-                    "--output={}",
-                    root.join("slurm")
-                        .join("logs")
-                        .join(format!("{task}-{method}-seed%a.out"))
-                        .display()
-                ))
-                .arg("--kill-on-invalid-dep=yes");
-            if let Some(d) = &dependency {
-                cmd.arg(format!("--dependency={d}"));
-            }
-            cmd.args(&opts.sbatch_args).arg(&script);
-            let o = cmd
-                .output()
-                .context("running sbatch (is Slurm installed and SLURM_CONF set?)")?;
-            if !o.status.success() {
-                bail!(
-                    "sbatch failed for {task}/{method} seeds {}: {}",
-                    seeds.join(","),
-                    String::from_utf8_lossy(&o.stderr).trim()
-                );
-            }
-            let job = String::from_utf8_lossy(&o.stdout)
-                .trim()
-                .split(';')
-                .next()
-                .unwrap_or("")
-                .to_string();
-            if job.is_empty() || !job.chars().all(|c| c.is_ascii_digit()) {
-                bail!(
-                    "sbatch printed no job id: {:?}",
-                    String::from_utf8_lossy(&o.stdout)
-                );
-            }
+            let array = Array {
+                task,
+                method,
+                seeds: &seeds,
+                dependency: dependency.as_deref(),
+                script: &script,
+            };
+            let job = sbatch(&root, &cwd, opts, &array)?;
             for &i in &batch {
                 jobs.insert(cells[i].name(), format!("{job}_{}", cells[i].seed));
                 array_of.insert(i, out.submitted.len());
@@ -356,6 +284,113 @@ pub fn submit(root: &Path, cells: &[Cell], opts: &SlurmOptions, log: &Log) -> Re
         }
     }
     Ok(out)
+}
+
+/// A cell's standing before a submission.
+#[derive(Clone, PartialEq)]
+enum St {
+    Done,
+    Queued(String),
+    Submit,
+}
+
+/// Each cell: done, queued (its job still active in the queue), or to submit; a cell that a
+/// process outside this grid's jobs is training is an error.
+fn standings(root: &Path, cells: &[Cell], jobs: &BTreeMap<String, String>) -> Result<Vec<St>> {
+    let q = queue()?;
+    let mut st = Vec::with_capacity(cells.len());
+    for c in cells {
+        let dir = c.dir(root);
+        let expected = expected_config(c).with_context(|| c.name())?;
+        if cell_state(&dir, Some(&expected))? == CellState::Finished {
+            st.push(St::Done);
+            continue;
+        }
+        match jobs.get(&c.name()) {
+            Some(j) if q.get(j).is_some_and(|s| is_active(s)) => st.push(St::Queued(j.clone())),
+            _ => {
+                if let Some(who) = live_trainer(&dir) {
+                    bail!(
+                        "{}: {who} is training it outside this grid's jobs; wait for it or end it",
+                        c.name()
+                    );
+                }
+                st.push(St::Submit)
+            }
+        }
+    }
+    Ok(st)
+}
+
+/// DIR/slurm/TASK-METHOD.sh: one array element trains cell TASK/METHOD/seed<index>.
+fn job_script(root: &Path, task: &str, method: &str, opts: &SlurmOptions) -> Result<PathBuf> {
+    let script = root.join("slurm").join(format!("{task}-{method}.sh"));
+    let text = format!(
+        "#!/bin/sh\n\
+         # Written by `lcsrl experiment paper --executor slurm`: the cells {task}/{method}/seed<k>\n\
+         # of this experiment, k = the array index; each trains as a local cell does.\n\
+         export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n\
+         exec {} experiment cell {} \"{task}/{method}/seed${{SLURM_ARRAY_TASK_ID}}\"\n",
+        shell_quote(&opts.exe.to_string_lossy()),
+        shell_quote(&root.to_string_lossy()),
+    );
+    lcs::io::write_atomic(&script, text.as_bytes())?;
+    Ok(script)
+}
+
+/// One array job to submit: the seeds of (task, method), what it waits for, its script.
+struct Array<'a> {
+    task: &'a str,
+    method: &'a str,
+    seeds: &'a [String],
+    dependency: Option<&'a str>,
+    script: &'a Path,
+}
+
+/// Submits one array job; returns its id.
+fn sbatch(root: &Path, cwd: &Path, opts: &SlurmOptions, a: &Array<'_>) -> Result<String> {
+    let (task, method, seeds) = (a.task, a.method, a.seeds);
+    let mut cmd = Command::new("sbatch");
+    cmd.arg("--parsable")
+        .arg(format!("--job-name=lcsrl/{task}/{method}"))
+        .arg(format!("--array={}", seeds.join(",")))
+        .arg(format!("--cpus-per-task={}", opts.cpus_per_cell))
+        .arg(format!("--chdir={}", cwd.display()))
+        .arg(format!(
+            "--output={}",
+            root.join("slurm")
+                .join("logs")
+                .join(format!("{task}-{method}-seed%a.out"))
+                .display()
+        ))
+        .arg("--kill-on-invalid-dep=yes");
+    if let Some(d) = a.dependency {
+        cmd.arg(format!("--dependency={d}"));
+    }
+    cmd.args(&opts.sbatch_args).arg(a.script);
+    let o = cmd
+        .output()
+        .context("running sbatch (is Slurm installed and SLURM_CONF set?)")?;
+    if !o.status.success() {
+        bail!(
+            "sbatch failed for {task}/{method} seeds {}: {}",
+            seeds.join(","),
+            String::from_utf8_lossy(&o.stderr).trim()
+        );
+    }
+    let job = String::from_utf8_lossy(&o.stdout)
+        .trim()
+        .split(';')
+        .next()
+        .unwrap_or("")
+        .to_string();
+    if job.is_empty() || !job.chars().all(|c| c.is_ascii_digit()) {
+        bail!(
+            "sbatch printed no job id: {:?}",
+            String::from_utf8_lossy(&o.stdout)
+        );
+    }
+    Ok(job)
 }
 
 #[cfg(test)]
