@@ -156,8 +156,24 @@ pub struct Warmup {
     /// Fit the violation loss to the buffer's transitions and their reflections in the
     /// x–z plane (`trifinger::symmetry`: y → −y, fingertips 1 and 2 swapped), and centre the
     /// trust region on both: the data of every direction serve its mirror image too. Only
-    /// for tasks whose object is mirror-symmetric (checked when the run starts).
-    pub mirror_data: bool,
+    /// for tasks whose object is mirror-symmetric (checked when the run starts). Absent: set
+    /// when the run is made ([`TrainConfig::resolve_for`]) — on for `lcs-rl` on a
+    /// mirror-symmetric task, off otherwise —, and written so in its config.toml.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mirror_data: Option<bool>,
+}
+
+/// The methods whose warm-up fits the reflected data by default on a mirror-symmetric task
+/// (`warmup.mirror_data` absent): LCS-RL's (docs/results.md, issue 14's sixth round). The
+/// violation-loss baseline stays the paper's.
+pub const MIRROR_BY_DEFAULT: [Method; 1] = [Method::LcsRl];
+
+impl Warmup {
+    /// Whether the warm-up fits the reflected data (`mirror_data` as resolved; off where it
+    /// was never resolved, as in checkpoints made before the key existed).
+    pub fn mirrored(&self) -> bool {
+        self.mirror_data == Some(true)
+    }
 }
 
 impl Default for Warmup {
@@ -175,7 +191,7 @@ impl Default for Warmup {
             trust_growth: 1.001,
             trust_include_zero: false,
             trust_until_iter: 0,
-            mirror_data: false,
+            mirror_data: None,
         }
     }
 }
@@ -390,11 +406,30 @@ impl TrainConfig {
         toml::to_string_pretty(self).expect("configuration serialises")
     }
 
+    /// Sets what the configuration leaves to the task: `warmup.mirror_data` when absent (see
+    /// [`MIRROR_BY_DEFAULT`]). A run's configuration is resolved when it is made, so a
+    /// checkpoint holds the choice.
+    pub fn resolve_for(&mut self, task: &trifinger::Task) {
+        if self.warmup.mirror_data.is_none() {
+            let symmetric = trifinger::symmetry::mirror_asymmetry(task).is_none();
+            self.warmup.mirror_data = Some(MIRROR_BY_DEFAULT.contains(&self.method) && symmetric);
+        }
+    }
+
+    /// Whether a run made with configuration `made` (from its checkpoint) is the run this
+    /// configuration, resolved for the same task, asks for. A run made before
+    /// `warmup.mirror_data` existed did not mirror.
+    pub fn same_run(&self, made: &TrainConfig) -> bool {
+        let mut made = made.clone();
+        made.warmup.mirror_data.get_or_insert(false);
+        *self == made
+    }
+
     /// Checks what depends on the task: `warmup.mirror_data` and `ppo.mirror_samples` need
     /// a mirror-symmetric object.
     pub fn check_task(&self, task: &trifinger::Task) -> Result<(), LearnError> {
         for (key, on) in [
-            ("warmup.mirror_data", self.warmup.mirror_data),
+            ("warmup.mirror_data", self.warmup.mirror_data == Some(true)),
             ("ppo.mirror_samples", self.ppo.mirror_samples),
         ] {
             if let (true, Some(why)) = (on, trifinger::symmetry::mirror_asymmetry(task)) {

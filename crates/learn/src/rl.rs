@@ -219,7 +219,8 @@ fn mean(v: &[f64]) -> f64 {
 
 impl RlRun {
     /// A new run of `cfg` on `task`.
-    pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
+    pub fn new(mut cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
+        cfg.resolve_for(task);
         if !matches!(cfg.method, Method::LcsRl | Method::Ppo) {
             return Err(LearnError::Config(format!(
                 "method {} is not an RL method (lcs-rl, ppo)",

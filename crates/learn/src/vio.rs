@@ -50,7 +50,8 @@ pub struct VioRun {
 
 impl VioRun {
     /// A new run of `cfg` on `task`.
-    pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
+    pub fn new(mut cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
+        cfg.resolve_for(task);
         cfg.check_task(task)?;
         Self::with_clock(cfg, TaskClock::of(task))
     }
@@ -127,7 +128,7 @@ impl VioRun {
         if !w.trust_region || past_trust || self.buffer.episodes.is_empty() {
             return Bounds::symmetric(nu, b);
         }
-        let (mean, std) = self.buffer.action_stats(nu, w.mirror_data);
+        let (mean, std) = self.buffer.action_stats(nu, w.mirrored());
         let k = w.trust_k_std * w.trust_growth.powi(self.iter as i32);
         let mut out = Bounds::symmetric(nu, b);
         for i in 0..nu {
@@ -190,7 +191,7 @@ impl VioRun {
         let data = lcs::Dataset::new(
             trifinger::NX,
             trifinger::NU,
-            &self.buffer.transitions(w.mirror_data),
+            &self.buffer.transitions(w.mirrored()),
         )?;
         let mut params = self.params().clone();
         let report = lcs::train(

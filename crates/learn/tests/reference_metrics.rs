@@ -2,7 +2,9 @@
 //! number). `tests/reference/METHOD.toml` is a short run's configuration (seed 3 on `cube`)
 //! and `METHOD.jsonl` its metrics.jsonl without the wall times, as written by `lcsrl train
 //! --task cube --config tests/reference/METHOD.toml --seed 3` at commit 2885702 (before the
-//! runs took their clock from the task). A change that is meant to change the numbers
+//! runs took their clock from the task); `lcs-rl-mirror` (the mirrored warm-up, LCS-RL's
+//! default on the cube since issue 14's sixth round) was written when that default was made. A
+//! change that is meant to change the numbers
 //! rewrites them: `LCSRL_BLESS=1 cargo test --release -p learn --test reference_metrics`, and
 //! says so in its commit.
 
@@ -57,6 +59,11 @@ fn violation_loss_metrics_equal_the_reference() {
 #[test]
 fn lcs_rl_metrics_equal_the_reference() {
     reference("lcs-rl");
+}
+
+#[test]
+fn lcs_rl_metrics_with_the_mirrored_warm_up_equal_the_reference() {
+    reference("lcs-rl-mirror");
 }
 
 #[test]

@@ -214,8 +214,9 @@ fn rollout_groups_share_start_and_goal_and_change_the_update() {
 fn mirrored_data_and_samples_join_training_and_need_a_symmetric_object() {
     let task = cube();
     let mut cfg = tiny(Method::LcsRl);
+    cfg.warmup.mirror_data = Some(false);
     let mut plain = RlRun::new(cfg.clone(), &task).unwrap();
-    cfg.warmup.mirror_data = true;
+    cfg.warmup.mirror_data = Some(true);
     cfg.ppo.mirror_samples = true;
     let mut mirrored = RlRun::new(cfg.clone(), &task).unwrap();
     plain.step(&task).unwrap();
@@ -250,9 +251,30 @@ fn mirrored_data_and_samples_join_training_and_need_a_symmetric_object() {
     assert!(!p.diagnostics.contains_key("mirrored_samples"));
 
     let banana = trifinger::Task::builtin("banana").unwrap();
+    // Absent, `warmup.mirror_data` is resolved when the run is made: on for LCS-RL on a
+    // mirror-symmetric task, off for the violation-loss baseline and on an asymmetric object.
+    for (method, t, want) in [
+        (
+            Method::LcsRl,
+            &task,
+            learn::config::MIRROR_BY_DEFAULT.contains(&Method::LcsRl),
+        ),
+        (Method::LcsRl, &banana, false),
+        (Method::Vio, &task, false),
+    ] {
+        let mut c = tiny(method);
+        c.warmup.mirror_data = None;
+        let run = learn::run::Run::new(c, t).unwrap();
+        assert_eq!(
+            run.cfg().warmup.mirror_data,
+            Some(want),
+            "{method} on {}",
+            t.name
+        );
+    }
     for key in ["warmup.mirror_data", "ppo.mirror_samples"] {
         let mut c = tiny(Method::LcsRl);
-        c.warmup.mirror_data = key == "warmup.mirror_data";
+        c.warmup.mirror_data = Some(key == "warmup.mirror_data");
         c.ppo.mirror_samples = key == "ppo.mirror_samples";
         let e = RlRun::new(c, &banana).unwrap_err().to_string();
         assert!(e.contains(key) && e.contains("not mirror-symmetric"), "{e}");

@@ -173,8 +173,9 @@ pub fn run_with(
                 || args.method.is_some()
                 || args.seed.is_some()
             {
-                let asked = resolve_config(&args)?;
-                if asked != *run.cfg() {
+                let mut asked = resolve_config(&args)?;
+                asked.resolve_for(&load_task(&asked.task)?);
+                if !asked.same_run(run.cfg()) {
                     bail!(
                         "--resume: the configuration given differs from the run's own ({}); resume without --config/--task/--method/--seed or start a new --out",
                         out.join("config.toml").display()

@@ -37,6 +37,8 @@ pub fn expected_config(cell: &Cell) -> Result<TrainConfig> {
     cfg.method = cell.method.base.parse()?;
     cfg.seed = cell.seed;
     cfg.validate()?;
+    // As the run resolved it when it was made.
+    cfg.resolve_for(&crate::cmd::train::load_task(&cell.task)?);
     Ok(cfg)
 }
 
@@ -50,7 +52,7 @@ pub fn cell_state(dir: &Path, expected: Option<&TrainConfig>) -> Result<CellStat
     let text =
         std::fs::read_to_string(&ckpt).with_context(|| format!("reading {}", ckpt.display()))?;
     let run = Run::from_checkpoint(&text).with_context(|| format!("{}", ckpt.display()))?;
-    if expected.is_some_and(|e| e != run.cfg()) {
+    if expected.is_some_and(|e| !e.same_run(run.cfg())) {
         bail!(
             "the run in {} was made with another configuration than this grid's (see its config.toml); \
              use another --out or delete the cell",

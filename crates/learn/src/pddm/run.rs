@@ -189,7 +189,8 @@ pub fn median(v: &mut [f64]) -> f64 {
 
 impl PddmRun {
     /// A new run of `cfg` on `task`.
-    pub fn new(cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
+    pub fn new(mut cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
+        cfg.resolve_for(task);
         cfg.validate()?;
         cfg.check_task(task)?;
         if cfg.method != Method::Pddm {
