@@ -40,8 +40,24 @@ pub fn mjcf(task: &Task, density: f64) -> String {
          <size memory=\"2M\"/>\n",
         task.name, task.physics.timestep
     );
-    // Convex meshes of the object, if any.
     let parts = task.object.shape.parts();
+    let assets = mesh_assets(&parts);
+    if !assets.is_empty() {
+        x += &format!("<asset>\n{assets}</asset>\n");
+    }
+    x += "<worldbody>\n";
+    x += &format!(
+        "  <geom name=\"table\" type=\"plane\" size=\"0.5 0.5 0.01\" friction=\"{} 0.005 0.0001\" contype=\"{}\" conaffinity=\"{}\"/>\n",
+        r.table_friction, TABLE.0, TABLE.1
+    );
+    x += &fingers(task);
+    x += &object(task, &parts, density);
+    x += "  </body>\n</worldbody>\n</mujoco>\n";
+    x
+}
+
+/// The object's convex meshes as assets (empty when it has none).
+fn mesh_assets(parts: &[Part]) -> String {
     let mut assets = String::new();
     for (k, p) in parts.iter().enumerate() {
         if let Part::Mesh { vertices } = p {
@@ -52,14 +68,13 @@ pub fn mjcf(task: &Task, density: f64) -> String {
             );
         }
     }
-    if !assets.is_empty() {
-        x += &format!("<asset>\n{assets}</asset>\n");
-    }
-    x += "<worldbody>\n";
-    x += &format!(
-        "  <geom name=\"table\" type=\"plane\" size=\"0.5 0.5 0.01\" friction=\"{} 0.005 0.0001\" contype=\"{}\" conaffinity=\"{}\"/>\n",
-        r.table_friction, TABLE.0, TABLE.1
-    );
+    assets
+}
+
+/// The three fingers' bodies (docs/reference.md §6).
+fn fingers(task: &Task) -> String {
+    let r = &task.robot;
+    let mut x = String::new();
     let [l_mid, l_low] = r.link_lengths;
     let [m_up, m_mid, m_low] = r.link_masses;
     // The fingertip sphere carries a third of the lower link's mass.
@@ -114,6 +129,13 @@ pub fn mjcf(task: &Task, density: f64) -> String {
             -l_low,
         );
     }
+    x
+}
+
+/// The object's body: a free joint and one geom per convex part, at its resting height; the
+/// body is closed by the caller.
+fn object(task: &Task, parts: &[Part], density: f64) -> String {
+    let mut x = String::new();
     let o = &task.object;
     x += &format!(
         "  <body name=\"object\" pos=\"0 0 {}\">\n    <freejoint name=\"object\"/>\n",
@@ -160,6 +182,5 @@ pub fn mjcf(task: &Task, density: f64) -> String {
             ),
         };
     }
-    x += "  </body>\n</worldbody>\n</mujoco>\n";
     x
 }
