@@ -1,4 +1,4 @@
-//! The task's mirror symmetry (docs/reference.md §6): reflecting the world in its x–z plane
+//! The task's mirror symmetry (docs/reference.md §3): reflecting the world in its x–z plane
 //! (y → −y) maps the robot to itself — finger 0 sits at azimuth 0 and stays, fingers 1 and 2
 //! (azimuths ±120°) swap — and maps the reset and goal distributions (symmetric intervals) to
 //! themselves. When the object is mirror-symmetric in its own x–z plane (the cube, boxes and
