@@ -585,82 +585,129 @@ pub fn ppo_loss_with(
         .par_iter()
         .map_init(
             || (ctx.make_solver)(),
-            |solver, s| -> Option<PerSample> {
-                let (p, sol) = ctx
-                    .solve(solver.as_mut(), &lcs, &s.x, &s.goal, s.warm.as_ref())
-                    .ok()?;
-                let mu = sol.u[0].as_slice();
-                let (lo, hi) = (&ctx.bounds.lo, &ctx.bounds.hi);
-                let pinned = (0..nu)
-                    .filter(|&i| mu[i] <= lo[i] + PINNED_TOL || mu[i] >= hi[i] - PINNED_TOL)
-                    .count() as f64
-                    / nu as f64;
-                let z2 = if s.mu_rollout.len() == nu {
-                    (0..nu)
-                        .map(|i| ((mu[i] - s.mu_rollout[i]) / log_std[i].exp()).powi(2))
-                        .sum::<f64>()
-                } else {
-                    0.0
-                };
-                let gap = (z2 / nu as f64).sqrt();
-                // h = π_θ(u|x) / π_θold(u|x) (eq. 4, 6)
-                // (log h clamped to ±50: a μ that jumps to another contact mode can make
-                // log h ~ 100, and an infinite h would turn the clipped gradient into NaN.)
-                let logp = gaussian::log_density(&s.u, mu, log_std);
-                let log_h = logp - s.logp_old;
-                let h = log_h.clamp(-50.0, 50.0).exp();
-                // The clip's centre: 1, or π_θk/π_old for a reused sample (GePPO).
-                let c = s
-                    .logp_k
-                    .map_or(1.0, |lk| (lk - s.logp_old).clamp(-50.0, 50.0).exp());
-                let a = s.adv;
-                let h_clip = h.clamp(c - clip, c + clip);
-                let loss = -(h * a).min(h_clip * a);
-                // eq. 8: the gradient flows only where the unclipped term is the active one.
-                let active = if a >= 0.0 {
-                    h <= c + clip
-                } else {
-                    h >= c - clip
-                };
-                let dl_dlogp = if active { -a * h } else { 0.0 };
-                let (dlogp_dmu, dlogp_dls) = gaussian::log_density_grads(&s.u, mu, log_std);
-                let d_log_std: Vec<f64> = dlogp_dls.iter().map(|g| dl_dlogp * g).collect();
-                let d_theta = if with_grad && dl_dlogp != 0.0 {
-                    // dL/dΘ = (dL/dμ)ᵀ dμ/dΘ: one VJP through the MPC's KKT system.
-                    let w = DVector::from_iterator(nu, dlogp_dmu.iter().map(|g| dl_dlogp * g));
-                    if ctx.grad_barrier > 0.0 {
-                        let bar = mpc::NativeSolver::default()
-                            .solve_barrier(&p, &sol, ctx.grad_barrier)
-                            .ok()?;
-                        Some(mpc::vjp_theta_barrier(&p, &bar, params, &w).ok()?)
-                    } else {
-                        Some(mpc::vjp_theta(&p, &sol, params, &w).ok()?)
-                    }
-                } else {
-                    None
-                };
-                let r = h / c;
-                Some(PerSample {
-                    logp,
-                    sol: keep_samples.then(|| sol.clone()),
-                    loss,
-                    d_theta,
-                    d_log_std,
-                    clipped: (h - c).abs() > clip,
-                    kl: (r - 1.0) - r.ln(),
-                    pinned,
-                    gap,
-                    kl_gauss: 0.5 * z2,
-                })
+            |solver, s| {
+                per_sample(
+                    ctx,
+                    solver.as_mut(),
+                    &lcs,
+                    params,
+                    log_std,
+                    s,
+                    clip,
+                    with_grad,
+                    keep_samples,
+                )
             },
         )
         .collect();
-    // Ordered reduction: the same sums whatever the thread count.
-    let n = samples.len().max(1) as f64;
+    Ok(reduce(
+        per,
+        samples.len(),
+        params.n_params(),
+        nu,
+        with_grad,
+        keep_samples,
+    ))
+}
+
+/// One sample's part of L_PPO (eq. 4) and its gradient (eq. 8); `None` where its MPC solve
+/// or sensitivity failed.
+#[allow(clippy::too_many_arguments)]
+fn per_sample(
+    ctx: &MpcContext<'_>,
+    solver: &mut dyn MpcSolver,
+    lcs: &Lcs,
+    params: &LcsParams,
+    log_std: &[f64],
+    s: &Sample,
+    clip: f64,
+    with_grad: bool,
+    keep_samples: bool,
+) -> Option<PerSample> {
+    let nu = log_std.len();
+    let (p, sol) = ctx
+        .solve(solver, lcs, &s.x, &s.goal, s.warm.as_ref())
+        .ok()?;
+    let mu = sol.u[0].as_slice();
+    let (lo, hi) = (&ctx.bounds.lo, &ctx.bounds.hi);
+    let pinned = (0..nu)
+        .filter(|&i| mu[i] <= lo[i] + PINNED_TOL || mu[i] >= hi[i] - PINNED_TOL)
+        .count() as f64
+        / nu as f64;
+    let z2 = if s.mu_rollout.len() == nu {
+        (0..nu)
+            .map(|i| ((mu[i] - s.mu_rollout[i]) / log_std[i].exp()).powi(2))
+            .sum::<f64>()
+    } else {
+        0.0
+    };
+    let gap = (z2 / nu as f64).sqrt();
+    // h = π_θ(u|x) / π_θold(u|x) (eq. 4, 6)
+    // (log h clamped to ±50: a μ that jumps to another contact mode can make
+    // log h ~ 100, and an infinite h would turn the clipped gradient into NaN.)
+    let logp = gaussian::log_density(&s.u, mu, log_std);
+    let log_h = logp - s.logp_old;
+    let h = log_h.clamp(-50.0, 50.0).exp();
+    // The clip's centre: 1, or π_θk/π_old for a reused sample (GePPO).
+    let c = s
+        .logp_k
+        .map_or(1.0, |lk| (lk - s.logp_old).clamp(-50.0, 50.0).exp());
+    let a = s.adv;
+    let h_clip = h.clamp(c - clip, c + clip);
+    let loss = -(h * a).min(h_clip * a);
+    // eq. 8: the gradient flows only where the unclipped term is the active one.
+    let active = if a >= 0.0 {
+        h <= c + clip
+    } else {
+        h >= c - clip
+    };
+    let dl_dlogp = if active { -a * h } else { 0.0 };
+    let (dlogp_dmu, dlogp_dls) = gaussian::log_density_grads(&s.u, mu, log_std);
+    let d_log_std: Vec<f64> = dlogp_dls.iter().map(|g| dl_dlogp * g).collect();
+    let d_theta = if with_grad && dl_dlogp != 0.0 {
+        // dL/dΘ = (dL/dμ)ᵀ dμ/dΘ: one VJP through the MPC's KKT system.
+        let w = DVector::from_iterator(nu, dlogp_dmu.iter().map(|g| dl_dlogp * g));
+        if ctx.grad_barrier > 0.0 {
+            let bar = mpc::NativeSolver::default()
+                .solve_barrier(&p, &sol, ctx.grad_barrier)
+                .ok()?;
+            Some(mpc::vjp_theta_barrier(&p, &bar, params, &w).ok()?)
+        } else {
+            Some(mpc::vjp_theta(&p, &sol, params, &w).ok()?)
+        }
+    } else {
+        None
+    };
+    let r = h / c;
+    Some(PerSample {
+        logp,
+        sol: keep_samples.then(|| sol.clone()),
+        loss,
+        d_theta,
+        d_log_std,
+        clipped: (h - c).abs() > clip,
+        kl: (r - 1.0) - r.ln(),
+        pinned,
+        gap,
+        kl_gauss: 0.5 * z2,
+    })
+}
+
+/// The batch's means of the per-sample parts, summed in order: the same sums whatever the
+/// thread count.
+fn reduce(
+    per: Vec<Option<PerSample>>,
+    n_samples: usize,
+    n_params: usize,
+    nu: usize,
+    with_grad: bool,
+    keep_samples: bool,
+) -> PpoLoss {
+    let n = n_samples.max(1) as f64;
     let mut out = PpoLoss {
         loss: 0.0,
         d_theta: if with_grad {
-            vec![0.0; params.n_params()]
+            vec![0.0; n_params]
         } else {
             Vec::new()
         },
@@ -700,7 +747,7 @@ pub fn ppo_loss_with(
         out.clip_fraction += r.clipped as u8 as f64 / n;
         out.approx_kl += r.kl / n;
     }
-    Ok(out)
+    out
 }
 
 /// Rescales `g` (all parts together) to norm at most `max_norm`; returns the norm before.
