@@ -217,6 +217,77 @@ fn mean(v: &[f64]) -> f64 {
     }
 }
 
+/// One main-phase iteration's batch (Algorithm 2 line 3).
+struct Batch {
+    /// This iteration's samples (the first `n_fresh`, reflections included), then the
+    /// `n_reused` kept ones.
+    samples: Vec<Sample>,
+    n_fresh: usize,
+    n_reused: usize,
+    /// V_φ's inputs and targets R_t, and V_φ(x_t) before its fit.
+    feats: Vec<Vec<f64>>,
+    returns: Vec<f64>,
+    values_old: Vec<f64>,
+    /// The episodes kept for reuse (`ppo.reuse_iters`).
+    kept: Vec<ReplayEpisode>,
+    /// Failed cold re-solves of μ_old (MPC failures).
+    failures: usize,
+    /// Failed re-solves of reused and reflected samples (dropped from the batch).
+    ppo_failures: usize,
+    mirrored: Option<Mirrored>,
+    vio_data: lcs::Dataset,
+    grad_norm_vio: f64,
+    /// L_PPO and its figures on the fresh samples at Θ_k.
+    before: ppo::PpoLoss,
+}
+
+/// The main-phase keys of [`IterMetrics::diagnostics`] ([`DIAGNOSTICS`]); only finite values
+/// (JSON has no NaN: an empty batch leaves a key out).
+fn diagnostics(
+    rollouts: &Rollouts,
+    batch: &Batch,
+    update: &Update,
+    after: &ppo::PpoLoss,
+) -> BTreeMap<String, f64> {
+    let before = &batch.before;
+    let mut diagnostics = BTreeMap::new();
+    let mut put = |k: &str, v: f64| {
+        if v.is_finite() {
+            diagnostics.insert(k.to_string(), v);
+        }
+    };
+    put("episode_return", rollouts.mean_return());
+    put("ppo_samples", batch.samples.len() as f64);
+    put("reused_samples", batch.n_reused as f64);
+    if let Some(m) = &batch.mirrored {
+        put("mirrored_samples", m.added as f64);
+        put("mirror_gap", m.gap);
+    }
+    put("grad_norm_vio", batch.grad_norm_vio);
+    put("surrogate_before", before.loss);
+    put("surrogate_after", after.loss);
+    put("kl_before", before.approx_kl);
+    put("kl_after", after.approx_kl);
+    put("clip_fraction_after", after.clip_fraction);
+    put("mu_gap_before", before.mu_gap);
+    put("mu_gap_after", after.mu_gap);
+    put("kl_gauss_after", after.kl_gauss);
+    put("natural_alpha", update.natural_alpha);
+    put("pinned_fraction", before.pinned_fraction);
+    put(
+        "ppo_solve_failures",
+        (before.failures + after.failures + batch.ppo_failures) as f64,
+    );
+    put(
+        "explained_variance",
+        explained_variance(&batch.returns, &batch.values_old),
+    );
+    for (name, gn) in &update.grad_norms {
+        put(&format!("grad_norm_{name}"), *gn);
+    }
+    diagnostics
+}
+
 impl RlRun {
     /// A new run of `cfg` on `task`.
     pub fn new(mut cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
@@ -430,15 +501,12 @@ impl RlRun {
         // Algorithm 2 line 2: N̄ new rollouts of π_θk (eq. 6).
         let lcs_now = params.to_lcs();
         let rollouts = self.rollouts(task, &lcs_now, &bounds, &log_std)?;
-        let mut mpc_failures = rollouts.mpc_failures;
-        let mut sim_failures = rollouts.sim_failures;
         self.env_steps += rollouts.episodes.iter().map(|e| e.len()).sum::<usize>();
 
         // μ_old and the improvement steps' μ_Θ: re-solves warm from the rollout's own
         // solution (`resolve = "rollout"`) or cold (`"cold"`).
-        let warm_resolve = s.resolve == Resolve::Rollout;
         let mut settings = self.cfg.mpc.clone();
-        if warm_resolve && s.resolve_mu_warm > 0.0 {
+        if s.resolve == Resolve::Rollout && s.resolve_mu_warm > 0.0 {
             settings.native_mu_warm = s.resolve_mu_warm;
         }
         solver_for(&settings)?; // an unknown name fails here, not in a worker
@@ -453,26 +521,121 @@ impl RlRun {
         };
 
         // Algorithm 2 line 3: A_t by GAE (eq. 5; or a group estimator), R_t = GAE's A_t + V(x_t).
-        let fresh = self.fresh_samples(task, &rollouts, &ctx, &lcs_now, &log_std)?;
-        mpc_failures += fresh.failures;
+        let mut batch = self.batch(task, &rollouts, &ctx, &params, &log_std)?;
+
+        // Algorithm 2 lines 4–7: N̄_p policy-improvement steps on L_c (eq. 7).
+        let mut update = self.improve(
+            &ctx,
+            &mut params,
+            &log_std,
+            &batch.samples,
+            batch.n_fresh,
+            batch.before.loss,
+            &lr_theta,
+            &batch.vio_data,
+        )?;
+        // The same batch after the update: has the surrogate improved, and how far did π move?
+        let after_ls = match s.sigma_mode {
+            SigmaMode::Schedule => log_std.clone(),
+            SigmaMode::Learned => update.log_std.clone(),
+        };
+        let fresh: Vec<&Sample> = batch.samples[..batch.n_fresh].iter().collect();
+        let after = ppo::ppo_loss(&ctx, &params, &after_ls, &fresh, s.clip, false)?;
+        if s.optimizer == Optimizer::Natural {
+            update.ppo_losses.push(after.loss);
+            update.clip_fracs.push(after.clip_fraction);
+            update.kls.push(after.approx_kl);
+        }
+        self.theta = std::mem::take(&mut update.theta);
+        self.params = Some(params);
+        self.log_std = std::mem::take(&mut update.log_std);
+
+        // Algorithm 2 lines 8–9: fit V_φ by MSE to R_t.
+        let value_loss = self.value.fit(
+            &batch.feats,
+            &batch.returns,
+            s.value_epochs,
+            s.value_minibatch,
+            seeds::derive(self.cfg.seed, Purpose::Value, self.iter as u64, 0),
+        )?;
+        if s.reuse_iters > 0 {
+            self.replay.push(std::mem::take(&mut batch.kept));
+            let excess = self.replay.len().saturating_sub(s.reuse_iters);
+            self.replay.drain(..excess);
+        }
+        let lcs_new = self.params().to_lcs();
+        let train_loss = lcs::violation_loss(&lcs_new, &batch.vio_data, &self.cfg.vio)?;
+        let i = self.iter;
+        self.iter += 1;
+        self.main_iter += 1;
+
+        // Evaluate on the fixed goals with the updated model (the mean action, no noise).
+        let last = self.is_done();
+        let eval = scheduled_evaluation(task, &lcs_new, &self.cfg, &bounds, self.iter, last)?;
+        let (eval_mpc, eval_sim) = eval
+            .as_ref()
+            .map_or((0, 0), |e| (e.mpc_failures, e.sim_failures));
+        self.wall_s += started.elapsed().as_secs_f64();
+        let n_last = batch
+            .samples
+            .len()
+            .div_ceil(s.minibatch)
+            .min(update.clip_fracs.len());
+        let tail = |v: &[f64]| mean(&v[v.len() - n_last..]);
+        let m = IterMetrics {
+            iter: i,
+            env_steps: self.env_steps,
+            minutes_of_data: self.clock.minutes(self.env_steps),
+            success_rate: eval.as_ref().map(|e| e.success_rate),
+            ci95: eval.as_ref().map(|e| e.ci95),
+            mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
+            mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
+            train_loss,
+            mpc_failures: rollouts.mpc_failures + batch.failures + update.failures + eval_mpc,
+            sim_failures: rollouts.sim_failures + eval_sim,
+            rollout_success: rollouts.success_rate(),
+            wall_s: self.wall_s,
+            ppo_loss: Some(tail(&update.ppo_losses)),
+            clip_fraction: Some(tail(&update.clip_fracs)),
+            approx_kl: Some(tail(&update.kls)),
+            value_loss: Some(value_loss),
+            sigma: Some(mean(&log_std.iter().map(|l| l.exp()).collect::<Vec<_>>())),
+            iter_wall_s: started.elapsed().as_secs_f64(),
+            diagnostics: diagnostics(&rollouts, &batch, &update, &after),
+        };
+        self.metrics.push(m.clone());
+        Ok(m)
+    }
+
+    /// Algorithm 2 line 3's batch: the rollouts' samples (their reflections with
+    /// `mirror_samples`), the kept iterations' (`reuse_iters`), advantages normalised
+    /// (`norm_adv`); L_vio's data; the diagnostics at Θ_k.
+    fn batch(
+        &mut self,
+        task: &Task,
+        rollouts: &Rollouts,
+        ctx: &MpcContext<'_>,
+        params: &LcsParams,
+        log_std: &[f64],
+    ) -> Result<Batch, LearnError> {
+        let s = self.cfg.ppo.clone();
+        let fresh = self.fresh_samples(task, rollouts, ctx, &params.to_lcs(), log_std)?;
         let Fresh {
             mut samples,
             feats,
             returns,
             values_old,
             kept,
-            ..
+            failures,
         } = fresh;
         let mirrored = if s.mirror_samples {
-            Some(self.add_mirrored_samples(&ctx, &params, &log_std, &mut samples)?)
+            Some(self.add_mirrored_samples(ctx, params, log_std, &mut samples)?)
         } else {
             None
         };
-        let mirror_failures = mirrored.as_ref().map_or(0, |m| m.failures);
         let n_fresh = samples.len();
         // GePPO: the kept iterations' samples, centred at π_θk/π_old.
-        let reuse_failures = self.add_reused_samples(&ctx, &params, &log_std, &mut samples)?;
-        let n_reused = samples.len() - n_fresh;
+        let reuse_failures = self.add_reused_samples(ctx, params, log_std, &mut samples)?;
         if s.norm_adv {
             let mut a: Vec<f64> = samples.iter().map(|x| x.adv).collect();
             ppo::normalise(&mut a);
@@ -480,7 +643,6 @@ impl RlRun {
                 x.adv = ai;
             }
         }
-
         // L_vio's data (eq. 7, used when β < 1): this iteration's transitions; its gradient at
         // Θ_k beside L_PPO's (for β).
         let transitions: Vec<lcs::Transition> = rollouts
@@ -493,139 +655,26 @@ impl RlRun {
             })
             .collect();
         let vio_data = lcs::Dataset::new(trifinger::NX, trifinger::NU, &transitions)?;
-        let (_, g_vio0) = lcs::violation_loss_and_grad(&params, &vio_data, &self.cfg.vio)?;
-        let grad_norm_vio = g_vio0.iter().map(|g| g * g).sum::<f64>().sqrt();
-
+        let (_, g_vio0) = lcs::violation_loss_and_grad(params, &vio_data, &self.cfg.vio)?;
         // Diagnostics at Θ_k: the new samples' surrogate and KL (0 and 0 when π_old is the
         // policy that acted), pinned first actions, the re-solve's distance from the rollout's μ.
         let all: Vec<&Sample> = samples[..n_fresh].iter().collect();
-        let before = ppo::ppo_loss(&ctx, &params, &log_std, &all, s.clip, false)?;
-
-        // Algorithm 2 lines 4–7: N̄_p policy-improvement steps on L_c (eq. 7).
-        let update = self.improve(
-            &ctx,
-            &mut params,
-            &log_std,
-            &samples,
+        let before = ppo::ppo_loss(ctx, params, log_std, &all, s.clip, false)?;
+        Ok(Batch {
+            n_reused: samples.len() - n_fresh,
+            samples,
             n_fresh,
-            before.loss,
-            &lr_theta,
-            &vio_data,
-        )?;
-        mpc_failures += update.failures;
-        // The same batch after the update: has the surrogate improved, and how far did π move?
-        let after_ls = match s.sigma_mode {
-            SigmaMode::Schedule => log_std.clone(),
-            SigmaMode::Learned => update.log_std.clone(),
-        };
-        let after = ppo::ppo_loss(&ctx, &params, &after_ls, &all, s.clip, false)?;
-        let Update {
-            theta,
-            log_std: ls,
-            mut clip_fracs,
-            mut kls,
-            mut ppo_losses,
-            grad_norms,
-            natural_alpha,
-            ..
-        } = update;
-        if s.optimizer == Optimizer::Natural {
-            ppo_losses.push(after.loss);
-            clip_fracs.push(after.clip_fraction);
-            kls.push(after.approx_kl);
-        }
-        self.theta = theta;
-        self.params = Some(params);
-        self.log_std = ls;
-
-        // Algorithm 2 lines 8–9: fit V_φ by MSE to R_t.
-        let i = self.iter;
-        let value_loss = self.value.fit(
-            &feats,
-            &returns,
-            s.value_epochs,
-            s.value_minibatch,
-            seeds::derive(self.cfg.seed, Purpose::Value, i as u64, 0),
-        )?;
-        if s.reuse_iters > 0 {
-            self.replay.push(kept);
-            let excess = self.replay.len().saturating_sub(s.reuse_iters);
-            self.replay.drain(..excess);
-        }
-        let lcs_new = self.params().to_lcs();
-        let train_loss = lcs::violation_loss(&lcs_new, &vio_data, &self.cfg.vio)?;
-        self.iter += 1;
-        self.main_iter += 1;
-
-        // Evaluate on the fixed goals with the updated model (the mean action, no noise).
-        let last = self.is_done();
-        let eval = scheduled_evaluation(task, &lcs_new, &self.cfg, &bounds, self.iter, last)?;
-        if let Some(e) = &eval {
-            mpc_failures += e.mpc_failures;
-            sim_failures += e.sim_failures;
-        }
-        self.wall_s += started.elapsed().as_secs_f64();
-        let n_last = samples.len().div_ceil(s.minibatch).min(clip_fracs.len());
-        let tail = |v: &[f64]| mean(&v[v.len() - n_last..]);
-        let mut diagnostics = BTreeMap::new();
-        let mut put = |k: &str, v: f64| {
-            // Only finite values: JSON has no NaN (an empty batch leaves a key out).
-            if v.is_finite() {
-                diagnostics.insert(k.to_string(), v);
-            }
-        };
-        put("episode_return", rollouts.mean_return());
-        put("ppo_samples", samples.len() as f64);
-        put("reused_samples", n_reused as f64);
-        if let Some(m) = &mirrored {
-            put("mirrored_samples", m.added as f64);
-            put("mirror_gap", m.gap);
-        }
-        put("grad_norm_vio", grad_norm_vio);
-        put("surrogate_before", before.loss);
-        put("surrogate_after", after.loss);
-        put("kl_before", before.approx_kl);
-        put("kl_after", after.approx_kl);
-        put("clip_fraction_after", after.clip_fraction);
-        put("mu_gap_before", before.mu_gap);
-        put("mu_gap_after", after.mu_gap);
-        put("kl_gauss_after", after.kl_gauss);
-        put("natural_alpha", natural_alpha);
-        put("pinned_fraction", before.pinned_fraction);
-        put(
-            "ppo_solve_failures",
-            (before.failures + after.failures + reuse_failures + mirror_failures) as f64,
-        );
-        put(
-            "explained_variance",
-            explained_variance(&returns, &values_old),
-        );
-        for (name, gn) in &grad_norms {
-            put(&format!("grad_norm_{name}"), *gn);
-        }
-        let m = IterMetrics {
-            iter: i,
-            env_steps: self.env_steps,
-            minutes_of_data: self.clock.minutes(self.env_steps),
-            success_rate: eval.as_ref().map(|e| e.success_rate),
-            ci95: eval.as_ref().map(|e| e.ci95),
-            mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
-            mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
-            train_loss,
-            mpc_failures,
-            sim_failures,
-            rollout_success: rollouts.success_rate(),
-            wall_s: self.wall_s,
-            ppo_loss: Some(tail(&ppo_losses)),
-            clip_fraction: Some(tail(&clip_fracs)),
-            approx_kl: Some(tail(&kls)),
-            value_loss: Some(value_loss),
-            sigma: Some(mean(&log_std.iter().map(|l| l.exp()).collect::<Vec<_>>())),
-            iter_wall_s: started.elapsed().as_secs_f64(),
-            diagnostics,
-        };
-        self.metrics.push(m.clone());
-        Ok(m)
+            feats,
+            returns,
+            values_old,
+            kept,
+            failures,
+            ppo_failures: reuse_failures + mirrored.as_ref().map_or(0, |m| m.failures),
+            mirrored,
+            vio_data,
+            grad_norm_vio: g_vio0.iter().map(|g| g * g).sum::<f64>().sqrt(),
+            before,
+        })
     }
 
     /// Adam's rate per entry of Θ: `lr`, or the block's `lr_blocks` entry, times the fraction
