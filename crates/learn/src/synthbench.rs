@@ -104,15 +104,46 @@ fn timed<T>(f: impl FnOnce() -> T) -> (T, f64) {
 }
 
 /// Runs the benchmark.
+/// One solver row of the benchmark: times and iterations of the converged solves, failures.
+#[derive(Default)]
+struct Row {
+    ms: Vec<f64>,
+    iterations: Vec<f64>,
+    failures: usize,
+}
+
+impl Row {
+    /// Records one timed solve; the solution when it converged.
+    fn record(&mut self, (res, ms): (Result<MpcSolution, MpcError>, f64)) -> Option<MpcSolution> {
+        match res {
+            Ok(s) => {
+                self.ms.push(ms);
+                self.iterations.push(s.iterations as f64);
+                Some(s)
+            }
+            Err(_) => {
+                self.failures += 1;
+                None
+            }
+        }
+    }
+
+    fn stats(&self) -> SolverStats {
+        stats(&self.ms, &self.iterations, self.failures)
+    }
+}
+
 pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let params = pusher_params(cfg.noise, cfg.seed);
     let mut native = NativeSolver::default();
     let mut ipopt = mpc::ipopt::IpoptSolver::default();
-    let (mut t_nat, mut i_nat, mut f_nat) = (vec![], vec![], 0);
-    let (mut t_ip, mut i_ip, mut f_ip) = (vec![], vec![], 0);
-    let (mut t_nc, mut i_nc, mut f_nc) = (vec![], vec![], 0);
-    let (mut t_ic, mut i_ic, mut f_ic) = (vec![], vec![], 0);
+    let (mut nat, mut ip, mut nat_cold, mut ip_cold) = (
+        Row::default(),
+        Row::default(),
+        Row::default(),
+        Row::default(),
+    );
     let (mut t_vjp, mut t_jac) = (vec![], vec![]);
     let mut max_diff: f64 = if cfg.ipopt { 0.0 } else { f64::NAN };
     let mut agree = 0usize;
@@ -127,23 +158,15 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
         let mut warm_ip: Option<MpcSolution> = None;
         for _ in 0..cfg.steps {
             let p = trifinger_problem(&params, x.clone(), goal, yaw, cfg.horizon);
-            let (res, ms) =
-                timed(|| native.solve(&p, warm_nat.as_ref().map(|w| w.shifted()).as_ref()));
-            let sol = match res {
-                Ok(s) => {
-                    t_nat.push(ms);
-                    i_nat.push(s.iterations as f64);
-                    s
-                }
-                Err(_) => {
-                    f_nat += 1;
-                    // fall back to a cold start, then to the last plan, as a caller would
-                    match (native.solve(&p, None), warm_nat.take()) {
-                        (Ok(s), _) => s,
-                        (Err(_), Some(last)) => last.shifted(),
-                        (Err(e), None) => return Err(e),
-                    }
-                }
+            let warm = warm_nat.as_ref().map(|w| w.shifted());
+            let sol = match nat.record(timed(|| native.solve(&p, warm.as_ref()))) {
+                Some(s) => s,
+                // fall back to a cold start, then to the last plan, as a caller would
+                None => match (native.solve(&p, None), warm_nat.take()) {
+                    (Ok(s), _) => s,
+                    (Err(_), Some(last)) => last.shifted(),
+                    (Err(e), None) => return Err(e),
+                },
             };
             let w = nalgebra::DVector::from_element(p.nu(), 1.0);
             let (g, ms) = timed(|| Sensitivity::new(&p, &sol).and_then(|s| s.vjp(&w)));
@@ -155,12 +178,9 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
                 t_jac.push(ms);
             }
             if cfg.ipopt {
-                let (res, ms) =
-                    timed(|| ipopt.solve(&p, warm_ip.as_ref().map(|w| w.shifted()).as_ref()));
-                match res {
-                    Ok(s) => {
-                        t_ip.push(ms);
-                        i_ip.push(s.iterations as f64);
+                let warm = warm_ip.as_ref().map(|w| w.shifted());
+                match ip.record(timed(|| ipopt.solve(&p, warm.as_ref()))) {
+                    Some(s) => {
                         let d = (&s.u[0] - &sol.u[0]).amax();
                         max_diff = max_diff.max(d);
                         if d <= 1e-6 {
@@ -168,31 +188,14 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
                         }
                         warm_ip = Some(s);
                     }
-                    Err(_) => {
-                        f_ip += 1;
-                        warm_ip = None;
-                    }
+                    None => warm_ip = None,
                 }
             }
             if cfg.cold {
-                let (res, ms) = timed(|| native.solve(&p, None));
-                match res {
-                    Ok(s) => {
-                        t_nc.push(ms);
-                        i_nc.push(s.iterations as f64);
-                    }
-                    Err(_) => f_nc += 1,
-                }
+                nat_cold.record(timed(|| native.solve(&p, None)));
             }
             if cfg.cold && cfg.ipopt {
-                let (res, ms) = timed(|| ipopt.solve(&p, None));
-                match res {
-                    Ok(s) => {
-                        t_ic.push(ms);
-                        i_ic.push(s.iterations as f64);
-                    }
-                    Err(_) => f_ic += 1,
-                }
+                ip_cold.record(timed(|| ipopt.solve(&p, None)));
             }
             // The plant: the same LCS, its LCP solved by a path-following interior point to
             // λ∘s = 1e-12.
@@ -205,14 +208,14 @@ pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
         let _ = &mut warm_ip;
     }
     let mut solvers = BTreeMap::new();
-    solvers.insert("native".to_string(), stats(&t_nat, &i_nat, f_nat));
+    solvers.insert("native".to_string(), nat.stats());
     if cfg.ipopt {
-        solvers.insert("ipopt".to_string(), stats(&t_ip, &i_ip, f_ip));
+        solvers.insert("ipopt".to_string(), ip.stats());
     }
     if cfg.cold {
-        solvers.insert("native_cold".to_string(), stats(&t_nc, &i_nc, f_nc));
+        solvers.insert("native_cold".to_string(), nat_cold.stats());
         if cfg.ipopt {
-            solvers.insert("ipopt_cold".to_string(), stats(&t_ic, &i_ic, f_ic));
+            solvers.insert("ipopt_cold".to_string(), ip_cold.stats());
         }
     }
     let n_states = cfg.episodes * cfg.steps;
