@@ -582,14 +582,8 @@ impl RlRun {
             .div_ceil(s.minibatch)
             .min(update.clip_fracs.len());
         let tail = |v: &[f64]| mean(&v[v.len() - n_last..]);
+        let minutes = self.clock.minutes(self.env_steps);
         let m = IterMetrics {
-            iter: i,
-            env_steps: self.env_steps,
-            minutes_of_data: self.clock.minutes(self.env_steps),
-            success_rate: eval.as_ref().map(|e| e.success_rate),
-            ci95: eval.as_ref().map(|e| e.ci95),
-            mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
-            mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
             train_loss,
             mpc_failures: rollouts.mpc_failures + batch.failures + update.failures + eval_mpc,
             sim_failures: rollouts.sim_failures + eval_sim,
@@ -602,6 +596,7 @@ impl RlRun {
             sigma: Some(mean(&log_std.iter().map(|l| l.exp()).collect::<Vec<_>>())),
             iter_wall_s: started.elapsed().as_secs_f64(),
             diagnostics: diagnostics(&rollouts, &batch, &update, &after),
+            ..IterMetrics::new(i, self.env_steps, minutes, eval.as_ref())
         };
         self.metrics.push(m.clone());
         Ok(m)

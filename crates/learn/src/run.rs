@@ -13,6 +13,7 @@ use lcs::LcsParams;
 use trifinger::Task;
 
 use crate::config::{Method, TrainConfig};
+use crate::eval::EvalResult;
 use crate::pddm::PddmRun;
 use crate::policy::Bounds;
 use crate::rl::RlRun;
@@ -66,6 +67,35 @@ pub struct IterMetrics {
     /// key of metrics.jsonl each; empty otherwise.
     #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
     pub diagnostics: BTreeMap<String, f64>,
+}
+
+impl IterMetrics {
+    /// Iteration `iter`'s metrics after `env_steps` steps (`minutes` of data) with the
+    /// fixed-goal evaluation's figures (`None` where it was not evaluated); everything else
+    /// zero or absent, for the method to set.
+    pub fn new(iter: usize, env_steps: usize, minutes: f64, eval: Option<&EvalResult>) -> Self {
+        Self {
+            iter,
+            env_steps,
+            minutes_of_data: minutes,
+            success_rate: eval.map(|e| e.success_rate),
+            ci95: eval.map(|e| e.ci95),
+            mean_pos_err: eval.map(|e| e.mean_pos_err),
+            mean_yaw_err: eval.map(|e| e.mean_yaw_err),
+            train_loss: 0.0,
+            mpc_failures: 0,
+            sim_failures: 0,
+            rollout_success: 0.0,
+            wall_s: 0.0,
+            ppo_loss: None,
+            clip_fraction: None,
+            approx_kl: None,
+            value_loss: None,
+            sigma: None,
+            iter_wall_s: 0.0,
+            diagnostics: BTreeMap::new(),
+        }
+    }
 }
 
 /// One training method's run, between iterations.

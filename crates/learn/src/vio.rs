@@ -12,7 +12,6 @@
 //! state between iterations is exactly [`VioRun`]'s fields, so a run resumed from a
 //! checkpoint continues with the same numbers as one that was never interrupted.
 
-use std::collections::BTreeMap;
 use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
@@ -222,26 +221,15 @@ impl VioRun {
             sim_failures += e.sim_failures;
         }
         self.wall_s += started.elapsed().as_secs_f64();
+        let minutes = self.clock.minutes(self.env_steps);
         let m = IterMetrics {
-            iter: i,
-            env_steps: self.env_steps,
-            minutes_of_data: self.clock.minutes(self.env_steps),
-            success_rate: eval.as_ref().map(|e| e.success_rate),
-            ci95: eval.as_ref().map(|e| e.ci95),
-            mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
-            mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
             train_loss,
             mpc_failures,
             sim_failures,
             rollout_success,
             wall_s: self.wall_s,
-            ppo_loss: None,
-            clip_fraction: None,
-            approx_kl: None,
-            value_loss: None,
-            sigma: None,
             iter_wall_s: started.elapsed().as_secs_f64(),
-            diagnostics: BTreeMap::new(),
+            ..IterMetrics::new(i, self.env_steps, minutes, eval.as_ref())
         };
         self.metrics.push(m.clone());
         Ok(m)

@@ -55,20 +55,15 @@ impl<S: MpcSolver> Planner<S> {
     /// (or the problem itself is invalid).
     pub fn plan(&mut self, p: &MpcProblem) -> Result<Plan, MpcError> {
         p.validate()?;
-        self.solves += 1;
-        let warm = self.warm_start(p);
-        match self.solver.solve(p, warm.as_ref()) {
-            Ok(sol) => {
-                self.last = Some(sol.clone());
-                Ok(Plan {
-                    u0: sol.u[0].clone(),
-                    source: PlanSource::Solved,
-                    solution: Some(sol),
-                })
-            }
+        match self.solve(p) {
+            Ok(sol) => Ok(Plan {
+                u0: sol.u[0].clone(),
+                source: PlanSource::Solved,
+                solution: Some(sol),
+            }),
+            // `solve` counted the failure and kept the previous plan.
             Err(e) => {
-                self.failures += 1;
-                let Some(prev) = warm else {
+                let Some(prev) = self.warm_start(p) else {
                     self.last = None;
                     return Err(e);
                 };

@@ -297,26 +297,15 @@ impl PddmRun {
             sim_failures += e.sim_failures;
         }
         self.wall_s += started.elapsed().as_secs_f64();
+        let minutes = self.clock.minutes(self.env_steps);
         let m = IterMetrics {
-            iter: i,
-            env_steps: self.env_steps,
-            minutes_of_data: self.clock.minutes(self.env_steps),
-            success_rate: eval.as_ref().map(|e| e.success_rate),
-            ci95: eval.as_ref().map(|e| e.ci95),
-            mean_pos_err: eval.as_ref().map(|e| e.mean_pos_err),
-            mean_yaw_err: eval.as_ref().map(|e| e.mean_yaw_err),
             train_loss,
             mpc_failures: failures,
             sim_failures,
             rollout_success,
             wall_s: self.wall_s,
-            ppo_loss: None,
-            clip_fraction: None,
-            approx_kl: None,
-            value_loss: None,
-            sigma: None,
             iter_wall_s: started.elapsed().as_secs_f64(),
-            diagnostics: Default::default(),
+            ..IterMetrics::new(i, self.env_steps, minutes, eval.as_ref())
         };
         self.metrics.push(m.clone());
         Ok(m)
