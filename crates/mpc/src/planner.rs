@@ -55,7 +55,7 @@ impl<S: MpcSolver> Planner<S> {
     /// (or the problem itself is invalid).
     pub fn plan(&mut self, p: &MpcProblem) -> Result<Plan, MpcError> {
         p.validate()?;
-        match self.solve(p) {
+        match self.solve_valid(p) {
             Ok(sol) => Ok(Plan {
                 u0: sol.u[0].clone(),
                 source: PlanSource::Solved,
@@ -92,6 +92,11 @@ impl<S: MpcSolver> Planner<S> {
     /// is counted and returned, and the previous plan stays.
     pub fn solve(&mut self, p: &MpcProblem) -> Result<MpcSolution, MpcError> {
         p.validate()?;
+        self.solve_valid(p)
+    }
+
+    /// [`Planner::solve`] of a problem already validated.
+    fn solve_valid(&mut self, p: &MpcProblem) -> Result<MpcSolution, MpcError> {
         self.solves += 1;
         let warm = self.warm_start(p);
         match self.solver.solve(p, warm.as_ref()) {
