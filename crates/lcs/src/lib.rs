@@ -9,6 +9,7 @@ pub mod bench;
 pub mod data;
 pub mod io;
 pub mod lcp;
+pub mod mirror;
 pub mod model;
 pub mod trainer;
 pub mod violation;
@@ -16,8 +17,9 @@ pub mod violation;
 pub use adam::Adam;
 pub use data::{Dataset, Transition};
 pub use lcp::{lcp_residual, lemke, solve_lcp, LcpSolution, LemkeOptions};
+pub use mirror::{LcsMirror, SignedPerm};
 pub use model::{Lcs, LcsDims, LcsGrad, LcsParams, BLOCKS};
-pub use trainer::{train, TrainReport};
+pub use trainer::{train, train_tied, TrainReport};
 pub use violation::{
     inner_qp, inner_solution, lcs_violation_loss_and_grad, violation_loss, violation_loss_and_grad,
     violation_loss_and_grad_subset, InnerSolution, VioConfig,

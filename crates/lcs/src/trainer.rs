@@ -11,7 +11,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::violation::{violation_loss, violation_loss_and_grad_subset, VioConfig};
-use crate::{Adam, Dataset, LcsError, LcsParams};
+use crate::{Adam, Dataset, LcsError, LcsMirror, LcsParams};
 
 /// What a training call did.
 #[derive(Clone, Debug, PartialEq)]
@@ -53,7 +53,24 @@ pub fn train(
     cfg: &VioConfig,
     seed: u64,
 ) -> Result<TrainReport, LcsError> {
+    train_tied(params, data, epochs, cfg, seed, None)
+}
+
+/// [`train`], with Θ projected onto the parameters that `tie` leaves unchanged
+/// ([`LcsMirror::symmetrize`]) at the start and after every Adam step: a model that is exactly
+/// equivariant under the reflection.
+pub fn train_tied(
+    params: &mut LcsParams,
+    data: &Dataset,
+    epochs: usize,
+    cfg: &VioConfig,
+    seed: u64,
+    tie: Option<&LcsMirror>,
+) -> Result<TrainReport, LcsError> {
     cfg.validate()?;
+    if let Some(m) = tie {
+        m.symmetrize(params)?;
+    }
     data.check_dims(params.dims())?;
     if data.is_empty() {
         return Err(LcsError::Dimension("no transitions to train on".into()));
@@ -105,6 +122,10 @@ pub fn train(
             sum += loss * batch.len() as f64;
             adam.step(&mut theta, &grad)?;
             params.set_theta(&theta)?;
+            if let Some(m) = tie {
+                m.symmetrize(params)?;
+                theta = params.theta();
+            }
         }
         report.epoch_loss.push(sum / train_set.len() as f64);
         if !heldout.is_empty() {
@@ -177,6 +198,46 @@ mod tests {
         let mut p3 = LcsParams::random(dims, 0.1, false, 0.001, 1);
         train(&mut p3, &d, 30, &cfg, 10).unwrap();
         assert_ne!(p1, p3);
+    }
+
+    #[test]
+    fn tied_training_stays_symmetric_and_lowers_the_loss() {
+        use crate::{LcsMirror, SignedPerm};
+        let dims = LcsDims {
+            nx: 4,
+            nu: 2,
+            nl: 3,
+        };
+        // y → −y on x = [p_x, p_y, q_x, q_y], u = [u_x, u_y]; contacts (0 1)(2).
+        let x = SignedPerm {
+            index: vec![0, 1, 2, 3],
+            sign: vec![1.0, -1.0, 1.0, -1.0],
+        };
+        let u = SignedPerm {
+            index: vec![0, 1],
+            sign: vec![1.0, -1.0],
+        };
+        let m = LcsMirror::with_paired_lambdas(x, u, 3);
+        // Transitions of a symmetric system.
+        let mut truth = LcsParams::random(dims, 0.1, false, 0.5, 77);
+        m.symmetrize(&mut truth).unwrap();
+        let truth = truth.to_lcs();
+        let mut rng = ChaCha8Rng::seed_from_u64(78);
+        let mut d = Dataset::empty(dims.nx, dims.nu);
+        for _ in 0..300 {
+            let x = nalgebra::DVector::from_fn(4, |_, _| rng.random_range(-1.0..1.0));
+            let u = nalgebra::DVector::from_fn(2, |_, _| rng.random_range(-1.0..1.0));
+            let (xn, _) = truth.predict(&x, &u).unwrap();
+            d.push(x.as_slice(), u.as_slice(), xn.as_slice()).unwrap();
+        }
+        let cfg = VioConfig::default();
+        let mut p = LcsParams::random(dims, 0.1, false, 0.001, 1);
+        let r = train_tied(&mut p, &d, 20, &cfg, 9, Some(&m)).unwrap();
+        assert!(m.asymmetry(&p).unwrap() < 1e-12);
+        assert!(r.final_loss() < 0.5 * r.epoch_loss[0], "{:?}", r.epoch_loss);
+        let mut free = LcsParams::random(dims, 0.1, false, 0.001, 1);
+        train(&mut free, &d, 20, &cfg, 9).unwrap();
+        assert!(m.asymmetry(&free).unwrap() > 1e-3);
     }
 
     #[test]

@@ -93,6 +93,10 @@ pub struct LcsInit {
     pub learn_c: bool,
     /// Initial entries of Θ uniform in ± this.
     pub init_scale: f64,
+    /// Keep Θ exactly mirror-equivariant (`lcs::mirror`): the task's reflection on x and u,
+    /// the contact variables paired (0 1)(2 3)…, Θ projected onto the symmetric parameters at
+    /// the start and after every violation-loss and PPO step. Only for mirror-symmetric tasks.
+    pub mirror_tied: bool,
 }
 
 impl LcsInit {
@@ -109,6 +113,22 @@ impl LcsInit {
     pub fn zeros(&self) -> lcs::LcsParams {
         lcs::LcsParams::zeros(self.dims(), self.s, self.learn_c)
     }
+
+    /// The reflection Θ is tied to (`mirror_tied`), or None.
+    pub fn tie(&self) -> Option<lcs::LcsMirror> {
+        self.mirror_tied.then(|| trifinger_mirror(self.n_lambda))
+    }
+}
+
+/// The TriFinger task's reflection (`trifinger::symmetry`) as an LCS reflection with nλ
+/// contact variables paired.
+pub fn trifinger_mirror(n_lambda: usize) -> lcs::LcsMirror {
+    use trifinger::symmetry::{mirror_action, mirror_state};
+    let x = lcs::SignedPerm::of_map(trifinger::NX, |v| mirror_state(v).to_vec())
+        .expect("the state's reflection is a signed permutation");
+    let u = lcs::SignedPerm::of_map(trifinger::NU, |v| mirror_action(v).to_vec())
+        .expect("the action's reflection is a signed permutation");
+    lcs::LcsMirror::with_paired_lambdas(x, u, n_lambda)
 }
 
 impl Default for LcsInit {
@@ -118,6 +138,7 @@ impl Default for LcsInit {
             s: 0.1,
             learn_c: false,
             init_scale: 1e-3,
+            mirror_tied: false,
         }
     }
 }
@@ -425,12 +446,13 @@ impl TrainConfig {
         *self == made
     }
 
-    /// Checks what depends on the task: `warmup.mirror_data` and `ppo.mirror_samples` need
-    /// a mirror-symmetric object.
+    /// Checks what depends on the task: `warmup.mirror_data`, `ppo.mirror_samples` and
+    /// `lcs.mirror_tied` need a mirror-symmetric object.
     pub fn check_task(&self, task: &trifinger::Task) -> Result<(), LearnError> {
         for (key, on) in [
             ("warmup.mirror_data", self.warmup.mirror_data == Some(true)),
             ("ppo.mirror_samples", self.ppo.mirror_samples),
+            ("lcs.mirror_tied", self.lcs.mirror_tied),
         ] {
             if let (true, Some(why)) = (on, trifinger::symmetry::mirror_asymmetry(task)) {
                 return Err(LearnError::Config(format!(

@@ -993,6 +993,7 @@ impl RlRun {
         vio_data: &lcs::Dataset,
     ) -> Result<Update, LearnError> {
         let s = self.cfg.ppo.clone();
+        let tie = self.cfg.lcs.tie();
         let i = self.iter as u64;
         let blocks = params.block_lens();
         let mut grad_norms = vec![0.0; blocks.len()];
@@ -1012,6 +1013,10 @@ impl RlRun {
             let step =
                 natural_update(ctx, params, &mut up.theta, log_std, &fresh, before_loss, &s)?;
             up.failures += step.failures;
+            if let Some(m) = &tie {
+                m.symmetrize(params)?;
+                up.theta = params.theta();
+            }
             grad_norms = block_norms(&step.g, &blocks);
             n_grads = 1;
             up.natural_alpha = step.alpha;
@@ -1058,6 +1063,10 @@ impl RlRun {
                 self.theta_adam
                     .step_with(&mut up.theta, &g_theta, lr_theta)?;
                 params.set_theta(&up.theta)?;
+                if let Some(m) = &tie {
+                    m.symmetrize(params)?;
+                    up.theta = params.theta();
+                }
                 if s.sigma_mode == SigmaMode::Learned {
                     self.log_std_adam.step(&mut up.log_std, &g_ls)?;
                     let floor = s.sigma_floor.ln();

@@ -60,13 +60,16 @@ impl VioRun {
     pub(crate) fn with_clock(cfg: TrainConfig, clock: TaskClock) -> Result<Self, LearnError> {
         cfg.validate()?;
         let dims = cfg.lcs.dims();
-        let params = LcsParams::random(
+        let mut params = LcsParams::random(
             dims,
             cfg.lcs.s,
             cfg.lcs.learn_c,
             cfg.lcs.init_scale,
             seeds::derive(cfg.seed, Purpose::Init, 0, 0),
         );
+        if let Some(m) = cfg.lcs.tie() {
+            m.symmetrize(&mut params)?;
+        }
         Ok(Self {
             iter: 0,
             theta: params.theta(),
@@ -81,7 +84,7 @@ impl VioRun {
     }
 
     /// Starts from a given model (transfer: `--init-model`) instead of the random one.
-    pub fn with_initial_model(mut self, params: LcsParams) -> Result<Self, LearnError> {
+    pub fn with_initial_model(mut self, mut params: LcsParams) -> Result<Self, LearnError> {
         if params.dims() != self.cfg.lcs.dims() {
             return Err(LearnError::Config(format!(
                 "initial model has dims {:?}, the task needs nx={}, nu={}, nλ={} (lcs.n_lambda)",
@@ -90,6 +93,9 @@ impl VioRun {
                 trifinger::NU,
                 self.cfg.lcs.n_lambda
             )));
+        }
+        if let Some(m) = self.cfg.lcs.tie() {
+            m.symmetrize(&mut params)?; // the nearest tied model
         }
         self.theta = params.theta();
         self.params = Some(params);
@@ -193,12 +199,13 @@ impl VioRun {
             &self.buffer.transitions(w.mirrored()),
         )?;
         let mut params = self.params().clone();
-        let report = lcs::train(
+        let report = lcs::train_tied(
             &mut params,
             &data,
             epochs,
             &self.cfg.vio,
             seeds::derive(self.cfg.seed, Purpose::Train, i as u64, 0),
+            self.cfg.lcs.tie().as_ref(),
         )?;
         let train_loss = report.final_loss();
         self.theta = params.theta();

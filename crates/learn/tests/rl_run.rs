@@ -281,6 +281,54 @@ fn mirrored_data_and_samples_join_training_and_need_a_symmetric_object() {
     }
 }
 
+/// `lcs.mirror_tied`: Θ starts, stays through the warm-up's violation-loss fits and PPO's
+/// steps, and ends exactly mirror-symmetric (and an untied run does not), so the MPC plans
+/// the reflection of every plan for the reflected state; refused on an asymmetric object.
+#[test]
+fn a_tied_model_stays_mirror_symmetric_through_warm_up_and_ppo() {
+    let task = cube();
+    let mut cfg = tiny(Method::LcsRl);
+    cfg.warmup.mirror_data = Some(true);
+    cfg.lcs.mirror_tied = true;
+    let tie = learn::config::trifinger_mirror(cfg.lcs.n_lambda);
+    let mut tied = RlRun::new(cfg.clone(), &task).unwrap();
+    let mut free = RlRun::new(
+        TrainConfig {
+            lcs: learn::config::LcsInit {
+                mirror_tied: false,
+                ..cfg.lcs.clone()
+            },
+            ..cfg.clone()
+        },
+        &task,
+    )
+    .unwrap();
+    assert!(tie.asymmetry(tied.params()).unwrap() < 1e-15);
+    let mut main_steps = 0;
+    while !tied.is_done() {
+        let m = tied.step(&task).unwrap();
+        free.step(&task).unwrap();
+        assert!(
+            tie.asymmetry(tied.params()).unwrap() < 1e-12,
+            "iteration {}",
+            m.iter
+        );
+        main_steps += usize::from(m.diagnostics.contains_key("kl_before"));
+    }
+    assert!(main_steps > 0, "PPO stepped");
+    assert!(tie.asymmetry(free.params()).unwrap() > 1e-4);
+
+    let mut c = tiny(Method::LcsRl);
+    c.warmup.mirror_data = Some(false);
+    c.lcs.mirror_tied = true;
+    let banana = trifinger::Task::builtin("banana").unwrap();
+    let e = RlRun::new(c, &banana).unwrap_err().to_string();
+    assert!(
+        e.contains("lcs.mirror_tied") && e.contains("not mirror-symmetric"),
+        "{e}"
+    );
+}
+
 fn cube() -> trifinger::Task {
     trifinger::Task::builtin("cube").unwrap()
 }
