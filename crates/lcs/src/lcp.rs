@@ -135,6 +135,19 @@ pub fn lemke(
     q: &DVector<f64>,
     opts: &LemkeOptions,
 ) -> Result<LcpSolution, LcsError> {
+    check_lcp_input(m, q)?;
+    if q.iter().all(|&v| v >= 0.0) {
+        return Ok(trivial_solution(q));
+    }
+    let n = q.len();
+    let max_pivots = opts.max_pivots.unwrap_or(1000 + 50 * n * n);
+    let mut tab = Tableau::new(m, q);
+    let pivots = tab.pivot_until_z0_leaves(opts.pivot_tol, max_pivots)?;
+    polished_solution(m, q, &tab, pivots)
+}
+
+/// Checks that M is n × n for q of length n and that both are finite.
+fn check_lcp_input(m: &DMatrix<f64>, q: &DVector<f64>) -> Result<(), LcsError> {
     let n = q.len();
     if m.shape() != (n, n) {
         return Err(LcsError::Dimension(format!(
@@ -154,46 +167,87 @@ pub fn lemke(
     if let Some(i) = q.iter().position(|v| !v.is_finite()) {
         return Err(LcsError::NonFinite(format!("LCP vector q[{i}] = {}", q[i])));
     }
-    if q.iter().all(|&v| v >= 0.0) {
-        let z = DVector::zeros(n);
-        return Ok(LcpSolution {
-            w: q.clone(),
-            residual: lcp_residual(&z, q),
-            z,
-            pivots: 0,
-            enumerated: false,
-        });
-    }
+    Ok(())
+}
 
-    // Tableau B⁻¹ [I | −M | −e | q]; columns 0..n are w, n..2n are z, 2n is z0, 2n+1 the rhs.
-    // Columns 0..n hold B⁻¹ itself, which the lexicographic ratio test reads.
-    let nc = 2 * n + 2;
-    let (z0, rhs) = (2 * n, 2 * n + 1);
-    let mut t = vec![0.0; n * nc];
-    for i in 0..n {
-        let row = &mut t[i * nc..(i + 1) * nc];
-        row[i] = 1.0;
-        for j in 0..n {
-            row[n + j] = -m[(i, j)];
+/// The solution z = 0, w = q of an LCP with q >= 0 (no pivots).
+fn trivial_solution(q: &DVector<f64>) -> LcpSolution {
+    let z = DVector::zeros(q.len());
+    LcpSolution {
+        w: q.clone(),
+        residual: lcp_residual(&z, q),
+        z,
+        pivots: 0,
+        enumerated: false,
+    }
+}
+
+/// Lemke's tableau B⁻¹ [I | −M | −e | q] (row-major, n × (2n + 2)) and its basis: columns
+/// 0..n are w, n..2n are z, 2n is z0, 2n+1 the rhs. Columns 0..n hold B⁻¹ itself, which the
+/// lexicographic ratio test reads.
+struct Tableau {
+    n: usize,
+    /// Number of columns, 2n + 2.
+    nc: usize,
+    t: Vec<f64>,
+    /// The basic variable (a column index) of each row.
+    basis: Vec<usize>,
+}
+
+impl Tableau {
+    /// The initial tableau [I | −M | −e | q] with the basis w.
+    fn new(m: &DMatrix<f64>, q: &DVector<f64>) -> Self {
+        let n = q.len();
+        let nc = 2 * n + 2;
+        let (z0, rhs) = (2 * n, 2 * n + 1);
+        let mut t = vec![0.0; n * nc];
+        for i in 0..n {
+            let row = &mut t[i * nc..(i + 1) * nc];
+            row[i] = 1.0;
+            for j in 0..n {
+                row[n + j] = -m[(i, j)];
+            }
+            row[z0] = -1.0;
+            row[rhs] = q[i];
         }
-        row[z0] = -1.0;
-        row[rhs] = q[i];
+        Self {
+            n,
+            nc,
+            t,
+            basis: (0..n).collect(),
+        }
     }
-    let mut basis: Vec<usize> = (0..n).collect();
-    let max_pivots = opts.max_pivots.unwrap_or(1000 + 50 * n * n);
 
-    // Lexicographic key of row i divided by `div`: (rhs_i, B⁻¹_i·) / div.
-    let key = |t: &[f64], i: usize, k: usize, div: f64| -> f64 {
+    /// Column of the artificial variable z0.
+    fn z0(&self) -> usize {
+        2 * self.n
+    }
+
+    /// Column of the right-hand side.
+    fn rhs(&self) -> usize {
+        2 * self.n + 1
+    }
+
+    /// Entry (i, j) of the tableau.
+    fn at(&self, i: usize, j: usize) -> f64 {
+        self.t[i * self.nc + j]
+    }
+
+    /// Component k of the lexicographic key of row i divided by `div`: (rhs_i, B⁻¹_i·) / div.
+    fn key(&self, i: usize, k: usize, div: f64) -> f64 {
         let v = if k == 0 {
-            t[i * nc + rhs]
+            self.at(i, self.rhs())
         } else {
-            t[i * nc + k - 1]
+            self.at(i, k - 1)
         };
         v / div
-    };
-    let lex_less = |t: &[f64], a: usize, da: f64, b: usize, db: f64| -> bool {
-        for k in 0..=n {
-            let (x, y) = (key(t, a, k, da), key(t, b, k, db));
+    }
+
+    /// Whether row a's key divided by da is lexicographically smaller than row b's divided
+    /// by db (components within a relative 1e-13 count as equal).
+    fn lex_less(&self, a: usize, da: f64, b: usize, db: f64) -> bool {
+        for k in 0..=self.n {
+            let (x, y) = (self.key(a, k, da), self.key(b, k, db));
             let tol = 1e-13 * (1.0 + x.abs().max(y.abs()));
             if x < y - tol {
                 return true;
@@ -203,56 +257,57 @@ pub fn lemke(
             }
         }
         false
-    };
+    }
 
-    // Initial pivot: z0 enters; the row with the lexicographically smallest (q_i, e_iᵀ) leaves.
-    let mut r = 0;
-    for i in 1..n {
-        if lex_less(&t, i, 1.0, r, 1.0) {
-            r = i;
+    /// Row leaving when z0 first enters: the lexicographically smallest (q_i, e_iᵀ).
+    fn initial_leaving_row(&self) -> usize {
+        let mut r = 0;
+        for i in 1..self.n {
+            if self.lex_less(i, 1.0, r, 1.0) {
+                r = i;
+            }
+        }
+        r
+    }
+
+    /// Pivots on (r, enter), makes `enter` basic in row r and returns the variable that left.
+    fn pivot_in(&mut self, r: usize, enter: usize) -> usize {
+        pivot(&mut self.t, self.nc, self.n, r, enter);
+        std::mem::replace(&mut self.basis[r], enter)
+    }
+
+    /// The complement of variable v (w_i ↔ z_i): the next entering variable when v left.
+    fn complement(&self, v: usize) -> usize {
+        if v < self.n {
+            v + self.n
+        } else {
+            v - self.n
         }
     }
-    let mut enter = z0;
-    let mut pivots = 0;
-    loop {
-        pivot(&mut t, nc, n, r, enter);
-        pivots += 1;
-        let leaving = basis[r];
-        basis[r] = enter;
-        if leaving == z0 {
-            break;
-        }
-        if pivots >= max_pivots {
-            return Err(LcsError::Lcp(format!(
-                "Lemke's method reached its pivot limit ({max_pivots}) with n = {n}"
-            )));
-        }
-        // The complement of the variable that left enters.
-        enter = if leaving < n {
-            leaving + n
-        } else {
-            leaving - n
-        };
-        let colmax = (0..n).map(|i| t[i * nc + enter].abs()).fold(0.0, f64::max);
-        let tol = opts.pivot_tol * colmax.max(1e-300);
+
+    /// Lexicographic ratio test on column `enter`: the blocking row, preferring z0 on a tie
+    /// of the ratio (it ends the method); `None` on a secondary ray.
+    fn ratio_test(&self, enter: usize, pivot_tol: f64) -> Option<usize> {
+        let (n, rhs, z0) = (self.n, self.rhs(), self.z0());
+        let colmax = (0..n).map(|i| self.at(i, enter).abs()).fold(0.0, f64::max);
+        let tol = pivot_tol * colmax.max(1e-300);
         let mut best: Option<usize> = None;
         for i in 0..n {
-            let ci = t[i * nc + enter];
+            let ci = self.at(i, enter);
             if ci <= tol {
                 continue;
             }
             best = match best {
                 None => Some(i),
                 Some(b) => {
-                    let cb = t[b * nc + enter];
-                    let (ri, rb) = (t[i * nc + rhs] / ci, t[b * nc + rhs] / cb);
+                    let cb = self.at(b, enter);
+                    let (ri, rb) = (self.at(i, rhs) / ci, self.at(b, rhs) / cb);
                     let tie = (ri - rb).abs() <= 1e-13 * (1.0 + ri.abs().max(rb.abs()));
-                    // On a tie of the ratio prefer z0 leaving (it ends the method).
-                    if tie && basis[i] == z0 {
+                    if tie && self.basis[i] == z0 {
                         Some(i)
-                    } else if tie && basis[b] == z0 {
+                    } else if tie && self.basis[b] == z0 {
                         Some(b)
-                    } else if lex_less(&t, i, ci, b, cb) {
+                    } else if self.lex_less(i, ci, b, cb) {
                         Some(i)
                     } else {
                         Some(b)
@@ -260,28 +315,75 @@ pub fn lemke(
                 }
             };
         }
-        match best {
-            Some(b) => r = b,
-            None => {
+        best
+    }
+
+    /// Complementary pivoting from z0 entering until z0 leaves the basis; returns the number
+    /// of pivots. Errors on the pivot limit and on a secondary ray.
+    fn pivot_until_z0_leaves(
+        &mut self,
+        pivot_tol: f64,
+        max_pivots: usize,
+    ) -> Result<usize, LcsError> {
+        let (n, z0) = (self.n, self.z0());
+        let mut r = self.initial_leaving_row();
+        let mut enter = z0;
+        let mut pivots = 0;
+        loop {
+            let leaving = self.pivot_in(r, enter);
+            pivots += 1;
+            if leaving == z0 {
+                return Ok(pivots);
+            }
+            if pivots >= max_pivots {
                 return Err(LcsError::Lcp(format!(
+                    "Lemke's method reached its pivot limit ({max_pivots}) with n = {n}"
+                )));
+            }
+            enter = self.complement(leaving);
+            r = self.ratio_test(enter, pivot_tol).ok_or_else(|| {
+                LcsError::Lcp(format!(
                     "Lemke's method ended on a secondary ray after {pivots} pivots \
                      (n = {n}): the LCP may have no solution (is M a P-matrix?)"
-                )))
-            }
+                ))
+            })?;
         }
     }
 
-    let mut z = DVector::zeros(n);
-    for (i, &bv) in basis.iter().enumerate() {
-        if (n..2 * n).contains(&bv) {
-            z[bv - n] = t[i * nc + rhs].max(0.0);
+    /// z of the current basis (basic z_i = rhs of its row, clipped at 0; the rest 0).
+    fn basic_z(&self) -> DVector<f64> {
+        let n = self.n;
+        let mut z = DVector::zeros(n);
+        for (i, &bv) in self.basis.iter().enumerate() {
+            if (n..2 * n).contains(&bv) {
+                z[bv - n] = self.at(i, self.rhs()).max(0.0);
+            }
         }
+        z
     }
-    let alpha: Vec<usize> = basis
-        .iter()
-        .filter(|&&bv| (n..2 * n).contains(&bv))
-        .map(|&bv| bv - n)
-        .collect();
+
+    /// The complementary index set α: the indices i with z_i basic.
+    fn basic_z_indices(&self) -> Vec<usize> {
+        let n = self.n;
+        self.basis
+            .iter()
+            .filter(|&&bv| (n..2 * n).contains(&bv))
+            .map(|&bv| bv - n)
+            .collect()
+    }
+}
+
+/// The final basis' solution, replaced by its polish (M_αα z_α = −q_α by LU) unless that
+/// has a larger residual; errors when the residual is above tolerance.
+fn polished_solution(
+    m: &DMatrix<f64>,
+    q: &DVector<f64>,
+    tab: &Tableau,
+    pivots: usize,
+) -> Result<LcpSolution, LcsError> {
+    let n = q.len();
+    let z = tab.basic_z();
+    let alpha = tab.basic_z_indices();
     let w = m * &z + q;
     let mut best = (lcp_residual(&z, &w), z, w);
     if let Some(zp) = polish(m, q, &alpha) {

@@ -203,8 +203,8 @@ struct Ctx<'a> {
 ///
 /// # Safety
 ///
-/// `user` must be the `&mut Ctx` that [`IpoptSolver::solve`] passed to `cnlp_solve`, called
-/// from within that solve (IPOPT calls back on the solving thread, one callback at a time, so
+/// `user` must be the `&mut Ctx` that [`Handle::run`] passed to `cnlp_solve`, called from
+/// within that solve (IPOPT calls back on the solving thread, one callback at a time, so
 /// the exclusive borrow is not aliased).
 unsafe fn ctx<'a>(user: *mut c_void) -> &'a mut Ctx<'a> {
     // SAFETY: the caller's contract above; `user` is non-null and points to a live Ctx.
@@ -593,35 +593,9 @@ impl Handle {
     }
 }
 
-impl MpcSolver for IpoptSolver {
-    fn name(&self) -> &'static str {
-        "ipopt"
-    }
-
-    fn solve(
-        &mut self,
-        p: &MpcProblem,
-        warm: Option<&MpcSolution>,
-    ) -> Result<MpcSolution, MpcError> {
-        p.validate()?;
-        let init = match warm {
-            Some(w) => {
-                w.check_fits(p)?;
-                let mut w = w.clone();
-                w.x[0] = p.x0.clone();
-                w
-            }
-            None => cold_start(p, p.eps.max(0.1), 0.1),
-        };
-        let lay = Layout::of(p);
-        let mut ctx = Ctx {
-            p,
-            lay,
-            init,
-            warm: warm.is_some(),
-            iterations: 0,
-        };
-        let _guard = IPOPT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+impl Handle {
+    /// A new IPOPT problem with this module's callbacks (including the per-iteration one).
+    fn create() -> Result<Self, MpcError> {
         let mut raw: sys::CNLP_ProblemPtr = std::ptr::null_mut();
         // SAFETY: `raw` is a valid out-pointer; the callbacks are the extern "C" functions
         // above, whose signatures are ipopt-sys's callback types.
@@ -648,29 +622,40 @@ impl MpcSolver for IpoptSolver {
         let handle = Handle(raw);
         // SAFETY: a live handle and a callback of the intermediate-callback type.
         unsafe { sys::cnlp_set_intermediate_callback(handle.0, Some(cb_intermediate)) };
-        handle.int_opt("print_level", 0)?;
-        handle.str_opt("sb", "yes")?;
-        handle.num_opt("tol", self.opts.tol)?;
-        handle.int_opt("max_iter", self.opts.max_iter)?;
+        Ok(handle)
+    }
+
+    /// Sets IPOPT's options: silent, the tolerances and limits of `opts`, no bound
+    /// relaxation, and a cold or a warm start.
+    fn configure(&self, opts: &IpoptOptions, warm: bool) -> Result<(), MpcError> {
+        self.int_opt("print_level", 0)?;
+        self.str_opt("sb", "yes")?;
+        self.num_opt("tol", opts.tol)?;
+        self.int_opt("max_iter", opts.max_iter)?;
         // IPOPT relaxes bounds by 1e-8 by default; solve the NLP exactly as posed.
-        handle.num_opt("bound_relax_factor", 0.0)?;
-        if !ctx.warm {
-            handle.num_opt("mu_init", self.opts.mu_init)?;
+        self.num_opt("bound_relax_factor", 0.0)?;
+        if !warm {
+            self.num_opt("mu_init", opts.mu_init)?;
         }
-        if ctx.warm {
-            handle.str_opt("warm_start_init_point", "yes")?;
-            handle.num_opt("mu_init", self.opts.warm_mu_init)?;
-            handle.num_opt("warm_start_bound_push", 1e-9)?;
-            handle.num_opt("warm_start_bound_frac", 1e-9)?;
-            handle.num_opt("warm_start_slack_bound_push", 1e-9)?;
-            handle.num_opt("warm_start_slack_bound_frac", 1e-9)?;
-            handle.num_opt("warm_start_mult_bound_push", 1e-9)?;
+        if warm {
+            self.str_opt("warm_start_init_point", "yes")?;
+            self.num_opt("mu_init", opts.warm_mu_init)?;
+            self.num_opt("warm_start_bound_push", 1e-9)?;
+            self.num_opt("warm_start_bound_frac", 1e-9)?;
+            self.num_opt("warm_start_slack_bound_push", 1e-9)?;
+            self.num_opt("warm_start_slack_bound_frac", 1e-9)?;
+            self.num_opt("warm_start_mult_bound_push", 1e-9)?;
         }
+        Ok(())
+    }
+
+    /// Runs IPOPT on the problem of `ctx` and copies its final point out of the handle;
+    /// errors when IPOPT returned no point at all.
+    fn run(&self, ctx: &mut Ctx) -> Result<RawResult, MpcError> {
         // SAFETY: a live handle; `ctx` outlives the call and is touched by nothing else
         // while IPOPT calls back into it (see `ctx`).
-        let result = unsafe { sys::cnlp_solve(handle.0, &mut ctx as *mut Ctx as *mut c_void) };
-        let lay = &ctx.lay;
-        let (n, m) = (lay.n(), lay.m());
+        let result = unsafe { sys::cnlp_solve(self.0, ctx as *mut Ctx as *mut c_void) };
+        let (n, m) = (ctx.lay.n(), ctx.lay.m());
         let data = result.data;
         // The result's arrays are the handle's, sized n and m once IPOPT queried the problem's
         // sizes; a solve that failed before that (IPOPT's initialisation) leaves them empty,
@@ -684,8 +669,8 @@ impl MpcSolver for IpoptSolver {
                 status_name(result.status)
             )));
         }
-        // SAFETY: non-null arrays of n and m entries owned by `handle`, still alive; copied
-        // out before it is dropped.
+        // SAFETY: non-null arrays of n and m entries owned by this handle, alive while `self`
+        // is borrowed; copied out before it can be dropped.
         let (z, y, zl, zu) = unsafe {
             (
                 std::slice::from_raw_parts(data.x, n).to_vec(),
@@ -694,54 +679,140 @@ impl MpcSolver for IpoptSolver {
                 std::slice::from_raw_parts(data.mult_x_U, n).to_vec(),
             )
         };
-        drop(handle);
-        drop(_guard);
-        let [u, lam, s, x] = lay.unpack(p, &z);
+        Ok(RawResult {
+            z,
+            y,
+            zl,
+            zu,
+            obj_val: result.obj_val,
+            status: result.status,
+        })
+    }
+}
+
+/// IPOPT's final point, copied out of the problem handle.
+struct RawResult {
+    /// Variables (n).
+    z: Vec<f64>,
+    /// Constraint multipliers (m).
+    y: Vec<f64>,
+    /// Lower and upper bound multipliers (n each).
+    zl: Vec<f64>,
+    zu: Vec<f64>,
+    obj_val: f64,
+    status: sys::CNLP_ApplicationReturnStatus,
+}
+
+impl IpoptSolver {
+    /// The starting point: the warm start with x_0 of `p`, or a cold start.
+    fn initial_point(p: &MpcProblem, warm: Option<&MpcSolution>) -> Result<MpcSolution, MpcError> {
+        Ok(match warm {
+            Some(w) => {
+                w.check_fits(p)?;
+                let mut w = w.clone();
+                w.x[0] = p.x0.clone();
+                w
+            }
+            None => cold_start(p, p.eps.max(0.1), 0.1),
+        })
+    }
+}
+
+impl Layout {
+    /// The primal-dual point of IPOPT's result (bound duals 0 on infinite bounds), with
+    /// status [`SolveStatus::Optimal`] and the objective IPOPT reported; residuals unset.
+    fn solution(&self, p: &MpcProblem, raw: &RawResult, iterations: usize) -> MpcSolution {
+        let [u, lam, s, x] = self.unpack(p, &raw.z);
+        let y = &raw.y;
         let seg = |v: &[f64], o: usize, len: usize| DVector::from_column_slice(&v[o..o + len]);
         let bound_dual = |v: &[f64], bound: &DVector<f64>, k: usize| {
-            DVector::from_fn(lay.nu, |i, _| {
+            DVector::from_fn(self.nu, |i, _| {
                 if bound[i].is_finite() {
-                    v[lay.u(k) + i]
+                    v[self.u(k) + i]
                 } else {
                     0.0
                 }
             })
         };
-        let mut sol = MpcSolution {
+        MpcSolution {
             u,
             x,
             lam,
             s,
-            nu: (0..lay.h).map(|k| seg(&y, k * lay.mc(), lay.nx)).collect(),
-            eta: (0..lay.h)
-                .map(|k| seg(&y, k * lay.mc() + lay.nx, lay.nl))
+            nu: (0..self.h)
+                .map(|k| seg(y, k * self.mc(), self.nx))
                 .collect(),
-            zeta: (0..lay.h)
-                .map(|k| seg(&y, k * lay.mc() + lay.nx + lay.nl, lay.nl))
+            eta: (0..self.h)
+                .map(|k| seg(y, k * self.mc() + self.nx, self.nl))
                 .collect(),
-            z_lo: (0..lay.h).map(|k| bound_dual(&zl, &p.u_lo, k)).collect(),
-            z_hi: (0..lay.h).map(|k| bound_dual(&zu, &p.u_hi, k)).collect(),
+            zeta: (0..self.h)
+                .map(|k| seg(y, k * self.mc() + self.nx + self.nl, self.nl))
+                .collect(),
+            z_lo: (0..self.h)
+                .map(|k| bound_dual(&raw.zl, &p.u_lo, k))
+                .collect(),
+            z_hi: (0..self.h)
+                .map(|k| bound_dual(&raw.zu, &p.u_hi, k))
+                .collect(),
             status: SolveStatus::Optimal,
-            iterations: ctx.iterations,
+            iterations,
             restarts: 0,
-            objective: result.obj_val,
+            objective: raw.obj_val,
             residuals: Default::default(),
+        }
+    }
+}
+
+/// The solve's outcome from IPOPT's return status: the solution (marked acceptable when
+/// IPOPT only reached its acceptable level) or a not-converged error with its residuals.
+fn outcome(
+    mut sol: MpcSolution,
+    status: sys::CNLP_ApplicationReturnStatus,
+) -> Result<MpcSolution, MpcError> {
+    match status {
+        sys::CNLP_ApplicationReturnStatus_CNLP_SOLVE_SUCCEEDED => Ok(sol),
+        sys::CNLP_ApplicationReturnStatus_CNLP_SOLVED_TO_ACCEPTABLE_LEVEL => {
+            sol.status = SolveStatus::Acceptable;
+            Ok(sol)
+        }
+        st => Err(MpcError::NotConverged {
+            solver: "ipopt",
+            iterations: sol.iterations,
+            reason: status_name(st).into(),
+            primal: sol.residuals.primal,
+            dual: sol.residuals.dual,
+        }),
+    }
+}
+
+impl MpcSolver for IpoptSolver {
+    fn name(&self) -> &'static str {
+        "ipopt"
+    }
+
+    fn solve(
+        &mut self,
+        p: &MpcProblem,
+        warm: Option<&MpcSolution>,
+    ) -> Result<MpcSolution, MpcError> {
+        p.validate()?;
+        let init = Self::initial_point(p, warm)?;
+        let mut ctx = Ctx {
+            p,
+            lay: Layout::of(p),
+            init,
+            warm: warm.is_some(),
+            iterations: 0,
         };
+        let guard = IPOPT_LOCK.lock().unwrap_or_else(|e| e.into_inner());
+        let handle = Handle::create()?;
+        handle.configure(&self.opts, ctx.warm)?;
+        let raw = handle.run(&mut ctx)?;
+        drop(handle);
+        drop(guard);
+        let mut sol = ctx.lay.solution(p, &raw, ctx.iterations);
         sol.residuals = kkt::kkt_residuals(p, &sol);
         sol.objective = p.objective(&sol.x, &sol.u);
-        match result.status {
-            sys::CNLP_ApplicationReturnStatus_CNLP_SOLVE_SUCCEEDED => Ok(sol),
-            sys::CNLP_ApplicationReturnStatus_CNLP_SOLVED_TO_ACCEPTABLE_LEVEL => {
-                sol.status = SolveStatus::Acceptable;
-                Ok(sol)
-            }
-            st => Err(MpcError::NotConverged {
-                solver: "ipopt",
-                iterations: ctx.iterations,
-                reason: status_name(st).into(),
-                primal: sol.residuals.primal,
-                dual: sol.residuals.dual,
-            }),
-        }
+        outcome(sol, raw.status)
     }
 }

@@ -24,6 +24,9 @@
 
 use nalgebra::DVector;
 
+use crate::dense::{
+    cholesky, cholesky_solve, gemm_nn, gemm_tn_upper, gemv_n, gemv_t, invert, mirror_upper,
+};
 use crate::problem::{KktResiduals, MpcProblem, MpcSolution};
 
 /// Stationarity residuals ∇_z L per block, at a primal-dual point.
@@ -98,7 +101,6 @@ pub(crate) fn stationarity(p: &MpcProblem, pt: &MpcSolution) -> Stationarity {
 
 /// [`stationarity`] into a buffer of the problem's sizes.
 pub(crate) fn stationarity_into(p: &MpcProblem, pt: &MpcSolution, out: &mut Stationarity) {
-    use crate::dense::{gemv_n, gemv_t};
     let l = &p.lcs;
     let c = &p.cost;
     let (h, nx, nu, nl) = (p.horizon, p.nx(), p.nu(), p.nl());
@@ -148,7 +150,6 @@ pub(crate) fn constraints(p: &MpcProblem, pt: &MpcSolution, tau: f64) -> Constra
 
 /// [`constraints`] into a buffer of the problem's sizes.
 pub(crate) fn constraints_into(p: &MpcProblem, pt: &MpcSolution, tau: f64, out: &mut Constraints) {
-    use crate::dense::gemv_n;
     let l = &p.lcs;
     let (nx, nu, nl) = (p.nx(), p.nu(), p.nl());
     for k in 0..p.horizon {
@@ -378,128 +379,189 @@ impl KktFactor {
         pt: &MpcSolution,
         extras: &HessianExtras,
     ) -> Result<(), FactorError> {
-        use crate::dense::{
-            cholesky, cholesky_solve, gemm_nn, gemm_tn_upper, invert, mirror_upper,
-        };
-        let l = &p.lcs;
-        let c = &p.cost;
         let (h, nx, nu, nl) = (self.h, self.nx, self.nu, self.nl);
         debug_assert!(h == p.horizon && nx == p.nx() && nu == p.nu() && nl == p.nl());
-        let nw = nx + nu;
-        let (fm, cm) = (l.f.as_slice(), l.c.as_slice());
-        for (dst, src) in self.pk.iter_mut().zip(c.q_f.as_slice()) {
+        for (dst, src) in self.pk.iter_mut().zip(p.cost.q_f.as_slice()) {
             *dst = 2.0 * src;
         }
         for k in (0..h).rev() {
             self.p_mats[k * nx * nx..(k + 1) * nx * nx].copy_from_slice(&self.pk);
-            let (lam, sv, zeta) = (&pt.lam[k], &pt.s[k], &pt.zeta[k]);
-            // M = diag(s) + diag(λ) F
-            for j in 0..nl {
-                for i in 0..nl {
-                    self.mtmp[j * nl + i] = lam[i] * fm[j * nl + i];
-                }
-            }
-            for i in 0..nl {
-                self.mtmp[i * nl + i] += sv[i];
-            }
-            let minv = &mut self.minv[k * nl * nl..(k + 1) * nl * nl];
-            if !invert(nl, &mut self.mtmp, minv) {
-                return Err(FactorError::Singular(k));
-            }
-            // K = −M⁻¹ diag(λ) [D E]
-            for j in 0..nw {
-                for i in 0..nl {
-                    self.lam_de[j * nl + i] = lam[i] * self.de[j * nl + i];
-                }
-            }
-            let kmat = &mut self.k[k * nl * nw..(k + 1) * nl * nw];
-            gemm_nn(nl, nw, nl, -1.0, minv, &self.lam_de, 0.0, kmat);
-            // S = [D E] + F K
-            let smat = &mut self.s[k * nl * nw..(k + 1) * nl * nw];
-            smat.copy_from_slice(&self.de);
-            gemm_nn(nl, nw, nl, 1.0, fm, kmat, 1.0, smat);
-            // G = [A B] + C K
-            let g = &mut self.g[k * nx * nw..(k + 1) * nx * nw];
-            g.copy_from_slice(&self.ab);
-            gemm_nn(nx, nw, nl, 1.0, cm, kmat, 1.0, g);
-            // H_w = blockdiag(2Q, 2R + Σ + δ) + KᵀZS + SᵀZK + GᵀPG
-            let qw = &mut self.qw;
-            qw.fill(0.0);
-            let (q, r) = (c.q.as_slice(), c.r.as_slice());
-            for j in 0..nx {
-                for i in 0..nx {
-                    qw[j * nw + i] = 2.0 * q[j * nx + i];
-                }
-            }
-            for j in 0..nu {
-                for i in 0..nu {
-                    qw[(nx + j) * nw + nx + i] = 2.0 * r[j * nu + i];
-                }
-                let sig = extras.sigma_u.map_or(0.0, |sg| sg[k][j]);
-                qw[(nx + j) * nw + nx + j] += sig + extras.delta_u;
-            }
-            for j in 0..nw {
-                for i in 0..nl {
-                    self.zs[j * nl + i] = zeta[i] * smat[j * nl + i];
-                }
-            }
-            // (upper triangles only; the sum is symmetric)
-            gemm_tn_upper(nw, nl, 1.0, kmat, &self.zs, qw);
-            gemm_tn_upper(nw, nl, 1.0, &self.zs, kmat, qw);
-            gemm_nn(nx, nw, nx, 1.0, &self.pk, g, 0.0, &mut self.pg);
-            gemm_tn_upper(nw, nx, 1.0, g, &self.pg, qw);
-            mirror_upper(nw, qw);
-            let pinned = &mut self.pinned[k * nu..(k + 1) * nu];
-            match extras.pinned {
-                Some(pn) => pinned.copy_from_slice(&pn[k]),
-                None => pinned.fill(false),
-            }
-            for (i, &pin) in pinned.iter().enumerate() {
-                if pin {
-                    let r = nx + i;
-                    for j in 0..nw {
-                        qw[j * nw + r] = 0.0;
-                        qw[r * nw + j] = 0.0;
-                    }
-                    qw[r * nw + r] = 1.0;
-                }
-            }
-            let quu = &mut self.quu_l[k * nu * nu..(k + 1) * nu * nu];
-            for j in 0..nu {
-                for i in 0..nu {
-                    quu[j * nu + i] = qw[(nx + j) * nw + nx + i];
-                }
-            }
-            if !cholesky(nu, quu) {
-                return Err(FactorError::Inertia(k));
-            }
-            // K_fb = −Q_uu⁻¹ Q_ux, Q_xu = Q_uxᵀ (column j of Q_ux: rows nx.. of column j)
-            let kfb = &mut self.kfb[k * nu * nx..(k + 1) * nu * nx];
-            let qxu = &mut self.qxu[k * nx * nu..(k + 1) * nx * nu];
-            for j in 0..nx {
-                let col = &mut kfb[j * nu..(j + 1) * nu];
-                for i in 0..nu {
-                    col[i] = -qw[j * nw + nx + i];
-                    qxu[i * nx + j] = qw[j * nw + nx + i];
-                }
-                cholesky_solve(nu, quu, col);
-            }
-            // P_k = Q_xx + Q_xu K_fb, symmetrised
-            for j in 0..nx {
-                for i in 0..nx {
-                    self.pk[j * nx + i] = qw[j * nw + i];
-                }
-            }
-            gemm_nn(nx, nx, nu, 1.0, qxu, kfb, 1.0, &mut self.pk);
-            for j in 0..nx {
-                for i in 0..j {
-                    let v = 0.5 * (self.pk[j * nx + i] + self.pk[i * nx + j]);
-                    self.pk[j * nx + i] = v;
-                    self.pk[i * nx + j] = v;
-                }
-            }
+            self.factor_m(p, pt, k)?;
+            self.contact_gains(p, pt, k);
+            self.stage_hessian(p, pt, extras, k);
+            self.pin_inputs(extras, k);
+            self.factor_quu(k)?;
+            self.input_feedback(k);
+            self.cost_to_go(k);
         }
         Ok(())
+    }
+
+    /// Stage k's M⁻¹, M = diag(s) + diag(λ) F.
+    fn factor_m(&mut self, p: &MpcProblem, pt: &MpcSolution, k: usize) -> Result<(), FactorError> {
+        let nl = self.nl;
+        let fm = p.lcs.f.as_slice();
+        let (lam, sv) = (&pt.lam[k], &pt.s[k]);
+        for j in 0..nl {
+            for i in 0..nl {
+                self.mtmp[j * nl + i] = lam[i] * fm[j * nl + i];
+            }
+        }
+        for i in 0..nl {
+            self.mtmp[i * nl + i] += sv[i];
+        }
+        let minv = &mut self.minv[k * nl * nl..(k + 1) * nl * nl];
+        if !invert(nl, &mut self.mtmp, minv) {
+            return Err(FactorError::Singular(k));
+        }
+        Ok(())
+    }
+
+    /// Stage k's Δλ gain K = −M⁻¹ diag(λ) [D E], Δs gain S = [D E] + F K and dynamics
+    /// G = [A B] + C K.
+    fn contact_gains(&mut self, p: &MpcProblem, pt: &MpcSolution, k: usize) {
+        let (nx, nl, nw) = (self.nx, self.nl, self.nx + self.nu);
+        let (fm, cm) = (p.lcs.f.as_slice(), p.lcs.c.as_slice());
+        let lam = &pt.lam[k];
+        let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
+        for j in 0..nw {
+            for i in 0..nl {
+                self.lam_de[j * nl + i] = lam[i] * self.de[j * nl + i];
+            }
+        }
+        let kmat = &mut self.k[k * nl * nw..(k + 1) * nl * nw];
+        gemm_nn(nl, nw, nl, -1.0, minv, &self.lam_de, 0.0, kmat);
+        let smat = &mut self.s[k * nl * nw..(k + 1) * nl * nw];
+        smat.copy_from_slice(&self.de);
+        gemm_nn(nl, nw, nl, 1.0, fm, kmat, 1.0, smat);
+        let g = &mut self.g[k * nx * nw..(k + 1) * nx * nw];
+        g.copy_from_slice(&self.ab);
+        gemm_nn(nx, nw, nl, 1.0, cm, kmat, 1.0, g);
+    }
+
+    /// Stage k's reduced Hessian in (Δx, Δu), into `qw`:
+    /// H_w = blockdiag(2Q, 2R + Σ + δ) + KᵀZS + SᵀZK + GᵀPG.
+    fn stage_hessian(
+        &mut self,
+        p: &MpcProblem,
+        pt: &MpcSolution,
+        extras: &HessianExtras,
+        k: usize,
+    ) {
+        let (nx, nu, nl) = (self.nx, self.nu, self.nl);
+        let nw = nx + nu;
+        let c = &p.cost;
+        let zeta = &pt.zeta[k];
+        let kmat = &self.k[k * nl * nw..(k + 1) * nl * nw];
+        let smat = &self.s[k * nl * nw..(k + 1) * nl * nw];
+        let g = &self.g[k * nx * nw..(k + 1) * nx * nw];
+        let qw = &mut self.qw;
+        qw.fill(0.0);
+        let (q, r) = (c.q.as_slice(), c.r.as_slice());
+        for j in 0..nx {
+            for i in 0..nx {
+                qw[j * nw + i] = 2.0 * q[j * nx + i];
+            }
+        }
+        for j in 0..nu {
+            for i in 0..nu {
+                qw[(nx + j) * nw + nx + i] = 2.0 * r[j * nu + i];
+            }
+            let sig = extras.sigma_u.map_or(0.0, |sg| sg[k][j]);
+            qw[(nx + j) * nw + nx + j] += sig + extras.delta_u;
+        }
+        for j in 0..nw {
+            for i in 0..nl {
+                self.zs[j * nl + i] = zeta[i] * smat[j * nl + i];
+            }
+        }
+        // (upper triangles only; the sum is symmetric)
+        gemm_tn_upper(nw, nl, 1.0, kmat, &self.zs, qw);
+        gemm_tn_upper(nw, nl, 1.0, &self.zs, kmat, qw);
+        gemm_nn(nx, nw, nx, 1.0, &self.pk, g, 0.0, &mut self.pg);
+        gemm_tn_upper(nw, nx, 1.0, g, &self.pg, qw);
+        mirror_upper(nw, qw);
+    }
+
+    /// Records stage k's pinned inputs and replaces their rows and columns of `qw` by the
+    /// identity's (a zero change of each).
+    fn pin_inputs(&mut self, extras: &HessianExtras, k: usize) {
+        let (nx, nu) = (self.nx, self.nu);
+        let nw = nx + nu;
+        let qw = &mut self.qw;
+        let pinned = &mut self.pinned[k * nu..(k + 1) * nu];
+        match extras.pinned {
+            Some(pn) => pinned.copy_from_slice(&pn[k]),
+            None => pinned.fill(false),
+        }
+        for (i, &pin) in pinned.iter().enumerate() {
+            if pin {
+                let r = nx + i;
+                for j in 0..nw {
+                    qw[j * nw + r] = 0.0;
+                    qw[r * nw + j] = 0.0;
+                }
+                qw[r * nw + r] = 1.0;
+            }
+        }
+    }
+
+    /// Stage k's Cholesky factor of Q_uu (the u-block of `qw`); not PD is an inertia error.
+    fn factor_quu(&mut self, k: usize) -> Result<(), FactorError> {
+        let (nx, nu) = (self.nx, self.nu);
+        let nw = nx + nu;
+        let qw = &self.qw;
+        let quu = &mut self.quu_l[k * nu * nu..(k + 1) * nu * nu];
+        for j in 0..nu {
+            for i in 0..nu {
+                quu[j * nu + i] = qw[(nx + j) * nw + nx + i];
+            }
+        }
+        if !cholesky(nu, quu) {
+            return Err(FactorError::Inertia(k));
+        }
+        Ok(())
+    }
+
+    /// Stage k's feedback K_fb = −Q_uu⁻¹ Q_ux and Q_xu = Q_uxᵀ (column j of Q_ux: rows nx..
+    /// of column j of `qw`).
+    fn input_feedback(&mut self, k: usize) {
+        let (nx, nu) = (self.nx, self.nu);
+        let nw = nx + nu;
+        let qw = &self.qw;
+        let quu = &self.quu_l[k * nu * nu..(k + 1) * nu * nu];
+        let kfb = &mut self.kfb[k * nu * nx..(k + 1) * nu * nx];
+        let qxu = &mut self.qxu[k * nx * nu..(k + 1) * nx * nu];
+        for j in 0..nx {
+            let col = &mut kfb[j * nu..(j + 1) * nu];
+            for i in 0..nu {
+                col[i] = -qw[j * nw + nx + i];
+                qxu[i * nx + j] = qw[j * nw + nx + i];
+            }
+            cholesky_solve(nu, quu, col);
+        }
+    }
+
+    /// The cost-to-go Hessian of stage k, P_k = Q_xx + Q_xu K_fb symmetrised, into `pk`.
+    fn cost_to_go(&mut self, k: usize) {
+        let (nx, nu) = (self.nx, self.nu);
+        let nw = nx + nu;
+        let qw = &self.qw;
+        for j in 0..nx {
+            for i in 0..nx {
+                self.pk[j * nx + i] = qw[j * nw + i];
+            }
+        }
+        let qxu = &self.qxu[k * nx * nu..(k + 1) * nx * nu];
+        let kfb = &self.kfb[k * nu * nx..(k + 1) * nu * nx];
+        gemm_nn(nx, nx, nu, 1.0, qxu, kfb, 1.0, &mut self.pk);
+        for j in 0..nx {
+            for i in 0..j {
+                let v = 0.5 * (self.pk[j * nx + i] + self.pk[i * nx + j]);
+                self.pk[j * nx + i] = v;
+                self.pk[i * nx + j] = v;
+            }
+        }
     }
 
     /// Solves the QP for a right-hand side (one linear pass back, one forward).
@@ -511,172 +573,252 @@ impl KktFactor {
 
     /// [`KktFactor::solve`] into a step of the problem's sizes.
     pub fn solve_into(&self, p: &MpcProblem, pt: &MpcSolution, rhs: &Rhs, out: &mut Step) {
-        use crate::dense::{cholesky_solve, gemv_n, gemv_t};
-        let l = &p.lcs;
+        let ff = self.backward_pass(p, pt, rhs);
+        self.forward_pass(p, pt, rhs, &ff, out);
+    }
+
+    /// The backward pass over a right-hand side: per stage, the affine terms kλ, ks, ā, the
+    /// feedforward of Δu and the cost-to-go gradient p_{k+1}.
+    fn backward_pass(&self, p: &MpcProblem, pt: &MpcSolution, rhs: &Rhs) -> Feedforward {
         let (h, nx, nu, nl) = (self.h, self.nx, self.nu, self.nl);
-        let nw = nx + nu;
-        let (fm, cm) = (l.f.as_slice(), l.c.as_slice());
-        let get =
-            |v: &Option<&[DVector<f64>]>, k: usize, i: usize| -> f64 { v.map_or(0.0, |v| v[k][i]) };
-        // Per stage: kλ, ks, ā, the feedforward of Δu, p_{k+1}.
-        let mut klam = vec![0.0; h * nl];
-        let mut ks = vec![0.0; h * nl];
-        let mut abar = vec![0.0; h * nx];
-        let mut kff = vec![0.0; h * nu];
-        let mut p_vecs = vec![0.0; h * nx];
-        let mut pvec = rhs.g_x[h - 1].as_slice().to_vec();
-        let mut t_l = vec![0.0; nl];
-        let mut glh = vec![0.0; nl];
-        let mut gsh = vec![0.0; nl];
-        let mut qwv = vec![0.0; nw];
-        let mut t_x = vec![0.0; nx];
+        let mut ff = Feedforward {
+            klam: vec![0.0; h * nl],
+            ks: vec![0.0; h * nl],
+            abar: vec![0.0; h * nx],
+            kff: vec![0.0; h * nu],
+            p_vecs: vec![0.0; h * nx],
+        };
+        let mut sc = BackwardScratch {
+            pvec: rhs.g_x[h - 1].as_slice().to_vec(),
+            t_l: vec![0.0; nl],
+            glh: vec![0.0; nl],
+            gsh: vec![0.0; nl],
+            qwv: vec![0.0; nx + nu],
+            t_x: vec![0.0; nx],
+        };
         for k in (0..h).rev() {
-            p_vecs[k * nx..(k + 1) * nx].copy_from_slice(&pvec);
-            let (lam, zeta) = (&pt.lam[k], &pt.zeta[k]);
-            let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
-            let (kmat, smat) = (
-                &self.k[k * nl * nw..(k + 1) * nl * nw],
-                &self.s[k * nl * nw..(k + 1) * nl * nw],
-            );
-            let g = &self.g[k * nx * nw..(k + 1) * nx * nw];
-            // kλ = −M⁻¹(λ∘r_s + r_c), ks = F kλ + r_s, ā = C kλ + r_dyn
-            for i in 0..nl {
-                t_l[i] = lam[i] * get(&rhs.r_sdef, k, i) + get(&rhs.r_comp, k, i);
-            }
-            let kl = &mut klam[k * nl..(k + 1) * nl];
-            gemv_n(nl, nl, -1.0, minv, &t_l, 0.0, kl);
-            let ksk = &mut ks[k * nl..(k + 1) * nl];
-            for i in 0..nl {
-                ksk[i] = get(&rhs.r_sdef, k, i);
-            }
-            gemv_n(nl, nl, 1.0, fm, kl, 1.0, ksk);
-            let ab = &mut abar[k * nx..(k + 1) * nx];
-            for i in 0..nx {
-                ab[i] = get(&rhs.r_dyn, k, i);
-            }
-            gemv_n(nx, nl, 1.0, cm, kl, 1.0, ab);
-            // linear term: [g_x; g_u] + Kᵀ(Z ks + g_λ) + Sᵀ(Z kλ + g_s) + Gᵀ(P ā + p)
-            for i in 0..nl {
-                glh[i] = zeta[i] * ksk[i] + get(&rhs.g_lam, k, i);
-                gsh[i] = zeta[i] * kl[i] + get(&rhs.g_s, k, i);
-            }
-            gemv_t(nl, nw, 1.0, kmat, &glh, 0.0, &mut qwv);
-            gemv_t(nl, nw, 1.0, smat, &gsh, 1.0, &mut qwv);
-            if k > 0 {
-                for i in 0..nx {
-                    qwv[i] += rhs.g_x[k - 1][i];
-                }
-            }
-            for i in 0..nu {
-                qwv[nx + i] += rhs.g_u[k][i];
-            }
-            t_x.copy_from_slice(&pvec);
-            gemv_n(
-                nx,
-                nx,
-                1.0,
-                &self.p_mats[k * nx * nx..(k + 1) * nx * nx],
-                ab,
-                1.0,
-                &mut t_x,
-            );
-            gemv_t(nx, nw, 1.0, g, &t_x, 1.0, &mut qwv);
-            let kf = &mut kff[k * nu..(k + 1) * nu];
-            for i in 0..nu {
-                kf[i] = if self.pinned[k * nu + i] {
-                    0.0
-                } else {
-                    -qwv[nx + i]
-                };
-            }
-            cholesky_solve(nu, &self.quu_l[k * nu * nu..(k + 1) * nu * nu], kf);
-            pvec.copy_from_slice(&qwv[..nx]);
-            gemv_n(
-                nx,
-                nu,
-                1.0,
-                &self.qxu[k * nx * nu..(k + 1) * nx * nu],
-                kf,
-                1.0,
-                &mut pvec,
-            );
+            ff.p_vecs[k * nx..(k + 1) * nx].copy_from_slice(&sc.pvec);
+            self.affine_terms(p, pt, rhs, k, &mut ff, &mut sc);
+            self.linear_term(pt, rhs, k, &ff, &mut sc);
+            self.feedforward(k, &mut ff, &mut sc);
         }
-        // Forward pass.
-        let mut dx = vec![0.0; nx];
-        let mut dw = vec![0.0; nw];
-        let mut zdl_gs = vec![0.0; nl];
-        let mut rhs_z = vec![0.0; nl];
-        for k in 0..h {
-            let (lam, zeta) = (&pt.lam[k], &pt.zeta[k]);
-            let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
-            let kfb = &self.kfb[k * nu * nx..(k + 1) * nu * nx];
-            let du = out.du[k].as_mut_slice();
-            du.copy_from_slice(&kff[k * nu..(k + 1) * nu]);
-            gemv_n(nu, nx, 1.0, kfb, &dx, 1.0, du);
-            dw[..nx].copy_from_slice(&dx);
-            dw[nx..].copy_from_slice(du);
-            let dlam = out.dlam[k].as_mut_slice();
-            dlam.copy_from_slice(&klam[k * nl..(k + 1) * nl]);
-            gemv_n(
-                nl,
-                nw,
-                1.0,
-                &self.k[k * nl * nw..(k + 1) * nl * nw],
-                &dw,
-                1.0,
-                dlam,
-            );
-            let ds = out.ds[k].as_mut_slice();
-            ds.copy_from_slice(&ks[k * nl..(k + 1) * nl]);
-            gemv_n(
-                nl,
-                nw,
-                1.0,
-                &self.s[k * nl * nw..(k + 1) * nl * nw],
-                &dw,
-                1.0,
-                ds,
-            );
-            let dxn = out.dx[k].as_mut_slice();
-            dxn.copy_from_slice(&abar[k * nx..(k + 1) * nx]);
-            gemv_n(
-                nx,
-                nw,
-                1.0,
-                &self.g[k * nx * nw..(k + 1) * nx * nw],
-                &dw,
-                1.0,
-                dxn,
-            );
-            // ν_k = P_{k+1} Δx_{k+1} + p_{k+1}
-            let nu_k = out.nu[k].as_mut_slice();
-            nu_k.copy_from_slice(&p_vecs[k * nx..(k + 1) * nx]);
-            gemv_n(
-                nx,
-                nx,
-                1.0,
-                &self.p_mats[k * nx * nx..(k + 1) * nx * nx],
-                dxn,
-                1.0,
-                nu_k,
-            );
-            // s-stationarity: η = Z Δλ + g_s + λ∘ζ⁺; λ-stationarity then gives
-            // Mᵀζ⁺ = −(Z Δs + g_λ + Cᵀν + Fᵀ(Z Δλ + g_s))
-            for i in 0..nl {
-                zdl_gs[i] = zeta[i] * dlam[i] + get(&rhs.g_s, k, i);
-                rhs_z[i] = zeta[i] * ds[i] + get(&rhs.g_lam, k, i);
+        ff
+    }
+
+    /// Stage k's kλ = −M⁻¹(λ∘r_s + r_c), ks = F kλ + r_s and ā = C kλ + r_dyn.
+    fn affine_terms(
+        &self,
+        p: &MpcProblem,
+        pt: &MpcSolution,
+        rhs: &Rhs,
+        k: usize,
+        ff: &mut Feedforward,
+        sc: &mut BackwardScratch,
+    ) {
+        let (nx, nl) = (self.nx, self.nl);
+        let (fm, cm) = (p.lcs.f.as_slice(), p.lcs.c.as_slice());
+        let lam = &pt.lam[k];
+        let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
+        for i in 0..nl {
+            sc.t_l[i] = lam[i] * rhs_at(&rhs.r_sdef, k, i) + rhs_at(&rhs.r_comp, k, i);
+        }
+        let kl = &mut ff.klam[k * nl..(k + 1) * nl];
+        gemv_n(nl, nl, -1.0, minv, &sc.t_l, 0.0, kl);
+        let ksk = &mut ff.ks[k * nl..(k + 1) * nl];
+        for i in 0..nl {
+            ksk[i] = rhs_at(&rhs.r_sdef, k, i);
+        }
+        gemv_n(nl, nl, 1.0, fm, kl, 1.0, ksk);
+        let ab = &mut ff.abar[k * nx..(k + 1) * nx];
+        for i in 0..nx {
+            ab[i] = rhs_at(&rhs.r_dyn, k, i);
+        }
+        gemv_n(nx, nl, 1.0, cm, kl, 1.0, ab);
+    }
+
+    /// Stage k's linear term in (Δx, Δu), into `qwv`:
+    /// [g_x; g_u] + Kᵀ(Z ks + g_λ) + Sᵀ(Z kλ + g_s) + Gᵀ(P ā + p).
+    fn linear_term(
+        &self,
+        pt: &MpcSolution,
+        rhs: &Rhs,
+        k: usize,
+        ff: &Feedforward,
+        sc: &mut BackwardScratch,
+    ) {
+        let (nx, nu, nl) = (self.nx, self.nu, self.nl);
+        let nw = nx + nu;
+        let zeta = &pt.zeta[k];
+        let kmat = &self.k[k * nl * nw..(k + 1) * nl * nw];
+        let smat = &self.s[k * nl * nw..(k + 1) * nl * nw];
+        let g = &self.g[k * nx * nw..(k + 1) * nx * nw];
+        let kl = &ff.klam[k * nl..(k + 1) * nl];
+        let ksk = &ff.ks[k * nl..(k + 1) * nl];
+        let ab = &ff.abar[k * nx..(k + 1) * nx];
+        for i in 0..nl {
+            sc.glh[i] = zeta[i] * ksk[i] + rhs_at(&rhs.g_lam, k, i);
+            sc.gsh[i] = zeta[i] * kl[i] + rhs_at(&rhs.g_s, k, i);
+        }
+        gemv_t(nl, nw, 1.0, kmat, &sc.glh, 0.0, &mut sc.qwv);
+        gemv_t(nl, nw, 1.0, smat, &sc.gsh, 1.0, &mut sc.qwv);
+        if k > 0 {
+            for i in 0..nx {
+                sc.qwv[i] += rhs.g_x[k - 1][i];
             }
-            gemv_t(nx, nl, 1.0, cm, nu_k, 1.0, &mut rhs_z);
-            gemv_t(nl, nl, 1.0, fm, &zdl_gs, 1.0, &mut rhs_z);
-            let zn = out.zeta[k].as_mut_slice();
-            gemv_t(nl, nl, -1.0, minv, &rhs_z, 0.0, zn);
-            let en = out.eta[k].as_mut_slice();
-            for i in 0..nl {
-                en[i] = zdl_gs[i] + lam[i] * zn[i];
-            }
-            dx.copy_from_slice(dxn);
+        }
+        for i in 0..nu {
+            sc.qwv[nx + i] += rhs.g_u[k][i];
+        }
+        sc.t_x.copy_from_slice(&sc.pvec);
+        let pm = &self.p_mats[k * nx * nx..(k + 1) * nx * nx];
+        gemv_n(nx, nx, 1.0, pm, ab, 1.0, &mut sc.t_x);
+        gemv_t(nx, nw, 1.0, g, &sc.t_x, 1.0, &mut sc.qwv);
+    }
+
+    /// Stage k's feedforward of Δu, −Q_uu⁻¹ q_u (0 on pinned inputs), and from it the
+    /// cost-to-go gradient p_k = q_x + Q_xu k_ff, into `pvec`.
+    fn feedforward(&self, k: usize, ff: &mut Feedforward, sc: &mut BackwardScratch) {
+        let (nx, nu) = (self.nx, self.nu);
+        let kf = &mut ff.kff[k * nu..(k + 1) * nu];
+        for i in 0..nu {
+            kf[i] = if self.pinned[k * nu + i] {
+                0.0
+            } else {
+                -sc.qwv[nx + i]
+            };
+        }
+        cholesky_solve(nu, &self.quu_l[k * nu * nu..(k + 1) * nu * nu], kf);
+        sc.pvec.copy_from_slice(&sc.qwv[..nx]);
+        let qxu = &self.qxu[k * nx * nu..(k + 1) * nx * nu];
+        gemv_n(nx, nu, 1.0, qxu, kf, 1.0, &mut sc.pvec);
+    }
+
+    /// The forward pass: per stage, the step (Δu, Δλ, Δs, Δx') from Δx and the multipliers
+    /// (ν, ζ, η), into `out`.
+    fn forward_pass(
+        &self,
+        p: &MpcProblem,
+        pt: &MpcSolution,
+        rhs: &Rhs,
+        ff: &Feedforward,
+        out: &mut Step,
+    ) {
+        let (nx, nu, nl) = (self.nx, self.nu, self.nl);
+        let mut sc = ForwardScratch {
+            dx: vec![0.0; nx],
+            dw: vec![0.0; nx + nu],
+            zdl_gs: vec![0.0; nl],
+            rhs_z: vec![0.0; nl],
+        };
+        for k in 0..self.h {
+            self.primal_step(k, ff, &mut sc, out);
+            self.multipliers(p, pt, rhs, k, ff, &mut sc, out);
+            sc.dx.copy_from_slice(out.dx[k].as_slice());
         }
     }
+
+    /// Stage k's Δu = k_ff + K_fb Δx, then with Δw = [Δx; Δu]: Δλ = K Δw + kλ,
+    /// Δs = S Δw + ks and Δx' = G Δw + ā.
+    fn primal_step(&self, k: usize, ff: &Feedforward, sc: &mut ForwardScratch, out: &mut Step) {
+        let (nx, nu, nl) = (self.nx, self.nu, self.nl);
+        let nw = nx + nu;
+        let kfb = &self.kfb[k * nu * nx..(k + 1) * nu * nx];
+        let du = out.du[k].as_mut_slice();
+        du.copy_from_slice(&ff.kff[k * nu..(k + 1) * nu]);
+        gemv_n(nu, nx, 1.0, kfb, &sc.dx, 1.0, du);
+        sc.dw[..nx].copy_from_slice(&sc.dx);
+        sc.dw[nx..].copy_from_slice(du);
+        let dlam = out.dlam[k].as_mut_slice();
+        dlam.copy_from_slice(&ff.klam[k * nl..(k + 1) * nl]);
+        let kmat = &self.k[k * nl * nw..(k + 1) * nl * nw];
+        gemv_n(nl, nw, 1.0, kmat, &sc.dw, 1.0, dlam);
+        let ds = out.ds[k].as_mut_slice();
+        ds.copy_from_slice(&ff.ks[k * nl..(k + 1) * nl]);
+        let smat = &self.s[k * nl * nw..(k + 1) * nl * nw];
+        gemv_n(nl, nw, 1.0, smat, &sc.dw, 1.0, ds);
+        let dxn = out.dx[k].as_mut_slice();
+        dxn.copy_from_slice(&ff.abar[k * nx..(k + 1) * nx]);
+        let g = &self.g[k * nx * nw..(k + 1) * nx * nw];
+        gemv_n(nx, nw, 1.0, g, &sc.dw, 1.0, dxn);
+    }
+
+    /// Stage k's multipliers: ν_k = P_{k+1} Δx_{k+1} + p_{k+1}; s-stationarity
+    /// η = Z Δλ + g_s + λ∘ζ⁺, with ζ⁺ from λ-stationarity
+    /// Mᵀζ⁺ = −(Z Δs + g_λ + Cᵀν + Fᵀ(Z Δλ + g_s)).
+    #[allow(clippy::too_many_arguments)] // one stage of the pass: inputs, scratch, output
+    fn multipliers(
+        &self,
+        p: &MpcProblem,
+        pt: &MpcSolution,
+        rhs: &Rhs,
+        k: usize,
+        ff: &Feedforward,
+        sc: &mut ForwardScratch,
+        out: &mut Step,
+    ) {
+        let (nx, nl) = (self.nx, self.nl);
+        let (fm, cm) = (p.lcs.f.as_slice(), p.lcs.c.as_slice());
+        let (lam, zeta) = (&pt.lam[k], &pt.zeta[k]);
+        let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
+        let (dlam, ds, dxn) = (&out.dlam[k], &out.ds[k], &out.dx[k]);
+        let nu_k = out.nu[k].as_mut_slice();
+        nu_k.copy_from_slice(&ff.p_vecs[k * nx..(k + 1) * nx]);
+        let pm = &self.p_mats[k * nx * nx..(k + 1) * nx * nx];
+        gemv_n(nx, nx, 1.0, pm, dxn.as_slice(), 1.0, nu_k);
+        for i in 0..nl {
+            sc.zdl_gs[i] = zeta[i] * dlam[i] + rhs_at(&rhs.g_s, k, i);
+            sc.rhs_z[i] = zeta[i] * ds[i] + rhs_at(&rhs.g_lam, k, i);
+        }
+        gemv_t(nx, nl, 1.0, cm, nu_k, 1.0, &mut sc.rhs_z);
+        gemv_t(nl, nl, 1.0, fm, &sc.zdl_gs, 1.0, &mut sc.rhs_z);
+        let zn = out.zeta[k].as_mut_slice();
+        gemv_t(nl, nl, -1.0, minv, &sc.rhs_z, 0.0, zn);
+        let en = out.eta[k].as_mut_slice();
+        for i in 0..nl {
+            en[i] = sc.zdl_gs[i] + lam[i] * zn[i];
+        }
+    }
+}
+
+/// Component i of stage k of an optional right-hand-side block (0 when absent).
+fn rhs_at(v: &Option<&[DVector<f64>]>, k: usize, i: usize) -> f64 {
+    v.map_or(0.0, |v| v[k][i])
+}
+
+/// What the backward pass of [`KktFactor::solve_into`] leaves the forward pass, per stage
+/// (stage k's block at offset k × its size).
+struct Feedforward {
+    /// kλ and ks (nl each).
+    klam: Vec<f64>,
+    ks: Vec<f64>,
+    /// ā (nx).
+    abar: Vec<f64>,
+    /// The feedforward of Δu (nu).
+    kff: Vec<f64>,
+    /// p_{k+1}, the cost-to-go gradient in Δx_{k+1} (nx).
+    p_vecs: Vec<f64>,
+}
+
+/// Scratch of the backward pass of [`KktFactor::solve_into`].
+struct BackwardScratch {
+    /// The cost-to-go gradient of the stage after the current one (nx).
+    pvec: Vec<f64>,
+    t_l: Vec<f64>,
+    glh: Vec<f64>,
+    gsh: Vec<f64>,
+    /// The stage's linear term in (Δx, Δu) (nw).
+    qwv: Vec<f64>,
+    t_x: Vec<f64>,
+}
+
+/// Scratch of the forward pass of [`KktFactor::solve_into`].
+struct ForwardScratch {
+    /// Δx of the current stage (nx).
+    dx: Vec<f64>,
+    /// [Δx; Δu] (nw).
+    dw: Vec<f64>,
+    zdl_gs: Vec<f64>,
+    rhs_z: Vec<f64>,
 }
 
 #[cfg(test)]
