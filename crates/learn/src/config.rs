@@ -96,7 +96,10 @@ pub struct LcsInit {
     /// Keep Θ exactly mirror-equivariant (`lcs::mirror`): the task's reflection on x and u,
     /// the contact variables paired (0 1)(2 3)…, Θ projected onto the symmetric parameters at
     /// the start and after every violation-loss and PPO step. Only for mirror-symmetric tasks.
-    pub mirror_tied: bool,
+    /// Absent: resolved when the run is made, like `warmup.mirror_data` (on for `lcs-rl` on a
+    /// mirror-symmetric task, off otherwise; docs/results.md, issue 14's seventh round).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mirror_tied: Option<bool>,
 }
 
 impl LcsInit {
@@ -116,7 +119,7 @@ impl LcsInit {
 
     /// The reflection Θ is tied to (`mirror_tied`), or None.
     pub fn tie(&self) -> Option<lcs::LcsMirror> {
-        self.mirror_tied.then(|| trifinger_mirror(self.n_lambda))
+        (self.mirror_tied == Some(true)).then(|| trifinger_mirror(self.n_lambda))
     }
 }
 
@@ -138,7 +141,7 @@ impl Default for LcsInit {
             s: 0.1,
             learn_c: false,
             init_scale: 1e-3,
-            mirror_tied: false,
+            mirror_tied: None,
         }
     }
 }
@@ -184,9 +187,9 @@ pub struct Warmup {
     pub mirror_data: Option<bool>,
 }
 
-/// The methods whose warm-up fits the reflected data by default on a mirror-symmetric task
-/// (`warmup.mirror_data` absent): LCS-RL's (docs/results.md, issue 14's sixth round). The
-/// violation-loss baseline stays the paper's.
+/// The methods that use the task's mirror symmetry by default on a mirror-symmetric task
+/// (`warmup.mirror_data` and `lcs.mirror_tied` absent): LCS-RL (docs/results.md, issue 14's
+/// sixth and seventh rounds). The baselines stay the paper's.
 pub const MIRROR_BY_DEFAULT: [Method; 1] = [Method::LcsRl];
 
 impl Warmup {
@@ -427,22 +430,23 @@ impl TrainConfig {
         toml::to_string_pretty(self).expect("configuration serialises")
     }
 
-    /// Sets what the configuration leaves to the task: `warmup.mirror_data` when absent (see
-    /// [`MIRROR_BY_DEFAULT`]). A run's configuration is resolved when it is made, so a
+    /// Sets what the configuration leaves to the task: `warmup.mirror_data` and
+    /// `lcs.mirror_tied` when absent (see [`MIRROR_BY_DEFAULT`]). A run's configuration is resolved when it is made, so a
     /// checkpoint holds the choice.
     pub fn resolve_for(&mut self, task: &trifinger::Task) {
-        if self.warmup.mirror_data.is_none() {
-            let symmetric = trifinger::symmetry::mirror_asymmetry(task).is_none();
-            self.warmup.mirror_data = Some(MIRROR_BY_DEFAULT.contains(&self.method) && symmetric);
-        }
+        let by_default = MIRROR_BY_DEFAULT.contains(&self.method)
+            && trifinger::symmetry::mirror_asymmetry(task).is_none();
+        self.warmup.mirror_data.get_or_insert(by_default);
+        self.lcs.mirror_tied.get_or_insert(by_default);
     }
 
     /// Whether a run made with configuration `made` (from its checkpoint) is the run this
     /// configuration, resolved for the same task, asks for. A run made before
-    /// `warmup.mirror_data` existed did not mirror.
+    /// `warmup.mirror_data` or `lcs.mirror_tied` existed did not mirror.
     pub fn same_run(&self, made: &TrainConfig) -> bool {
         let mut made = made.clone();
         made.warmup.mirror_data.get_or_insert(false);
+        made.lcs.mirror_tied.get_or_insert(false);
         *self == made
     }
 
@@ -452,7 +456,7 @@ impl TrainConfig {
         for (key, on) in [
             ("warmup.mirror_data", self.warmup.mirror_data == Some(true)),
             ("ppo.mirror_samples", self.ppo.mirror_samples),
-            ("lcs.mirror_tied", self.lcs.mirror_tied),
+            ("lcs.mirror_tied", self.lcs.mirror_tied == Some(true)),
         ] {
             if let (true, Some(why)) = (on, trifinger::symmetry::mirror_asymmetry(task)) {
                 return Err(LearnError::Config(format!(

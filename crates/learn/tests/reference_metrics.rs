@@ -3,7 +3,8 @@
 //! and `METHOD.jsonl` its metrics.jsonl without the wall times, as written by `lcsrl train
 //! --task cube --config tests/reference/METHOD.toml --seed 3` at commit 2885702 (before the
 //! runs took their clock from the task); `lcs-rl-mirror` (the mirrored warm-up, LCS-RL's
-//! default on the cube since issue 14's sixth round) was written when that default was made. A
+//! default on the cube since issue 14's sixth round) and `lcs-rl-tied` (Θ tied to the reflection,
+//! the default since the seventh) were written when those defaults were made. A
 //! change that is meant to change the numbers
 //! rewrites them: `LCSRL_BLESS=1 cargo test --release -p learn --test reference_metrics`, and
 //! says so in its commit.
@@ -64,6 +65,11 @@ fn lcs_rl_metrics_equal_the_reference() {
 #[test]
 fn lcs_rl_metrics_with_the_mirrored_warm_up_equal_the_reference() {
     reference("lcs-rl-mirror");
+}
+
+#[test]
+fn lcs_rl_metrics_with_the_tied_model_equal_the_reference() {
+    reference("lcs-rl-tied");
 }
 
 #[test]

@@ -251,7 +251,7 @@ fn mirrored_data_and_samples_join_training_and_need_a_symmetric_object() {
     assert!(!p.diagnostics.contains_key("mirrored_samples"));
 
     let banana = trifinger::Task::builtin("banana").unwrap();
-    // Absent, `warmup.mirror_data` is resolved when the run is made: on for LCS-RL on a
+    // Absent, `warmup.mirror_data` and `lcs.mirror_tied` are resolved when the run is made: on for LCS-RL on a
     // mirror-symmetric task, off for the violation-loss baseline and on an asymmetric object.
     for (method, t, want) in [
         (
@@ -264,9 +264,16 @@ fn mirrored_data_and_samples_join_training_and_need_a_symmetric_object() {
     ] {
         let mut c = tiny(method);
         c.warmup.mirror_data = None;
+        c.lcs.mirror_tied = None;
         let run = learn::run::Run::new(c, t).unwrap();
         assert_eq!(
             run.cfg().warmup.mirror_data,
+            Some(want),
+            "{method} on {}",
+            t.name
+        );
+        assert_eq!(
+            run.cfg().lcs.mirror_tied,
             Some(want),
             "{method} on {}",
             t.name
@@ -289,13 +296,13 @@ fn a_tied_model_stays_mirror_symmetric_through_warm_up_and_ppo() {
     let task = cube();
     let mut cfg = tiny(Method::LcsRl);
     cfg.warmup.mirror_data = Some(true);
-    cfg.lcs.mirror_tied = true;
+    cfg.lcs.mirror_tied = Some(true);
     let tie = learn::config::trifinger_mirror(cfg.lcs.n_lambda);
     let mut tied = RlRun::new(cfg.clone(), &task).unwrap();
     let mut free = RlRun::new(
         TrainConfig {
             lcs: learn::config::LcsInit {
-                mirror_tied: false,
+                mirror_tied: Some(false),
                 ..cfg.lcs.clone()
             },
             ..cfg.clone()
@@ -320,7 +327,7 @@ fn a_tied_model_stays_mirror_symmetric_through_warm_up_and_ppo() {
 
     let mut c = tiny(Method::LcsRl);
     c.warmup.mirror_data = Some(false);
-    c.lcs.mirror_tied = true;
+    c.lcs.mirror_tied = Some(true);
     let banana = trifinger::Task::builtin("banana").unwrap();
     let e = RlRun::new(c, &banana).unwrap_err().to_string();
     assert!(
