@@ -146,7 +146,13 @@ mod tests {
     use rand::Rng;
 
     fn data(dims: LcsDims, n: usize) -> Dataset {
-        let truth = LcsParams::random(dims, 0.1, false, 0.5, 77).to_lcs();
+        data_of(&LcsParams::random(dims, 0.1, false, 0.5, 77), n)
+    }
+
+    /// n transitions of `truth` from random states and inputs in [−1, 1].
+    fn data_of(truth: &LcsParams, n: usize) -> Dataset {
+        let dims = truth.dims();
+        let truth = truth.to_lcs();
         let mut rng = ChaCha8Rng::seed_from_u64(78);
         let mut d = Dataset::empty(dims.nx, dims.nu);
         for _ in 0..n {
@@ -221,15 +227,7 @@ mod tests {
         // Transitions of a symmetric system.
         let mut truth = LcsParams::random(dims, 0.1, false, 0.5, 77);
         m.symmetrize(&mut truth).unwrap();
-        let truth = truth.to_lcs();
-        let mut rng = ChaCha8Rng::seed_from_u64(78);
-        let mut d = Dataset::empty(dims.nx, dims.nu);
-        for _ in 0..300 {
-            let x = nalgebra::DVector::from_fn(4, |_, _| rng.random_range(-1.0..1.0));
-            let u = nalgebra::DVector::from_fn(2, |_, _| rng.random_range(-1.0..1.0));
-            let (xn, _) = truth.predict(&x, &u).unwrap();
-            d.push(x.as_slice(), u.as_slice(), xn.as_slice()).unwrap();
-        }
+        let d = data_of(&truth, 300);
         let cfg = VioConfig::default();
         let mut p = LcsParams::random(dims, 0.1, false, 0.001, 1);
         let r = train_tied(&mut p, &d, 20, &cfg, 9, Some(&m)).unwrap();
