@@ -251,9 +251,17 @@ fn mirrored_data_and_samples_join_training_and_need_a_symmetric_object() {
     assert!(!p.diagnostics.contains_key("mirrored_samples"));
 
     let banana = trifinger::Task::builtin("banana").unwrap();
+    let mut fish_can = trifinger::Task::builtin("fish-can").unwrap();
+    fish_can.object.mirror_symmetric = Some(true);
     // Absent, `warmup.mirror_data` and `lcs.mirror_tied` are resolved when the run is made: on for LCS-RL on a
-    // mirror-symmetric task, off for the violation-loss baseline and on an asymmetric object.
+    // mirror-symmetric task (also a scan declared so), off for the violation-loss baseline and
+    // on an asymmetric object.
     for (method, t, want) in [
+        (
+            Method::LcsRl,
+            &fish_can,
+            learn::config::MIRROR_BY_DEFAULT.contains(&Method::LcsRl),
+        ),
         (
             Method::LcsRl,
             &task,

@@ -141,8 +141,12 @@ fn mirrored_equals(p: &Part, q: &Part) -> bool {
 
 /// Why the task is not mirror-symmetric (its object's shape, part by part), or `None` when
 /// it is. Boxes and cylinders centred on the object frame are; a set of parts is when every
-/// part's reflection is one of the parts (same kind, size, position and rotation).
+/// part's reflection is one of the parts (same kind, size, position and rotation); so is an
+/// object declared symmetric (`object.mirror_symmetric`, a scan of a symmetric object).
 pub fn mirror_asymmetry(task: &Task) -> Option<String> {
+    if task.object.mirror_symmetric == Some(true) {
+        return None;
+    }
     let parts = match &task.object.shape {
         Shape::Box { .. } | Shape::Cylinder { .. } => return None,
         s => s.parts(),
@@ -158,6 +162,100 @@ pub fn mirror_asymmetry(task: &Task) -> Option<String> {
         }
     }
     None
+}
+
+/// The 2-D convex hull (counter-clockwise, Andrew's monotone chain) of points seen from above.
+fn hull_2d(mut pts: Vec<[f64; 2]>) -> Vec<[f64; 2]> {
+    pts.sort_by(|a, b| a.partial_cmp(b).unwrap_or(std::cmp::Ordering::Equal));
+    pts.dedup();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: [f64; 2], a: [f64; 2], b: [f64; 2]| {
+        (a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0])
+    };
+    let mut hull: Vec<[f64; 2]> = Vec::with_capacity(2 * pts.len());
+    for pass in 0..2 {
+        let start = hull.len();
+        let seq: Box<dyn Iterator<Item = &[f64; 2]>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
+        for &p in seq {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
+            {
+                hull.pop();
+            }
+            hull.push(p);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+/// Whether `p` is inside the counter-clockwise convex polygon `poly` (edges included).
+fn inside(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
+    poly.len() >= 3
+        && (0..poly.len()).all(|i| {
+            let (a, b) = (poly[i], poly[(i + 1) % poly.len()]);
+            (b[0] - a[0]) * (p[1] - a[1]) - (b[1] - a[1]) * (p[0] - a[0]) >= 0.0
+        })
+}
+
+/// How far the object's footprint (its outline seen from above, the union of its convex parts'
+/// shadows) is from mirror-symmetric: the fraction of its area that its reflection (y → −y)
+/// does not cover, on a 200 × 200 grid over its bounding box. 0 for boxes and cylinders; a
+/// few per cent for the scans of symmetric objects (noise of the scan and of the convex
+/// decomposition); more for objects whose reflection is another object.
+pub fn footprint_asymmetry(task: &Task) -> f64 {
+    footprint_asymmetry_of(&task.object.shape)
+}
+
+/// The most footprint asymmetry ([`footprint_asymmetry`]) an object declared mirror-symmetric
+/// may have, a fifth: the scans of the symmetric YCB objects measure 4–13% (the fish can
+/// 4.1%, the mug 12.2%, the sugar box 12.9%; `tests/ycb.rs`), the wrench, whose jaw is on one
+/// side, 14.6%, the clamp 33% and the banana 53%. A plausibility check on the declaration, not
+/// a proof of symmetry: what a declared object's reflection really does is measured, not
+/// assumed (docs/results.md, issue 14's eighth round).
+pub const MAX_DECLARED_ASYMMETRY: f64 = 0.2;
+
+fn footprint_asymmetry_of(shape: &Shape) -> f64 {
+    let shadows: Vec<Vec<[f64; 2]>> = shape
+        .part_points()
+        .into_iter()
+        .map(|pts| hull_2d(pts.iter().map(|p| [p[0], p[1]]).collect()))
+        .collect();
+    let all = shadows.iter().flatten();
+    let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+    for p in all {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    // The grid is symmetric in y so that a cell's reflection is a cell.
+    let ymax = lo[1].abs().max(hi[1].abs());
+    const N: usize = 200;
+    let cell = |i: usize, lo: f64, hi: f64| lo + (i as f64 + 0.5) * (hi - lo) / N as f64;
+    let covered = |p: [f64; 2]| shadows.iter().any(|s| inside(s, p));
+    let (mut area, mut outside) = (0usize, 0usize);
+    for i in 0..N {
+        for j in 0..N {
+            let p = [cell(i, lo[0], hi[0]), cell(j, -ymax, ymax)];
+            if covered(p) {
+                area += 1;
+                if !covered([p[0], -p[1]]) {
+                    outside += 1;
+                }
+            }
+        }
+    }
+    if area == 0 {
+        return 0.0;
+    }
+    outside as f64 / area as f64
 }
 
 #[cfg(test)]
@@ -192,5 +290,37 @@ mod tests {
         };
         let why = mirror_asymmetry(&t).expect("one off-axis sphere is not symmetric");
         assert!(why.contains("part 0"), "{why}");
+    }
+
+    #[test]
+    fn the_footprint_asymmetry_is_zero_for_a_box_and_the_uncovered_share_otherwise() {
+        let mut t = Task::builtin("cube").unwrap();
+        assert!(footprint_asymmetry(&t) < 1e-12);
+        // A 4 × 2 cm box 5 mm off the axis (y in [−5, 15] mm): its reflection covers y in
+        // [−15, 5] mm, so half its area.
+        t.object.shape = Shape::ConvexParts {
+            parts: vec![Part::Box {
+                half_extents: [0.02, 0.01, 0.01],
+                pos: [0.0, 0.005, 0.0],
+                quat: identity(),
+            }],
+        };
+        let a = footprint_asymmetry(&t);
+        assert!((a - 0.5).abs() < 0.02, "{a}");
+        // Two boxes placed symmetrically: symmetric again.
+        t.object.shape = Shape::ConvexParts {
+            parts: [0.005, -0.005]
+                .map(|y| Part::Box {
+                    half_extents: [0.02, 0.01, 0.01],
+                    pos: [0.0, y, 0.0],
+                    quat: identity(),
+                })
+                .to_vec(),
+        };
+        assert!(footprint_asymmetry(&t) < 1e-12);
+    }
+
+    fn identity() -> [f64; 4] {
+        [1.0, 0.0, 0.0, 0.0]
     }
 }

@@ -288,6 +288,13 @@ pub struct Object {
     /// Sliding friction coefficient of the object's surface (MuJoCo takes the max of a pair).
     pub friction: f64,
     pub shape: Shape,
+    /// Declares the object mirror-symmetric in its own x–z plane though its shape data are not
+    /// exactly (the scan of a symmetric object: a can, a box), so that what needs the task's
+    /// mirror symmetry (`trifinger::symmetry`) treats it as symmetric. Refused when the
+    /// footprint's measured asymmetry ([`crate::symmetry::footprint_asymmetry`]) exceeds
+    /// [`crate::symmetry::MAX_DECLARED_ASYMMETRY`]. Absent: only exact symmetry counts.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mirror_symmetric: Option<bool>,
 }
 
 /// The TriFinger robot (docs/reference.md §6): three 3-joint fingers 120° apart.
@@ -499,6 +506,17 @@ impl Task {
         pos("object.mass", self.object.mass)?;
         nonneg("object.friction", self.object.friction)?;
         validate_shape(&self.object.shape)?;
+        if self.object.mirror_symmetric == Some(true) {
+            let a = crate::symmetry::footprint_asymmetry(self);
+            if a > crate::symmetry::MAX_DECLARED_ASYMMETRY {
+                return Err(format!(
+                    "object.mirror_symmetric = true, but {:.1}% of the object's footprint lies \
+                     outside its reflection (y → −y; at most {:.0}% for a scan of a symmetric object)",
+                    100.0 * a,
+                    100.0 * crate::symmetry::MAX_DECLARED_ASYMMETRY
+                ));
+            }
+        }
         let r = &self.robot;
         pos("robot.base_height", r.base_height)?;
         nonneg("robot.base_radius", r.base_radius)?;

@@ -287,3 +287,47 @@ fn the_push_policy_reaches_and_pushes_every_builtin_object() {
     }
     assert!(failed.is_empty(), "push policy fails on {failed:?}");
 }
+
+/// `object.mirror_symmetric`: a scan of a symmetric object may be declared mirror-symmetric
+/// (what needs the task's symmetry then accepts it); a declaration the footprint contradicts
+/// is refused, with the measured share named.
+#[test]
+fn only_objects_with_a_nearly_symmetric_footprint_may_be_declared_mirror_symmetric() {
+    use trifinger::symmetry::{footprint_asymmetry, mirror_asymmetry, MAX_DECLARED_ASYMMETRY};
+    for name in OBJECTS {
+        let mut task = Task::builtin(name).unwrap();
+        let a = footprint_asymmetry(&task);
+        eprintln!(
+            "{name}: {:.1}% of the footprint outside its reflection",
+            100.0 * a
+        );
+        assert!(
+            mirror_asymmetry(&task).is_some(),
+            "{name}: a scan is not exactly symmetric"
+        );
+        task.object.mirror_symmetric = Some(true);
+        let text = task.to_toml();
+        assert!(text.contains("mirror_symmetric = true"), "{text}");
+        match Task::from_toml_str(&text) {
+            Ok(t) => {
+                assert!(a <= MAX_DECLARED_ASYMMETRY, "{name}: {a}");
+                assert!(mirror_asymmetry(&t).is_none(), "{name}");
+            }
+            Err(e) => {
+                assert!(a > MAX_DECLARED_ASYMMETRY, "{name}: {a}");
+                let msg = e.to_string();
+                assert!(
+                    msg.contains("object.mirror_symmetric") && msg.contains('%'),
+                    "{msg}"
+                );
+            }
+        }
+    }
+    let fish = Task::builtin("fish-can").unwrap();
+    assert!(footprint_asymmetry(&fish) < 0.06, "the can is nearly round");
+    let banana = Task::builtin("banana").unwrap();
+    assert!(
+        footprint_asymmetry(&banana) > 0.4,
+        "the banana is a crescent"
+    );
+}
