@@ -42,12 +42,12 @@ enum Command {
     // (subcommands: one variant per command, its code in src/cmd/<name>.rs)
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() -> std::process::ExitCode {
     // Diagnostics of the libraries (e.g. the native MPC solver's iterations:
     // RUST_LOG=mpc=trace) go to stderr; silent unless RUST_LOG asks.
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("off")).init();
     let cli = Cli::parse();
-    match cli.command {
+    let result = match cli.command {
         Command::Bench(b) => cmd::bench::run(b),
         Command::Rollout(a) => cmd::rollout::run(a),
         Command::Task(c) => cmd::task::run(c),
@@ -55,5 +55,17 @@ fn main() -> anyhow::Result<()> {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Compare(a) => cmd::compare::run(a),
         Command::Experiment(c) => cmd::experiment::run(c),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // The message and its causes, without the stack trace that anyhow adds when
+            // RUST_BACKTRACE is set: a user-facing error names the problem, not the code.
+            eprintln!("Error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            std::process::ExitCode::FAILURE
+        }
     }
 }

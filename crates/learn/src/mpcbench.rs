@@ -80,8 +80,8 @@ pub struct LoopRow {
     pub objective_worse_fraction: f64,
     /// Share where f is below f_ref by more than 1e-6 relative (a better local optimum).
     pub objective_better_fraction: f64,
-    /// Closed-loop success on the success goal set (NaN when skipped).
-    pub success_rate: f64,
+    /// Closed-loop success on the success goal set (None when skipped).
+    pub success_rate: Option<f64>,
     pub success_goals: usize,
     /// MPC failures during the success episodes.
     pub success_mpc_failures: usize,
@@ -287,9 +287,9 @@ pub fn run(
                     cfg.seed,
                     cfg.success_goals,
                 )?;
-                (res.success_rate, res.mpc_failures)
+                (Some(res.success_rate), res.mpc_failures)
             } else {
-                (f64::NAN, 0)
+                (None, 0)
             };
             progress(&format!("{}: {} done", m.name, s.label));
             rows.push(LoopRow {

@@ -255,7 +255,7 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
     );
     for row in &r.rows {
         println!(
-            "{:<18} {:<15} {:>9.3} {:>8.3} {:>6.1} {:>6.1} {:>6} {:>6} {:>9.1e} {:>6.1}% {:>6.1}% {:>7.1}%",
+            "{:<18} {:<15} {:>9.3} {:>8.3} {:>6.1} {:>6.1} {:>6} {:>6} {:>9.1e} {:>6.1}% {:>6.1}% {:>8}",
             row.model,
             row.solver,
             row.median_ms,
@@ -267,7 +267,9 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
             row.objective_excess_median,
             100.0 * row.objective_worse_fraction,
             100.0 * row.objective_better_fraction,
-            100.0 * row.success_rate
+            // No success test (--success-goals 0): a dash, not NaN.
+            row.success_rate
+                .map_or("—".to_string(), |r| format!("{:.1}%", 100.0 * r))
         );
     }
     for v in &r.vjp {
