@@ -1086,31 +1086,21 @@ impl RlRun {
             .collect();
         Ok(up)
     }
+}
 
-    /// Serialises the whole run state (JSON) for a checkpoint.
-    pub fn to_checkpoint(&self) -> String {
-        serde_json::to_string(self).expect("run state serialises")
-    }
-
-    /// Restores a run from [`RlRun::to_checkpoint`]'s output.
-    pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
-        let run: RlRun = serde_json::from_str(text)
-            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
-        let expect = run.cfg.lcs.zeros().n_params();
-        if run.theta.len() != expect || run.theta_adam.m.len() != expect {
-            return Err(LearnError::Checkpoint(format!(
-                "checkpoint Θ has {} entries, the configuration needs {expect}",
-                run.theta.len()
-            )));
-        }
-        if run.log_std.len() != trifinger::NU {
-            return Err(LearnError::Checkpoint(format!(
+impl crate::run::Checkpoint for RlRun {
+    fn check_restored(&self) -> Result<(), String> {
+        crate::run::check_theta_len(&self.cfg, self.theta.len())?;
+        crate::run::check_theta_len(&self.cfg, self.theta_adam.m.len())
+            .map_err(|e| format!("{e} (Adam's moments of Θ)"))?;
+        if self.log_std.len() != trifinger::NU {
+            return Err(format!(
                 "checkpoint log σ has {} entries, expected {}",
-                run.log_std.len(),
+                self.log_std.len(),
                 trifinger::NU
-            )));
+            ));
         }
-        Ok(run)
+        Ok(())
     }
 }
 

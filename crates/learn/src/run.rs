@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 
-use serde::{Deserialize, Serialize};
+use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 use lcs::LcsParams;
 use trifinger::Task;
@@ -98,6 +98,41 @@ impl IterMetrics {
     }
 }
 
+/// A method's whole run state as a checkpoint. Every method's checkpoint is one format: the
+/// JSON of its run (configuration, iteration, metrics, clock, model, optimiser state, data),
+/// written by [`Checkpoint::to_checkpoint`] between iterations and restored by
+/// [`Checkpoint::from_checkpoint`], which also checks what the configuration implies;
+/// [`Run::from_checkpoint`] reads the method from the configuration.
+pub trait Checkpoint: Serialize + DeserializeOwned {
+    /// Why the restored state does not fit its own configuration (sizes), or `Ok`.
+    fn check_restored(&self) -> Result<(), String>;
+
+    /// Serialises the whole run state (JSON).
+    fn to_checkpoint(&self) -> String {
+        serde_json::to_string(self).expect("run state serialises")
+    }
+
+    /// Restores a run from [`Checkpoint::to_checkpoint`]'s output.
+    fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
+        let run: Self = serde_json::from_str(text)
+            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
+        run.check_restored().map_err(LearnError::Checkpoint)?;
+        Ok(run)
+    }
+}
+
+/// A restored Θ (or its optimiser's moments) has the length the configuration's LCS needs.
+pub(crate) fn check_theta_len(cfg: &TrainConfig, len: usize) -> Result<(), String> {
+    let expect = cfg.lcs.zeros().n_params();
+    if len == expect {
+        Ok(())
+    } else {
+        Err(format!(
+            "checkpoint Θ has {len} entries, the configuration needs {expect}"
+        ))
+    }
+}
+
 /// One training method's run, between iterations.
 pub trait TrainingRun {
     fn cfg(&self) -> &TrainConfig;
@@ -146,7 +181,7 @@ macro_rules! training_run {
                 $bounds(self, task)
             }
             fn to_checkpoint(&self) -> String {
-                <$t>::to_checkpoint(self)
+                Checkpoint::to_checkpoint(self)
             }
         }
     };

@@ -241,23 +241,10 @@ impl VioRun {
         self.metrics.push(m.clone());
         Ok(m)
     }
+}
 
-    /// Serialises the whole run state (JSON) for a checkpoint.
-    pub fn to_checkpoint(&self) -> String {
-        serde_json::to_string(self).expect("run state serialises")
-    }
-
-    /// Restores a run from [`VioRun::to_checkpoint`]'s output.
-    pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
-        let run: VioRun = serde_json::from_str(text)
-            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
-        let expect = run.cfg.lcs.zeros().n_params();
-        if run.theta.len() != expect {
-            return Err(LearnError::Checkpoint(format!(
-                "checkpoint Θ has {} entries, the configuration needs {expect}",
-                run.theta.len()
-            )));
-        }
-        Ok(run)
+impl crate::run::Checkpoint for VioRun {
+    fn check_restored(&self) -> Result<(), String> {
+        crate::run::check_theta_len(&self.cfg, self.theta.len())
     }
 }

@@ -1,6 +1,7 @@
 //! PDDM (docs/reference.md §8): the ensemble learns a smooth system, filtered MPPI with the true dynamics
 //! reaches a goal, and a tiny training run is deterministic and resumable.
 
+use learn::run::Checkpoint;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

@@ -4,6 +4,7 @@
 
 use learn::config::{Method, TrainConfig};
 use learn::rl::RlRun;
+use learn::run::Checkpoint;
 use learn::run::IterMetrics;
 
 /// A tiny LCS-RL run on the real task: 80 warm-up steps (2 random rollouts, then one

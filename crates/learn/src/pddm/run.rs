@@ -310,26 +310,20 @@ impl PddmRun {
         self.metrics.push(m.clone());
         Ok(m)
     }
+}
 
-    /// Serialises the whole run state (JSON) for a checkpoint.
-    pub fn to_checkpoint(&self) -> String {
-        serde_json::to_string(self).expect("run state serialises")
-    }
-
-    /// Restores a run from [`PddmRun::to_checkpoint`]'s output.
-    pub fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
-        let run: PddmRun = serde_json::from_str(text)
-            .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
-        run.ensemble
+impl crate::run::Checkpoint for PddmRun {
+    fn check_restored(&self) -> Result<(), String> {
+        self.ensemble
             .validate()
-            .map_err(|e| LearnError::Checkpoint(format!("ensemble: {e}")))?;
-        if run.ensemble.members.len() != run.cfg.pddm.ensemble {
-            return Err(LearnError::Checkpoint(format!(
+            .map_err(|e| format!("ensemble: {e}"))?;
+        if self.ensemble.members.len() != self.cfg.pddm.ensemble {
+            return Err(format!(
                 "checkpoint has {} ensemble members, the configuration needs {}",
-                run.ensemble.members.len(),
-                run.cfg.pddm.ensemble
-            )));
+                self.ensemble.members.len(),
+                self.cfg.pddm.ensemble
+            ));
         }
-        Ok(run)
+        Ok(())
     }
 }
