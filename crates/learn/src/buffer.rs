@@ -17,6 +17,10 @@ pub struct Episode {
     pub success: bool,
     pub final_pos_err: f64,
     pub final_yaw_err: f64,
+    /// The object's largest tilt during the episode (rad; `trifinger::StepInfo::tilt`): above
+    /// about 0.3 it has tipped over. 0 in records made before it was kept.
+    #[serde(default)]
+    pub max_tilt: f64,
     /// MPC solves that failed during the episode (the fallback action was used).
     pub mpc_failures: usize,
     /// The Gaussian policy's sampled (unclipped) actions, when it acted (eq. 6).
@@ -158,6 +162,7 @@ mod tests {
             success: false,
             final_pos_err: 0.0,
             final_yaw_err: 0.0,
+            max_tilt: 0.0,
             mpc_failures: 0,
             sampled: None,
             plans: None,

@@ -105,6 +105,7 @@ pub fn run_episode_with(
         success: false,
         final_pos_err: f64::NAN,
         final_yaw_err: f64::NAN,
+        max_tilt: 0.0,
         mpc_failures: 0,
         sampled: records.then(Vec::new),
         plans: records.then(Vec::new),
@@ -134,6 +135,7 @@ pub fn run_episode_with(
         ep.actions.push(u);
         ep.rewards.push(step.reward);
         ep.states.push(step.state.to_vec());
+        ep.max_tilt = ep.max_tilt.max(step.info.tilt);
         x = step.state;
         if step.done {
             ep.success = step.info.success;

@@ -42,6 +42,9 @@ pub struct StepInfo {
     pub yaw_err: f64,
     /// C(x_t, u_t) with the executed (clipped) action (eq. 13).
     pub cost: f64,
+    /// The object's tilt at x_{t+1}: the angle of its z axis from the world's (rad; 0 resting
+    /// on its resting face, π/2 fallen on its side). Not in the state (eq. 9): a diagnostic.
+    pub tilt: f64,
 }
 
 /// One TriFinger environment.
@@ -275,6 +278,7 @@ impl Env {
                 pos_err,
                 yaw_err,
                 cost,
+                tilt: self.object_tilt(),
             },
         })
     }
@@ -310,6 +314,14 @@ impl Env {
     pub fn object_pose(&self) -> ([f64; 3], [f64; 4]) {
         let q = &self.data.qpos()[NQ_FINGERS..NQ_FINGERS + 7];
         ([q[0], q[1], q[2]], [q[3], q[4], q[5], q[6]])
+    }
+
+    /// The angle of the object's z axis from the world's z (rad).
+    pub fn object_tilt(&self) -> f64 {
+        let (_, q) = self.object_pose();
+        // The world z component of the body z axis: R[2][2] = 1 − 2(x² + y²).
+        let zz = 1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2]);
+        zz.clamp(-1.0, 1.0).acos()
     }
 
     /// The MuJoCo data (read-only), for diagnostics and tests.

@@ -71,7 +71,8 @@ fn state_equals_mujoco_site_and_body_positions() {
     let mut policy = RandomPolicy::new(&task, 11);
     for _ in 0..8 {
         let u = policy.act(&env.state());
-        env.step(&u).unwrap();
+        let step = env.step(&u).unwrap();
+        assert_eq!(step.info.tilt, env.object_tilt());
     }
     let x = env.state();
     // An independent MjData at the env's qpos, forward kinematics from scratch.
@@ -95,6 +96,8 @@ fn state_equals_mujoco_site_and_body_positions() {
     let b = data.xpos()[body];
     assert_eq!([x[0], x[1]], [b[0], b[1]]);
     let m = data.xmat()[body]; // row-major rotation
+    // The step's tilt diagnostic is the angle of the body's z axis from the world's.
+    assert!((env.object_tilt() - m[8].clamp(-1.0, 1.0).acos()).abs() < 1e-7);
     let yaw = m[3].atan2(m[0]);
     let d = (x[2] - yaw).rem_euclid(2.0 * std::f64::consts::PI);
     assert!(

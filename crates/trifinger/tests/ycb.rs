@@ -288,14 +288,22 @@ fn the_push_policy_reaches_and_pushes_every_builtin_object() {
     assert!(failed.is_empty(), "push policy fails on {failed:?}");
 }
 
-/// `object.mirror_symmetric`: a scan of a symmetric object may be declared mirror-symmetric
-/// (what needs the task's symmetry then accepts it); a declaration the footprint contradicts
-/// is refused, with the measured share named.
+/// `object.mirror_symmetric`: a scan of a symmetric object may be declared mirror-symmetric, as
+/// the built-in sugar box, fish can and mug are (what needs the task's symmetry then accepts
+/// it); a declaration the footprint contradicts is refused, with the measured share named.
 #[test]
 fn only_objects_with_a_nearly_symmetric_footprint_may_be_declared_mirror_symmetric() {
     use trifinger::symmetry::{footprint_asymmetry, mirror_asymmetry, MAX_DECLARED_ASYMMETRY};
     for name in OBJECTS {
         let mut task = Task::builtin(name).unwrap();
+        let declared = task.object.mirror_symmetric == Some(true);
+        assert_eq!(
+            declared,
+            ["sugar-box", "fish-can", "mug"].contains(&name),
+            "{name}: the built-in tasks declare the symmetric objects"
+        );
+        assert_eq!(mirror_asymmetry(&task).is_none(), declared, "{name}");
+        task.object.mirror_symmetric = None;
         let a = footprint_asymmetry(&task);
         eprintln!(
             "{name}: {:.1}% of the footprint outside its reflection",
