@@ -96,6 +96,7 @@ fn state_equals_mujoco_site_and_body_positions() {
     let b = data.xpos()[body];
     assert_eq!([x[0], x[1]], [b[0], b[1]]);
     let m = data.xmat()[body]; // row-major rotation
+
     // The step's tilt diagnostic is the angle of the body's z axis from the world's.
     assert!((env.object_tilt() - m[8].clamp(-1.0, 1.0).acos()).abs() < 1e-7);
     let yaw = m[3].atan2(m[0]);
