@@ -12,10 +12,13 @@ Output, per object: third_party/ycb/<name>.json with the convex parts' vertices 
     p_obj is the centre of mass;
   * z = up when the object rests on its resting face (faces of the convex hull of all
     parts, scipy). "stable": of the faces that hold the COM until the object tilts by
-    MIN_TIPPING_ANGLE, the one with the lowest COM. "end": the plane normal to the longest
-    principal axis at its firmer end, vertices within 3 mm flattened (the sugar box stands upright: lying on its largest face its 176 x 95 mm
-    footprint covers a fingertip's start position (q0 of docs/reference.md §6, fingertips 9.5 cm from the
-    centre) at every yaw);
+    MIN_TIPPING_ANGLE, the one with the lowest COM. "side": the plane normal to the middle
+    principal axis at its firmer end, vertices within 6 mm flattened (the sugar box lies on its
+    176 x 48 mm side, 93 mm tall: lying on its largest face its 176 x 93 mm footprint covers a
+    fingertip's start position (q0 of docs/reference.md §6, fingertips 10 cm from the centre)
+    at every yaw, and standing upright on its 93 x 48 mm end it tips over beyond 0.15 rad and
+    did in 4-12% of LCS-RL's episodes, docs/results.md). "end": the same at the longest
+    principal axis (`sugar_box_upright`, the pose before, kept for its results);
   * x = the long axis of the footprint seen from above (the principal axis of the hull's
     vertices projected on the table plane), its sign given per object (X_SIGN) so that the
     fingertips' start positions are clear of the object at yaw 0 (the other sign overlaps a
@@ -46,7 +49,8 @@ from scipy.spatial import ConvexHull
 # name: (YCB file stem, real mass in kg from docs/reference.md §6, resting face, sign of x along the
 # footprint's long axis: +1 = the side where the object extends farther from its COM).
 OBJECTS = {
-    "sugar_box": ("004_sugar_box", 0.514, "end", 1),
+    "sugar_box": ("004_sugar_box", 0.514, "side", 1),
+    "sugar_box_upright": ("004_sugar_box", 0.514, "end", 1),
     "fish_can": ("007_tuna_fish_can", 0.171, "stable", 1),
     "mug": ("025_mug", 0.118, "stable", 1),
     "wrench": ("042_adjustable_wrench", 0.252, "stable", -1),
@@ -67,10 +71,11 @@ SEED = 0
 FORMAT_VERSION = 1
 # A resting face must hold the COM until the object tilts this far (rad).
 MIN_TIPPING_ANGLE = 0.25
-# Vertices this close to the resting plane are moved onto it (m); 3 mm for an "end" face
-# normal to the long axis (the sugar box's scanned, simplified ends bulge that much).
-FLATTEN = 1e-3
-END_FLATTEN = 3e-3
+# Vertices this close to the resting plane are moved onto it (m), per resting rule: 3 mm for
+# an end normal to the long axis (the sugar box's scanned, simplified ends bulge that much), 6
+# mm for a side (its scanned 176 mm side bulges by about 6 mm: within 3 mm of its lowest point
+# the scan spans 128 mm of its length, within 6 mm 175 mm).
+FLATTEN = {"stable": 1e-3, "end": 3e-3, "side": 6e-3}
 
 
 def read_stl(path):
@@ -116,7 +121,7 @@ def faces(points):
         if any(np.dot(n, m) > 1.0 - 1e-9 for m in seen):
             continue
         seen.append(n)
-        on = points[points @ n > h - FLATTEN]  # within 1 mm of the plane: what it rocks on
+        on = points[points @ n > h - FLATTEN["stable"]]  # within 1 mm of the plane: what it rocks on
         out.append((n, h, face_tipping_angle(on, n, h)))
     return out
 
@@ -136,21 +141,22 @@ def resting_down(points, rest):
     the COM. "stable": of the faces that tip only beyond MIN_TIPPING_ANGLE, the one with the
     lowest centre of mass (the face nearest the COM can be a small facet: the clamp balanced on one
     near its centre; the mug also rests on its rim, with its COM 6 mm higher).
-    "end": the plane normal to the longest principal axis at its firmer end."""
+    "end" / "side": the plane normal to the longest / the middle principal axis at its firmer
+    end."""
     fs = faces(points)
     if rest == "stable":
         firm = [f for f in fs if f[2] >= MIN_TIPPING_ANGLE] or [max(fs, key=lambda f: f[2])]
         n, h, tip = min(firm, key=lambda f: f[1])
     else:
-        # The plane normal to the longest principal axis at its firmer end, so that the object
-        # stands straight (the sugar box's hull facets at its ends lean by up to 4 degrees).
-        w, vecs = np.linalg.eigh(points.T @ points)
-        ax = vecs[:, np.argmax(w)]
+        # The plane normal to a principal axis at its firmer end, so that the object stands
+        # straight (the sugar box's hull facets at its ends lean by up to 4 degrees).
+        w, vecs = np.linalg.eigh(points.T @ points)  # ascending
+        ax = vecs[:, {"end": 2, "side": 1}[rest]]
         ends = []
         for n in (ax, -ax):
             proj = points @ n
             h = proj.max()
-            ends.append((n, h, face_tipping_angle(points[proj > h - END_FLATTEN], n, h)))
+            ends.append((n, h, face_tipping_angle(points[proj > h - FLATTEN[rest]], n, h)))
         n, h, tip = max(ends, key=lambda f: f[2])
     return n, h, tip
 
@@ -204,7 +210,7 @@ def decompose(name, stl_dir, out_dir):
     # end rocked by 0.03 rad on MuJoCo's table), so vertices within FLATTEN of the resting
     # plane z = -h move onto it; then the origin is put back on the centre of mass.
     local = [(np.asarray(v) - com) @ rot.T for v, _ in parts]
-    flatten = END_FLATTEN if rest == "end" else FLATTEN
+    flatten = FLATTEN[rest]
     for p in local:
         p[p[:, 2] < -h + flatten, 2] = -h
     vols, cens = zip(*(hull_volume_centroid(p, ConvexHull(p).simplices) for p in local))

@@ -146,7 +146,8 @@ pub enum Shape {
     ConvexParts {
         parts: Vec<Part>,
     },
-    /// A scanned YCB object (`sugar_box`, `fish_can`, `mug`, `wrench`, `clamp`, `banana`):
+    /// A scanned YCB object (`sugar_box`, `fish_can`, `mug`, `wrench`, `clamp`, `banana`, and
+    /// `sugar_box_upright`, the sugar box standing on an end):
     /// its cached convex decomposition, read when the task is loaded ([`Shape::resolve`];
     /// see [`crate::ycb`] for the object frame). Only the name is written back to TOML.
     Ycb {

@@ -29,7 +29,9 @@
 //! of the parts at uniform density (computed as MuJoCo does, so `p_obj` in the state is the
 //! centre of mass), z up when the object rests on its resting face (of the faces of its
 //! convex hull that hold the centre of mass until it tilts by 0.25 rad, the one with the
-//! lowest centre of mass; the sugar box instead stands upright on an end), x along the long
+//! lowest centre of mass; the sugar box instead lies on its 176 × 48 mm side, and
+//! `sugar_box_upright`, its pose before the ninth round of issue 14, stands on its 93 × 48 mm
+//! end, where it tips over beyond 0.15 rad), x along the long
 //! axis of its footprint seen from above, its sign chosen per object so that the fingertips
 //! start clear of it. The state's yaw α is the rotation of that x axis about the world z.
 
@@ -43,6 +45,7 @@ use crate::TaskError;
 /// The objects of Table I: (name in a task file, YCB file, mass in kg from docs/reference.md §6).
 pub const OBJECTS: &[(&str, &str, f64)] = &[
     ("sugar_box", "004_sugar_box", 0.514),
+    ("sugar_box_upright", "004_sugar_box", 0.514),
     ("fish_can", "007_tuna_fish_can", 0.171),
     ("mug", "025_mug", 0.118),
     ("wrench", "042_adjustable_wrench", 0.252),

@@ -183,6 +183,41 @@ fn a_fingertip_pushes_with_about_0_3_newton_too_little_for_the_real_masses() {
 }
 
 #[test]
+fn the_sugar_box_lies_on_its_side_and_its_upright_pose_is_kept() {
+    // Issue 14, ninth round: the built-in box lies on its 176 × 48 mm side, 93 mm tall, x along
+    // its length; `sugar_box_upright` (the pose before, `configs/sugar/sb-light.toml`) stands
+    // on its 93 × 48 mm end. Same scan, so the same three sides (within the 6 mm flattening).
+    let side = ycb::read_cached("sugar_box").unwrap();
+    let up = ycb::read_cached("sugar_box_upright").unwrap();
+    let [x, y, z] = side.extent;
+    assert!(
+        x > 0.17 && (0.04..0.055).contains(&y) && (0.085..0.1).contains(&z),
+        "{:?}",
+        side.extent
+    );
+    let [ux, uy, uz] = up.extent;
+    assert!(
+        (0.085..0.1).contains(&ux) && (0.04..0.055).contains(&uy) && uz > 0.17,
+        "{:?}",
+        up.extent
+    );
+    assert!((x - uz).abs() < 0.006 && (y - uy).abs() < 0.006 && (z - ux).abs() < 0.006);
+    // Its centre of mass about half as high as upright's.
+    assert!(
+        side.rest_height < 0.55 * up.rest_height,
+        "{} vs {}",
+        side.rest_height,
+        up.rest_height
+    );
+    let task = Task::from_file(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../configs/sugar/sb-light.toml"
+    ))
+    .unwrap();
+    assert!((task.object.shape.rest_height() - up.rest_height).abs() < 1e-6);
+}
+
+#[test]
 fn unknown_or_missing_objects_are_named_with_the_command_to_run() {
     let dir = std::env::temp_dir().join(format!("ycb-empty-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
