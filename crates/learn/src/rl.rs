@@ -34,7 +34,7 @@ use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
 use crate::policy::{solver_for, Bounds};
 use crate::ppo::{self, Advantage, MpcContext, Optimizer, PpoSettings, Resolve, Sample};
-use crate::run::IterMetrics;
+use crate::run::{IterMetrics, Tally};
 use crate::seeds::{self, Purpose};
 use crate::value::{value_features, ValueNet};
 use crate::vio::VioRun;
@@ -383,13 +383,7 @@ impl RlRun {
         if let Some(v) = self.warmup.as_mut() {
             return v.params();
         }
-        if self.params.is_none() {
-            let mut p = self.cfg.lcs.zeros();
-            p.set_theta(&self.theta)
-                .expect("checkpoint Θ has the configured length");
-            self.params = Some(p);
-        }
-        self.params.as_ref().unwrap()
+        crate::run::params_of(&mut self.params, &self.cfg, &self.theta)
     }
 
     /// The MPC's input bounds: Algorithm 1's during the warm-up; in the main phase the
@@ -572,10 +566,6 @@ impl RlRun {
         // Evaluate on the fixed goals with the updated model (the mean action, no noise).
         let last = self.is_done();
         let eval = scheduled_evaluation(task, &lcs_new, &self.cfg, &bounds, self.iter, last)?;
-        let (eval_mpc, eval_sim) = eval
-            .as_ref()
-            .map_or((0, 0), |e| (e.mpc_failures, e.sim_failures));
-        self.wall_s += started.elapsed().as_secs_f64();
         let n_last = batch
             .samples
             .len()
@@ -583,20 +573,28 @@ impl RlRun {
             .min(update.clip_fracs.len());
         let tail = |v: &[f64]| mean(&v[v.len() - n_last..]);
         let minutes = self.clock.minutes(self.env_steps);
+        let tally = Tally {
+            mpc_failures: rollouts.mpc_failures + batch.failures + update.failures,
+            sim_failures: rollouts.sim_failures,
+            rollout_success: rollouts.success_rate(),
+        };
         let m = IterMetrics {
             train_loss,
-            mpc_failures: rollouts.mpc_failures + batch.failures + update.failures + eval_mpc,
-            sim_failures: rollouts.sim_failures + eval_sim,
-            rollout_success: rollouts.success_rate(),
-            wall_s: self.wall_s,
             ppo_loss: Some(tail(&update.ppo_losses)),
             clip_fraction: Some(tail(&update.clip_fracs)),
             approx_kl: Some(tail(&update.kls)),
             value_loss: Some(value_loss),
             sigma: Some(mean(&log_std.iter().map(|l| l.exp()).collect::<Vec<_>>())),
-            iter_wall_s: started.elapsed().as_secs_f64(),
             diagnostics: diagnostics(&rollouts, &batch, &update, &after),
-            ..IterMetrics::new(i, self.env_steps, minutes, eval.as_ref())
+            ..IterMetrics::ended(
+                i,
+                self.env_steps,
+                minutes,
+                tally,
+                eval.as_ref(),
+                started,
+                &mut self.wall_s,
+            )
         };
         self.metrics.push(m.clone());
         Ok(m)

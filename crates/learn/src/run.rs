@@ -6,12 +6,14 @@
 //! its checkpoint.
 
 use std::collections::BTreeMap;
+use std::time::Instant;
 
 use serde::{de::DeserializeOwned, Deserialize, Serialize};
 
 use lcs::LcsParams;
 use trifinger::Task;
 
+use crate::buffer::Episode;
 use crate::config::{Method, TrainConfig};
 use crate::eval::EvalResult;
 use crate::pddm::PddmRun;
@@ -98,6 +100,60 @@ impl IterMetrics {
     }
 }
 
+impl IterMetrics {
+    /// The end of every method's iteration: iteration `iter`'s metrics after `env_steps`
+    /// steps (`minutes` of data), the collection's `tally` with the fixed-goal evaluation's
+    /// failures added, and the wall times (this iteration's since `started`, added to the
+    /// run's `wall_s`). The method then sets its own figures (`train_loss`, PPO's).
+    pub(crate) fn ended(
+        iter: usize,
+        env_steps: usize,
+        minutes: f64,
+        tally: Tally,
+        eval: Option<&EvalResult>,
+        started: Instant,
+        wall_s: &mut f64,
+    ) -> Self {
+        let (eval_mpc, eval_sim) = eval.map_or((0, 0), |e| (e.mpc_failures, e.sim_failures));
+        *wall_s += started.elapsed().as_secs_f64();
+        Self {
+            mpc_failures: tally.mpc_failures + eval_mpc,
+            sim_failures: tally.sim_failures + eval_sim,
+            rollout_success: tally.rollout_success,
+            wall_s: *wall_s,
+            iter_wall_s: started.elapsed().as_secs_f64(),
+            ..Self::new(iter, env_steps, minutes, eval)
+        }
+    }
+}
+
+/// What an iteration's data collection adds to its metrics ([`IterMetrics::ended`]).
+pub(crate) struct Tally {
+    /// Failed MPC solves (the collection's, and PPO's re-solves for LCS-RL).
+    pub mpc_failures: usize,
+    /// Episodes dropped because MuJoCo became unstable.
+    pub sim_failures: usize,
+    /// Success of the collected episodes.
+    pub rollout_success: f64,
+}
+
+impl Tally {
+    /// The collected `episodes` (their simulation failures already dropped, `sim_failures`
+    /// of them): their failed solves and success rate (NaN when none is left).
+    pub(crate) fn of(episodes: &[Episode], sim_failures: usize) -> Self {
+        let rollout_success = if episodes.is_empty() {
+            f64::NAN
+        } else {
+            episodes.iter().filter(|e| e.success).count() as f64 / episodes.len() as f64
+        };
+        Self {
+            mpc_failures: episodes.iter().map(|e| e.mpc_failures).sum(),
+            sim_failures,
+            rollout_success,
+        }
+    }
+}
+
 /// A method's whole run state as a checkpoint. Every method's checkpoint is one format: the
 /// JSON of its run (configuration, iteration, metrics, clock, model, optimiser state, data),
 /// written by [`Checkpoint::to_checkpoint`] between iterations and restored by
@@ -119,6 +175,21 @@ pub trait Checkpoint: Serialize + DeserializeOwned {
         run.check_restored().map_err(LearnError::Checkpoint)?;
         Ok(run)
     }
+}
+
+/// The model of Θ, built once into `cache` (a run keeps Θ and rebuilds its [`LcsParams`]
+/// after a restore).
+pub(crate) fn params_of<'a>(
+    cache: &'a mut Option<LcsParams>,
+    cfg: &TrainConfig,
+    theta: &[f64],
+) -> &'a LcsParams {
+    cache.get_or_insert_with(|| {
+        let mut p = cfg.lcs.zeros();
+        p.set_theta(theta)
+            .expect("checkpoint Θ has the configured length");
+        p
+    })
 }
 
 /// A restored Θ (or its optimiser's moments) has the length the configuration's LCS needs.

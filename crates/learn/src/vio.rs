@@ -25,7 +25,7 @@ use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
 use crate::config::TrainConfig;
 use crate::eval::scheduled_evaluation;
 use crate::policy::Bounds;
-use crate::run::IterMetrics;
+use crate::run::{IterMetrics, Tally};
 use crate::seeds::{self, Purpose};
 use crate::LearnError;
 
@@ -113,13 +113,7 @@ impl VioRun {
 
     /// The current model.
     pub fn params(&mut self) -> &LcsParams {
-        if self.params.is_none() {
-            let mut p = self.cfg.lcs.zeros();
-            p.set_theta(&self.theta)
-                .expect("checkpoint Θ has the configured length");
-            self.params = Some(p);
-        }
-        self.params.as_ref().unwrap()
+        crate::run::params_of(&mut self.params, &self.cfg, &self.theta)
     }
 
     /// The MPC's input bounds at iteration `iter`: the trust region around the buffer's
@@ -182,13 +176,8 @@ impl VioRun {
                 explore_std: w.explore_std,
             }
         };
-        let (episodes, mut sim_failures) = drop_sim_failures(collect(task, behaviour, &specs)?);
-        let mut mpc_failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
-        let rollout_success = if episodes.is_empty() {
-            f64::NAN
-        } else {
-            episodes.iter().filter(|e| e.success).count() as f64 / episodes.len() as f64
-        };
+        let (episodes, sim_failures) = drop_sim_failures(collect(task, behaviour, &specs)?);
+        let tally = Tally::of(&episodes, sim_failures);
         self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
         self.buffer.extend(episodes);
 
@@ -223,20 +212,18 @@ impl VioRun {
             self.iter,
             last,
         )?;
-        if let Some(e) = &eval {
-            mpc_failures += e.mpc_failures;
-            sim_failures += e.sim_failures;
-        }
-        self.wall_s += started.elapsed().as_secs_f64();
         let minutes = self.clock.minutes(self.env_steps);
         let m = IterMetrics {
             train_loss,
-            mpc_failures,
-            sim_failures,
-            rollout_success,
-            wall_s: self.wall_s,
-            iter_wall_s: started.elapsed().as_secs_f64(),
-            ..IterMetrics::new(i, self.env_steps, minutes, eval.as_ref())
+            ..IterMetrics::ended(
+                i,
+                self.env_steps,
+                minutes,
+                tally,
+                eval.as_ref(),
+                started,
+                &mut self.wall_s,
+            )
         };
         self.metrics.push(m.clone());
         Ok(m)

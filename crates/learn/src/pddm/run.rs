@@ -19,7 +19,7 @@ use crate::collect::{
 };
 use crate::config::{Method, TrainConfig};
 use crate::eval::{eval_specs, summarise, EvalResult};
-use crate::run::IterMetrics;
+use crate::run::{IterMetrics, Tally};
 use crate::seeds::{self, Purpose};
 use crate::LearnError;
 
@@ -249,7 +249,7 @@ impl PddmRun {
                 noise_seed: None,
             })
             .collect();
-        let (episodes, mut sim_failures) = drop_sim_failures(if i == 0 {
+        let (episodes, sim_failures) = drop_sim_failures(if i == 0 {
             self.last_plan_s = None;
             collect(task, Behaviour::Random, &specs)?
         } else {
@@ -257,12 +257,7 @@ impl PddmRun {
             self.last_plan_s = Some(median(&mut times));
             eps
         });
-        let mut failures: usize = episodes.iter().map(|e| e.mpc_failures).sum();
-        let rollout_success = if episodes.is_empty() {
-            f64::NAN
-        } else {
-            episodes.iter().filter(|e| e.success).count() as f64 / episodes.len() as f64
-        };
+        let tally = Tally::of(&episodes, sim_failures);
         self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
         self.data.extend(episodes);
 
@@ -292,20 +287,18 @@ impl PddmRun {
         } else {
             None
         };
-        if let Some(e) = &eval {
-            failures += e.mpc_failures;
-            sim_failures += e.sim_failures;
-        }
-        self.wall_s += started.elapsed().as_secs_f64();
         let minutes = self.clock.minutes(self.env_steps);
         let m = IterMetrics {
             train_loss,
-            mpc_failures: failures,
-            sim_failures,
-            rollout_success,
-            wall_s: self.wall_s,
-            iter_wall_s: started.elapsed().as_secs_f64(),
-            ..IterMetrics::new(i, self.env_steps, minutes, eval.as_ref())
+            ..IterMetrics::ended(
+                i,
+                self.env_steps,
+                minutes,
+                tally,
+                eval.as_ref(),
+                started,
+                &mut self.wall_s,
+            )
         };
         self.metrics.push(m.clone());
         Ok(m)
