@@ -51,6 +51,7 @@ from scipy.spatial import ConvexHull
 OBJECTS = {
     "sugar_box": ("004_sugar_box", 0.514, "side", 1),
     "sugar_box_upright": ("004_sugar_box", 0.514, "end", 1),
+    "sugar_box_box": ("004_sugar_box", 0.514, "side", 1),
     "fish_can": ("007_tuna_fish_can", 0.171, "stable", 1),
     "mug": ("025_mug", 0.118, "stable", 1),
     "wrench": ("042_adjustable_wrench", 0.252, "stable", -1),
@@ -68,6 +69,9 @@ SEARCH = dict(
     resolution=400, mcts_iterations=40, mcts_nodes=10, mcts_max_depth=2, preprocess_resolution=30
 )
 SEED = 0
+# Objects whose parts are replaced by their bounding box in the object frame (one part of 8
+# vertices): a box whose scan is dented and rounded.
+BOXES = {"sugar_box_box"}
 FORMAT_VERSION = 1
 # A resting face must hold the COM until the object tilts this far (rad).
 MIN_TIPPING_ANGLE = 0.25
@@ -213,6 +217,11 @@ def decompose(name, stl_dir, out_dir):
     flatten = FLATTEN[rest]
     for p in local:
         p[p[:, 2] < -h + flatten, 2] = -h
+    if name in BOXES:
+        lo, hi = np.concatenate(local).min(axis=0), np.concatenate(local).max(axis=0)
+        local = [np.array([[(lo, hi)[(k >> a) & 1][a] for a in range(3)] for k in range(8)])]
+        half = (hi - lo) / 2.0
+        h, tip = half[2], float(np.arctan2(min(half[0], half[1]), half[2]))
     vols, cens = zip(*(hull_volume_centroid(p, ConvexHull(p).simplices) for p in local))
     vols, cens = np.array(vols), np.array(cens)
     shift = (vols[:, None] * cens).sum(axis=0) / vols.sum()
@@ -242,6 +251,7 @@ def decompose(name, stl_dir, out_dir):
             "note": "p_object = rotation (p_mesh - com_in_mesh)",
         },
         "resting_face": rest,
+        "bounding_box": name in BOXES,
         "tipping_angle": tip,
         "x_sign": x_sign,
         "rest_height": float(-lo[2]),

@@ -572,29 +572,21 @@ impl RlRun {
             .div_ceil(s.minibatch)
             .min(update.clip_fracs.len());
         let tail = |v: &[f64]| mean(&v[v.len() - n_last..]);
-        let minutes = self.clock.minutes(self.env_steps);
         let tally = Tally {
+            started,
+            train_loss,
             mpc_failures: rollouts.mpc_failures + batch.failures + update.failures,
             sim_failures: rollouts.sim_failures,
             rollout_success: rollouts.success_rate(),
         };
         let m = IterMetrics {
-            train_loss,
             ppo_loss: Some(tail(&update.ppo_losses)),
             clip_fraction: Some(tail(&update.clip_fracs)),
             approx_kl: Some(tail(&update.kls)),
             value_loss: Some(value_loss),
             sigma: Some(mean(&log_std.iter().map(|l| l.exp()).collect::<Vec<_>>())),
             diagnostics: diagnostics(&rollouts, &batch, &update, &after),
-            ..IterMetrics::ended(
-                i,
-                self.env_steps,
-                minutes,
-                tally,
-                eval.as_ref(),
-                started,
-                &mut self.wall_s,
-            )
+            ..tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.wall_s)
         };
         self.metrics.push(m.clone());
         Ok(m)

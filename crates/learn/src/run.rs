@@ -14,6 +14,7 @@ use lcs::LcsParams;
 use trifinger::Task;
 
 use crate::buffer::Episode;
+use crate::clock::TaskClock;
 use crate::config::{Method, TrainConfig};
 use crate::eval::EvalResult;
 use crate::pddm::PddmRun;
@@ -100,35 +101,14 @@ impl IterMetrics {
     }
 }
 
-impl IterMetrics {
-    /// The end of every method's iteration: iteration `iter`'s metrics after `env_steps`
-    /// steps (`minutes` of data), the collection's `tally` with the fixed-goal evaluation's
-    /// failures added, and the wall times (this iteration's since `started`, added to the
-    /// run's `wall_s`). The method then sets its own figures (`train_loss`, PPO's).
-    pub(crate) fn ended(
-        iter: usize,
-        env_steps: usize,
-        minutes: f64,
-        tally: Tally,
-        eval: Option<&EvalResult>,
-        started: Instant,
-        wall_s: &mut f64,
-    ) -> Self {
-        let (eval_mpc, eval_sim) = eval.map_or((0, 0), |e| (e.mpc_failures, e.sim_failures));
-        *wall_s += started.elapsed().as_secs_f64();
-        Self {
-            mpc_failures: tally.mpc_failures + eval_mpc,
-            sim_failures: tally.sim_failures + eval_sim,
-            rollout_success: tally.rollout_success,
-            wall_s: *wall_s,
-            iter_wall_s: started.elapsed().as_secs_f64(),
-            ..Self::new(iter, env_steps, minutes, eval)
-        }
-    }
-}
-
-/// What an iteration's data collection adds to its metrics ([`IterMetrics::ended`]).
+/// What an iteration tallies for its metrics, the same way for every method
+/// ([`Tally::metrics`]).
 pub(crate) struct Tally {
+    /// When the iteration started.
+    pub started: Instant,
+    /// The method's training loss (the violation loss's last epoch, L_vio at the new Θ, the
+    /// ensemble's fit).
+    pub train_loss: f64,
     /// Failed MPC solves (the collection's, and PPO's re-solves for LCS-RL).
     pub mpc_failures: usize,
     /// Episodes dropped because MuJoCo became unstable.
@@ -140,16 +120,44 @@ pub(crate) struct Tally {
 impl Tally {
     /// The collected `episodes` (their simulation failures already dropped, `sim_failures`
     /// of them): their failed solves and success rate (NaN when none is left).
-    pub(crate) fn of(episodes: &[Episode], sim_failures: usize) -> Self {
+    pub(crate) fn of(episodes: &[Episode], sim_failures: usize, started: Instant) -> Self {
         let rollout_success = if episodes.is_empty() {
             f64::NAN
         } else {
             episodes.iter().filter(|e| e.success).count() as f64 / episodes.len() as f64
         };
         Self {
+            started,
+            train_loss: 0.0,
             mpc_failures: episodes.iter().map(|e| e.mpc_failures).sum(),
             sim_failures,
             rollout_success,
+        }
+    }
+
+    /// The end of every method's iteration: iteration `iter`'s metrics after `env_steps`
+    /// steps, this tally with the fixed-goal evaluation's failures added, and the wall times
+    /// (this iteration's, added to the run's `wall_s`). PPO's own figures are set by LCS-RL.
+    pub(crate) fn metrics(
+        self,
+        iter: usize,
+        clock: &TaskClock,
+        env_steps: usize,
+        eval: Option<EvalResult>,
+        wall_s: &mut f64,
+    ) -> IterMetrics {
+        let (eval_mpc, eval_sim) = eval
+            .as_ref()
+            .map_or((0, 0), |e| (e.mpc_failures, e.sim_failures));
+        *wall_s += self.started.elapsed().as_secs_f64();
+        IterMetrics {
+            train_loss: self.train_loss,
+            mpc_failures: self.mpc_failures + eval_mpc,
+            sim_failures: self.sim_failures + eval_sim,
+            rollout_success: self.rollout_success,
+            wall_s: *wall_s,
+            iter_wall_s: self.started.elapsed().as_secs_f64(),
+            ..IterMetrics::new(iter, env_steps, clock.minutes(env_steps), eval.as_ref())
         }
     }
 }

@@ -177,7 +177,7 @@ impl VioRun {
             }
         };
         let (episodes, sim_failures) = drop_sim_failures(collect(task, behaviour, &specs)?);
-        let tally = Tally::of(&episodes, sim_failures);
+        let mut tally = Tally::of(&episodes, sim_failures, started);
         self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
         self.buffer.extend(episodes);
 
@@ -212,19 +212,8 @@ impl VioRun {
             self.iter,
             last,
         )?;
-        let minutes = self.clock.minutes(self.env_steps);
-        let m = IterMetrics {
-            train_loss,
-            ..IterMetrics::ended(
-                i,
-                self.env_steps,
-                minutes,
-                tally,
-                eval.as_ref(),
-                started,
-                &mut self.wall_s,
-            )
-        };
+        tally.train_loss = train_loss;
+        let m = tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.wall_s);
         self.metrics.push(m.clone());
         Ok(m)
     }

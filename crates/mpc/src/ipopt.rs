@@ -391,6 +391,30 @@ unsafe extern "C" fn cb_g(
     1
 }
 
+/// Writes a sparsity structure, the (row, column) of each nonzero, into IPOPT's arrays.
+///
+/// # Safety
+/// `i_row` and `j_col` point to `nele` writable indices each (IPOPT's structure call), and
+/// `nele` is the structure's length.
+unsafe fn write_structure(
+    i_row: *mut sys::CNLP_Index,
+    j_col: *mut sys::CNLP_Index,
+    nele: sys::CNLP_Index,
+    entries: Vec<(usize, usize)>,
+) {
+    // SAFETY: the caller's contract above.
+    let (rows, cols) = unsafe {
+        (
+            std::slice::from_raw_parts_mut(i_row, nele as usize),
+            std::slice::from_raw_parts_mut(j_col, nele as usize),
+        )
+    };
+    for (e, (r, c)) in entries.into_iter().enumerate() {
+        rows[e] = r as i32;
+        cols[e] = c as i32;
+    }
+}
+
 unsafe extern "C" fn cb_jac_g(
     n: sys::CNLP_Index,
     x: *const sys::CNLP_Number,
@@ -407,12 +431,7 @@ unsafe extern "C" fn cb_jac_g(
         let c = ctx(user);
         let (lay, p) = (&c.lay, c.p);
         if values.is_null() {
-            let rows = std::slice::from_raw_parts_mut(i_row, nele as usize);
-            let cols = std::slice::from_raw_parts_mut(j_col, nele as usize);
-            for (e, (r, cl)) in lay.jac_structure().into_iter().enumerate() {
-                rows[e] = r as i32;
-                cols[e] = cl as i32;
-            }
+            write_structure(i_row, j_col, nele, lay.jac_structure());
             return 1;
         }
         let [_, lam, s, _] = lay.unpack(p, std::slice::from_raw_parts(x, n as usize));
@@ -468,12 +487,7 @@ unsafe extern "C" fn cb_h(
         let c = ctx(user);
         let (lay, p) = (&c.lay, c.p);
         if values.is_null() {
-            let rows = std::slice::from_raw_parts_mut(i_row, nele as usize);
-            let cols = std::slice::from_raw_parts_mut(j_col, nele as usize);
-            for (e, (r, cl)) in lay.hess_structure().into_iter().enumerate() {
-                rows[e] = r as i32;
-                cols[e] = cl as i32;
-            }
+            write_structure(i_row, j_col, nele, lay.hess_structure());
             return 1;
         }
         let y = std::slice::from_raw_parts(lambda, m as usize);

@@ -46,6 +46,7 @@ use crate::TaskError;
 pub const OBJECTS: &[(&str, &str, f64)] = &[
     ("sugar_box", "004_sugar_box", 0.514),
     ("sugar_box_upright", "004_sugar_box", 0.514),
+    ("sugar_box_box", "004_sugar_box", 0.514),
     ("fish_can", "007_tuna_fish_can", 0.171),
     ("mug", "025_mug", 0.118),
     ("wrench", "042_adjustable_wrench", 0.252),

@@ -257,7 +257,7 @@ impl PddmRun {
             self.last_plan_s = Some(median(&mut times));
             eps
         });
-        let tally = Tally::of(&episodes, sim_failures);
+        let mut tally = Tally::of(&episodes, sim_failures, started);
         self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
         self.data.extend(episodes);
 
@@ -287,19 +287,8 @@ impl PddmRun {
         } else {
             None
         };
-        let minutes = self.clock.minutes(self.env_steps);
-        let m = IterMetrics {
-            train_loss,
-            ..IterMetrics::ended(
-                i,
-                self.env_steps,
-                minutes,
-                tally,
-                eval.as_ref(),
-                started,
-                &mut self.wall_s,
-            )
-        };
+        tally.train_loss = train_loss;
+        let m = tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.wall_s);
         self.metrics.push(m.clone());
         Ok(m)
     }
