@@ -50,8 +50,8 @@ from scipy.spatial import ConvexHull
 # footprint's long axis: +1 = the side where the object extends farther from its COM).
 OBJECTS = {
     "sugar_box": ("004_sugar_box", 0.514, "side", 1),
+    "sugar_box_scan": ("004_sugar_box", 0.514, "side", 1),
     "sugar_box_upright": ("004_sugar_box", 0.514, "end", 1),
-    "sugar_box_box": ("004_sugar_box", 0.514, "side", 1),
     "fish_can": ("007_tuna_fish_can", 0.171, "stable", 1),
     "mug": ("025_mug", 0.118, "stable", 1),
     "wrench": ("042_adjustable_wrench", 0.252, "stable", -1),
@@ -70,8 +70,12 @@ SEARCH = dict(
 )
 SEED = 0
 # Objects whose parts are replaced by their bounding box in the object frame (one part of 8
-# vertices): a box whose scan is dented and rounded.
-BOXES = {"sugar_box_box"}
+# vertices): the sugar box, a box whose scan is dented and rounded — on its side the scan rests
+# on a bulge (within 3 mm of its lowest point it spans 128 of its 176 mm) and its 32-vertex
+# hull tips beyond 0.23 rad where the box tips beyond 0.48 (LCS-RL, 5 seeds: 62.6% of 1000
+# goals on the scan, docs/results.md, ninth round of issue 14). `sugar_box_scan` is the scan
+# in the same pose, `sugar_box_upright` the scan standing on its end (the pose before).
+BOXES = {"sugar_box"}
 FORMAT_VERSION = 1
 # A resting face must hold the COM until the object tilts this far (rad).
 MIN_TIPPING_ANGLE = 0.25

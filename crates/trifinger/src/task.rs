@@ -147,7 +147,7 @@ pub enum Shape {
         parts: Vec<Part>,
     },
     /// A scanned YCB object (`sugar_box`, `fish_can`, `mug`, `wrench`, `clamp`, `banana`, and
-    /// `sugar_box_upright`, the sugar box standing on an end):
+    /// the sugar box's scan on its side `sugar_box_scan` and on its end `sugar_box_upright`):
     /// its cached convex decomposition, read when the task is loaded ([`Shape::resolve`];
     /// see [`crate::ycb`] for the object frame). Only the name is written back to TOML.
     Ycb {

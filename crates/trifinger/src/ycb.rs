@@ -34,6 +34,9 @@
 //! end, where it tips over beyond 0.15 rad), x along the long
 //! axis of its footprint seen from above, its sign chosen per object so that the fingertips
 //! start clear of it. The state's yaw α is the rotation of that x axis about the world z.
+//! The sugar box is the bounding box of its scan in that frame (one part, 8 vertices: the
+//! scan is dented and rounded, and on its side rests on a bulge); `sugar_box_scan` is the
+//! scan's hull in the same pose.
 
 use std::path::{Path, PathBuf};
 
@@ -45,8 +48,8 @@ use crate::TaskError;
 /// The objects of Table I: (name in a task file, YCB file, mass in kg from docs/reference.md §6).
 pub const OBJECTS: &[(&str, &str, f64)] = &[
     ("sugar_box", "004_sugar_box", 0.514),
+    ("sugar_box_scan", "004_sugar_box", 0.514),
     ("sugar_box_upright", "004_sugar_box", 0.514),
-    ("sugar_box_box", "004_sugar_box", 0.514),
     ("fish_can", "007_tuna_fish_can", 0.171),
     ("mug", "025_mug", 0.118),
     ("wrench", "042_adjustable_wrench", 0.252),

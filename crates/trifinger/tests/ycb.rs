@@ -183,37 +183,41 @@ fn a_fingertip_pushes_with_about_0_3_newton_too_little_for_the_real_masses() {
 }
 
 #[test]
-fn the_sugar_box_lies_on_its_side_and_its_upright_pose_is_kept() {
+fn the_sugar_box_is_its_scans_bounding_box_on_its_side_and_the_scan_is_kept() {
     // Issue 14, ninth round: the built-in box lies on its 176 × 48 mm side, 93 mm tall, x along
-    // its length; `sugar_box_upright` (the pose before, `configs/sugar/sb-light.toml`) stands
-    // on its 93 × 48 mm end. Same scan, so the same three sides (within the 6 mm flattening).
-    let side = ycb::read_cached("sugar_box").unwrap();
+    // its length, as the bounding box of its scan in that pose (8 vertices); `sugar_box_scan`
+    // is the scan's hull in the same pose, `sugar_box_upright` (the pose before,
+    // `configs/sugar/sb-light.toml`) the scan on its 93 × 48 mm end.
+    let bx = ycb::read_cached("sugar_box").unwrap();
+    let scan = ycb::read_cached("sugar_box_scan").unwrap();
     let up = ycb::read_cached("sugar_box_upright").unwrap();
-    let [x, y, z] = side.extent;
+    assert_eq!(bx.parts.len(), 1);
+    assert_eq!(bx.parts[0].len(), 8);
+    let [x, y, z] = bx.extent;
     assert!(
         x > 0.17 && (0.04..0.055).contains(&y) && (0.085..0.1).contains(&z),
         "{:?}",
-        side.extent
+        bx.extent
     );
+    // A box centred on its centre of mass: each vertex at ± half the extent.
+    for v in &bx.parts[0] {
+        for a in 0..3 {
+            assert!((v[a].abs() - bx.extent[a] / 2.0).abs() < 1e-6, "{v:?}");
+        }
+    }
+    assert!((bx.rest_height - z / 2.0).abs() < 1e-6);
+    for a in 0..3 {
+        assert!((scan.extent[a] - bx.extent[a]).abs() < 1e-6, "{a}");
+    }
+    // The same scan on its end: the same three sides (within the flattening).
     let [ux, uy, uz] = up.extent;
-    assert!(
-        (0.085..0.1).contains(&ux) && (0.04..0.055).contains(&uy) && uz > 0.17,
-        "{:?}",
-        up.extent
-    );
     assert!((x - uz).abs() < 0.006 && (y - uy).abs() < 0.006 && (z - ux).abs() < 0.006);
-    // Its centre of mass about half as high as upright's.
-    assert!(
-        side.rest_height < 0.55 * up.rest_height,
-        "{} vs {}",
-        side.rest_height,
-        up.rest_height
-    );
-    let task = Task::from_file(concat!(
+    assert!(bx.rest_height < 0.55 * up.rest_height);
+    let file = concat!(
         env!("CARGO_MANIFEST_DIR"),
         "/../../configs/sugar/sb-light.toml"
-    ))
-    .unwrap();
+    );
+    let task = Task::from_file(file).unwrap();
     assert!((task.object.shape.rest_height() - up.rest_height).abs() < 1e-6);
 }
 
@@ -344,9 +348,11 @@ fn only_objects_with_a_nearly_symmetric_footprint_may_be_declared_mirror_symmetr
             "{name}: {:.1}% of the footprint outside its reflection",
             100.0 * a
         );
-        assert!(
-            mirror_asymmetry(&task).is_some(),
-            "{name}: a scan is not exactly symmetric"
+        // A scan is not exactly symmetric; the sugar box, its scan's bounding box, is.
+        assert_eq!(
+            mirror_asymmetry(&task).is_none(),
+            name == "sugar-box",
+            "{name}: exact symmetry"
         );
         task.object.mirror_symmetric = Some(true);
         let text = task.to_toml();
