@@ -470,9 +470,16 @@ pub fn run(args: CompareArgs) -> Result<()> {
     Ok(())
 }
 
-/// The name of the folder that holds run folder `d` (its parent), for `--by-folder`.
+/// The name of the folder that holds run folder `d` (its parent), for `--by-folder`: as the
+/// path is written (a folder of symbolic links to runs elsewhere names their group), resolved
+/// only where it does not name one (`.`, `seed1`).
 fn folder_group(d: &Path) -> String {
-    let d = d.canonicalize().unwrap_or_else(|_| d.to_path_buf());
+    let named = d.file_name().is_some() && d.parent().and_then(|p| p.file_name()).is_some();
+    let d = if named {
+        d.to_path_buf()
+    } else {
+        d.canonicalize().unwrap_or_else(|_| d.to_path_buf())
+    };
     d.parent()
         .and_then(|p| p.file_name())
         .map(|n| n.to_string_lossy().into_owned())
@@ -521,6 +528,17 @@ mod tests {
             assert_eq!(folder_group(&d), parent);
             assert!(read_key(&d, "kl_after").unwrap().is_empty());
         }
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    #[test]
+    fn a_folder_of_links_names_the_group_of_the_runs_it_links_to() {
+        let d = std::env::temp_dir().join(format!("lcsrl-group-{}", std::process::id()));
+        std::fs::create_dir_all(d.join("exp/lcs-rl/seed1")).unwrap();
+        std::fs::create_dir_all(d.join("cmp")).unwrap();
+        std::os::unix::fs::symlink("../exp/lcs-rl", d.join("cmp/upright")).unwrap();
+        assert_eq!(folder_group(&d.join("cmp/upright/seed1")), "upright");
+        assert_eq!(folder_group(&d.join("exp/lcs-rl/seed1/")), "lcs-rl");
         std::fs::remove_dir_all(&d).ok();
     }
 }
