@@ -238,6 +238,9 @@ pub struct MpcSettings {
     /// Newton steps) or `"path"` (the monotone barrier path from `native_mu_warm`; the
     /// behaviour before issue 15, with 0.1 about 20 steps). See `mpc::WarmEntry`.
     pub native_warm: mpc::WarmEntry,
+    /// The native solver's convergence test: every KKT residual of the exact NLP (λ∘s = ε)
+    /// below this (`mpc::NativeOptions::tol`).
+    pub native_tol: f64,
 }
 
 impl Default for MpcSettings {
@@ -248,6 +251,7 @@ impl Default for MpcSettings {
             solver: "native".into(),
             native_mu_warm: 1e-3,
             native_warm: mpc::WarmEntry::Recentre,
+            native_tol: 1e-9,
         }
     }
 }
@@ -514,6 +518,7 @@ impl TrainConfig {
             m.native_mu_warm,
             Range::open_closed(0.0, 1e3),
         )?;
+        check_real("mpc.native_tol", m.native_tol, Range::closed(1e-14, 1e-6))?;
         if !["native", "ipopt"].contains(&m.solver.as_str()) {
             return bad(
                 "mpc.solver",

@@ -23,6 +23,7 @@ pub fn solver_for(settings: &MpcSettings) -> Result<Box<dyn MpcSolver>, LearnErr
         "native" => Ok(Box::new(mpc::NativeSolver::new(mpc::NativeOptions {
             mu_init_warm: settings.native_mu_warm,
             warm_entry: settings.native_warm,
+            tol: settings.native_tol,
             ..mpc::NativeOptions::default()
         }))),
         "ipopt" => Ok(Box::new(mpc::ipopt::IpoptSolver::new(

@@ -52,6 +52,10 @@ pub struct MpcArgs {
     /// Also a native row re-centred at this τ on warm starts (repeatable).
     #[arg(long, value_name = "MU")]
     pub mu_warm: Vec<f64>,
+    /// Also a native row converged to this KKT tolerance instead of 1e-9 (repeatable;
+    /// `mpc.native_tol`).
+    #[arg(long, value_name = "TOL")]
+    pub tol: Vec<f64>,
     /// Skip the learned models (only the synthetic LCS).
     #[arg(long)]
     pub no_learned: bool,
@@ -152,6 +156,19 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
             label: format!("native τw={mu:e}"),
             settings: MpcSettings {
                 native_mu_warm: mu,
+                ..base.clone()
+            },
+        });
+    }
+    for &tol in &a.tol {
+        anyhow::ensure!(
+            tol.is_finite() && (1e-14..=1e-6).contains(&tol),
+            "--tol {tol}: must be in [1e-14, 1e-6]"
+        );
+        out.push(LoopSolver {
+            label: format!("native tol={tol:e}"),
+            settings: MpcSettings {
+                native_tol: tol,
                 ..base.clone()
             },
         });
