@@ -60,6 +60,38 @@ fn bench_env_writes_median_and_p90() {
         v["p90_ms"].as_f64().unwrap(),
     );
     assert!(median > 0.0 && p90 >= median, "{v}");
+    assert!(
+        v["scaling"].is_null(),
+        "no --scaling-rounds, no scaling: {v}"
+    );
+    // --scaling-rounds: per round the throughput of one thread and of two at once.
+    let o = Command::new(env!("CARGO_BIN_EXE_lcsrl"))
+        .args([
+            "bench",
+            "env",
+            "--steps",
+            "200",
+            "--scaling-rounds",
+            "1",
+            "--json",
+        ])
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let sc = &v["scaling"];
+    assert_eq!(sc["episodes_per_thread"], 10, "{v}");
+    let (one, two) = (
+        sc["steps_per_s_1"][0].as_f64().unwrap(),
+        sc["steps_per_s_2"][0].as_f64().unwrap(),
+    );
+    let ratio = sc["median_ratio"].as_f64().unwrap();
+    assert!(
+        one > 0.0 && two > 0.0 && (ratio - two / one).abs() < 1e-12,
+        "{v}"
+    );
     std::fs::remove_file(&json).ok();
     // Fewer than 200 steps is refused with a message naming the option.
     let o = Command::new(env!("CARGO_BIN_EXE_lcsrl"))

@@ -32,6 +32,11 @@ pub struct EnvArgs {
     /// Write the results as JSON to this file.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// Also measure the machine's own two-core ceiling: rounds of the same episodes stepped
+    /// by one thread, then by two threads at once (independent environments, no
+    /// synchronisation), interleaved; reports the median throughput ratio (0: skip).
+    #[arg(long, default_value_t = 0, value_name = "ROUNDS", value_parser = crate::opts::count(0, 1000))]
+    pub scaling_rounds: usize,
 }
 
 #[derive(Serialize)]
@@ -47,6 +52,79 @@ struct EnvBench {
     max_ms: f64,
     reset_median_ms: f64,
     substeps_per_s: f64,
+    /// `--scaling-rounds`: steps per second of one thread and of two threads at once, per
+    /// round, and the median of their ratios.
+    scaling: Option<Scaling>,
+}
+
+#[derive(Serialize)]
+struct Scaling {
+    episodes_per_thread: usize,
+    steps_per_s_1: Vec<f64>,
+    steps_per_s_2: Vec<f64>,
+    median_ratio: f64,
+}
+
+/// Steps `episodes` whole episodes (seeds from `seed`) on a fresh environment; the steps.
+fn episodes(
+    task: &trifinger::Task,
+    a: &EnvArgs,
+    seed: u64,
+    episodes: usize,
+) -> anyhow::Result<usize> {
+    let mut env = Env::new(task)?;
+    let mut policy = Scripted::new(a.policy, task, seed);
+    let mut n = 0;
+    for e in 0..episodes as u64 {
+        let mut x = env.reset(seed.wrapping_add(e), None);
+        policy.reset();
+        for _ in 0..task.episode_len {
+            x = env.step(&policy.act(&x, &env.goal()))?.state;
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+/// The two-core ceiling of any two-worker vector environment on this machine: per round,
+/// the same work on one thread, then twice that work on two threads at once.
+fn scaling(task: &trifinger::Task, a: &EnvArgs) -> anyhow::Result<Scaling> {
+    let per = a.steps.div_ceil(task.episode_len).max(1);
+    let (mut one, mut two) = (vec![], vec![]);
+    for r in 0..a.scaling_rounds as u64 {
+        let seed = a.seed.wrapping_add(10_000 * (r + 1));
+        let t0 = Instant::now();
+        let n = episodes(task, a, seed, per)?;
+        one.push(n as f64 / t0.elapsed().as_secs_f64());
+        let t0 = Instant::now();
+        let n = std::thread::scope(|sc| -> anyhow::Result<usize> {
+            let hs: Vec<_> = (0..2u64)
+                .map(|i| sc.spawn(move || episodes(task, a, seed.wrapping_add(1_000 * i), per)))
+                .collect();
+            let mut n = 0;
+            for h in hs {
+                n += h
+                    .join()
+                    .map_err(|_| anyhow::anyhow!("a stepping thread panicked"))??;
+            }
+            Ok(n)
+        })?;
+        two.push(n as f64 / t0.elapsed().as_secs_f64());
+        eprintln!(
+            "  round {}: {:.0} steps/s on 1 thread, {:.0} on 2",
+            r + 1,
+            one[r as usize],
+            two[r as usize]
+        );
+    }
+    let mut ratios: Vec<f64> = one.iter().zip(&two).map(|(a, b)| b / a).collect();
+    ratios.sort_by(f64::total_cmp);
+    Ok(Scaling {
+        episodes_per_thread: per,
+        median_ratio: percentile(&ratios, 50.0),
+        steps_per_s_1: one,
+        steps_per_s_2: two,
+    })
 }
 
 pub fn run(a: EnvArgs) -> anyhow::Result<()> {
@@ -99,6 +177,11 @@ pub fn run(a: EnvArgs) -> anyhow::Result<()> {
         max_ms: *step_ms.last().unwrap(),
         reset_median_ms: percentile(&reset_ms, 50.0),
         substeps_per_s: task.physics.substeps as f64 / (mean * 1e-3),
+        scaling: if a.scaling_rounds > 0 {
+            Some(scaling(&task, &a)?)
+        } else {
+            None
+        },
     };
     println!(
         "bench env: task {}, policy {}, {} control steps of {} OSC substeps, one thread",
@@ -112,6 +195,29 @@ pub fn run(a: EnvArgs) -> anyhow::Result<()> {
     println!("{:<22} {:>10.3}", "max ms / step", b.max_ms);
     println!("{:<22} {:>10.3}", "median ms / reset", b.reset_median_ms);
     println!("{:<22} {:>10.0}", "substeps / s", b.substeps_per_s);
+    if let Some(sc) = &b.scaling {
+        let med = |v: &[f64]| {
+            let mut v = v.to_vec();
+            v.sort_by(f64::total_cmp);
+            percentile(&v, 50.0)
+        };
+        println!(
+            "two-core ceiling, {} rounds of {} episodes per thread:",
+            sc.steps_per_s_1.len(),
+            sc.episodes_per_thread
+        );
+        println!(
+            "{:<22} {:>10.0}",
+            "steps / s, 1 thread",
+            med(&sc.steps_per_s_1)
+        );
+        println!(
+            "{:<22} {:>10.0}",
+            "steps / s, 2 threads",
+            med(&sc.steps_per_s_2)
+        );
+        println!("{:<22} {:>9.2}x", "median ratio", sc.median_ratio);
+    }
     if let Some(path) = &a.json {
         write_atomic(path, serde_json::to_string_pretty(&b)?.as_bytes())?;
         println!("wrote {}", path.display());
