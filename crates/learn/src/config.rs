@@ -241,6 +241,10 @@ pub struct MpcSettings {
     /// The native solver's convergence test: every KKT residual of the exact NLP (λ∘s = ε)
     /// below this (`mpc::NativeOptions::tol`).
     pub native_tol: f64,
+    /// The native solver's second-order (Mehrotra-type) correction of each Newton step
+    /// (`mpc::NativeOptions::corrector`; off by default, measured by `lcsrl bench mpc
+    /// --corrector`).
+    pub native_corrector: bool,
 }
 
 impl Default for MpcSettings {
@@ -252,6 +256,7 @@ impl Default for MpcSettings {
             native_mu_warm: 1e-3,
             native_warm: mpc::WarmEntry::Recentre,
             native_tol: 1e-9,
+            native_corrector: false,
         }
     }
 }

@@ -24,6 +24,7 @@ pub fn solver_for(settings: &MpcSettings) -> Result<Box<dyn MpcSolver>, LearnErr
             mu_init_warm: settings.native_mu_warm,
             warm_entry: settings.native_warm,
             tol: settings.native_tol,
+            corrector: settings.native_corrector,
             ..mpc::NativeOptions::default()
         }))),
         "ipopt" => Ok(Box::new(mpc::ipopt::IpoptSolver::new(

@@ -34,6 +34,11 @@ pub struct NativeOptions {
     pub mu_init_warm: f64,
     /// How a warm start re-enters the barrier path.
     pub warm_entry: WarmEntry,
+    /// A second-order (Mehrotra-type) correction of each Newton step: the bilinear terms
+    /// Δλ∘Δs of λ∘s = τ and Δz·Δu of the bound complementarity, predicted by the step, are
+    /// added to its right-hand side and the system solved again with the same factorisation;
+    /// the corrected step is kept when the fraction to the boundary lets it go at least as far.
+    pub corrector: bool,
 }
 
 /// How a warm start (the previous plan, shifted) re-enters the interior-point path.
@@ -82,6 +87,7 @@ impl Default for NativeOptions {
             mu_init: 0.1,
             mu_init_warm: 1e-7,
             warm_entry: WarmEntry::default(),
+            corrector: false,
         }
     }
 }
@@ -550,7 +556,10 @@ fn run_ipm(
             .factorise()
             .map_err(|reason| not_converged(iter, reason, &res))?;
         ipm.solve_step();
-        let (a_pr, a_du) = ipm.fraction_to_boundary();
+        let (mut a_pr, mut a_du) = ipm.fraction_to_boundary();
+        if o.corrector {
+            (a_pr, a_du) = ipm.correct_step(a_pr, a_du);
+        }
         let alpha = ipm.line_search(delta, a_pr, a_du, e_mu);
         log::trace!("      delta {delta:.1e} a_pr {a_pr:.2e} alpha {alpha:.2e} a_du {a_du:.2e}");
         ipm.accept(alpha)
@@ -613,6 +622,12 @@ struct Ipm<'a> {
     wu: Vec<f64>,
     factor: Option<KktFactor>,
     step: kkt::Step,
+    /// The predictor step while the corrector is tried, and the corrector's Δλ∘Δs.
+    step_pred: kkt::Step,
+    comp_corr: Vec<DVector<f64>>,
+    /// The corrector's second-order bound terms Δz·Δslack / slack (below, above).
+    corr_lo: Vec<DVector<f64>>,
+    corr_hi: Vec<DVector<f64>>,
 }
 
 impl<'a> Ipm<'a> {
@@ -660,6 +675,10 @@ impl<'a> Ipm<'a> {
             wu: vec![0.0; nu],
             factor: None,
             step: kkt::Step::zeros(p),
+            step_pred: kkt::Step::zeros(p),
+            comp_corr: vec![DVector::zeros(p.nl()); h],
+            corr_lo: vec![DVector::zeros(nu); h],
+            corr_hi: vec![DVector::zeros(nu); h],
         })
     }
 
@@ -835,6 +854,67 @@ impl<'a> Ipm<'a> {
             &rhs,
             &mut self.step,
         );
+    }
+
+    /// Mehrotra's second-order correction of the step just solved (`NativeOptions::corrector`):
+    /// the right-hand side gains the predicted bilinear terms, Δλ∘Δs on λ∘s = τ and
+    /// Δz·Δslack on each bound's z·slack = μ (through the barrier gradient of u), and the
+    /// system is solved again with the same factorisation. Keeps the corrected step if its
+    /// primal fraction to the boundary is at least the predictor's, else the predictor.
+    fn correct_step(&mut self, a_pr: f64, a_du: f64) -> (f64, f64) {
+        let (p, h, nu, nl) = (self.p, self.p.horizon, self.p.nu(), self.p.nl());
+        for k in 0..h {
+            for i in 0..nl {
+                self.comp_corr[k][i] = self.step.dlam[k][i] * self.step.ds[k][i];
+                self.cons.comp[k][i] += self.comp_corr[k][i];
+            }
+            for i in 0..nu {
+                let (u, du) = (self.pt.u[k][i], self.step.du[k][i]);
+                // (z + Δz)(slack + Δslack) = μ with the predictor's Δz·Δslack moved to the
+                // right: Δz gains −Δz·Δslack/slack (Δslack = Δu below, −Δu above)
+                self.corr_lo[k][i] = if p.u_lo[i].is_finite() {
+                    self.dz_lo[k][i] * du / (u - p.u_lo[i])
+                } else {
+                    0.0
+                };
+                self.corr_hi[k][i] = if p.u_hi[i].is_finite() {
+                    -self.dz_hi[k][i] * du / (p.u_hi[i] - u)
+                } else {
+                    0.0
+                };
+                // stationarity in u holds −z_lo + z_hi
+                self.g_u[k][i] += self.corr_lo[k][i] - self.corr_hi[k][i];
+            }
+        }
+        std::mem::swap(&mut self.step, &mut self.step_pred);
+        self.solve_step();
+        for k in 0..h {
+            for i in 0..nl {
+                self.cons.comp[k][i] -= self.comp_corr[k][i];
+            }
+            for i in 0..nu {
+                self.g_u[k][i] -= self.corr_lo[k][i] - self.corr_hi[k][i];
+            }
+        }
+        let (c_pr, _) = self.fraction_to_boundary();
+        let frac = (1.0 - self.mu).max(0.99);
+        let mut c_du: f64 = 1.0;
+        for k in 0..h {
+            for i in 0..nu {
+                self.dz_lo[k][i] -= self.corr_lo[k][i];
+                self.dz_hi[k][i] -= self.corr_hi[k][i];
+            }
+            c_du = c_du
+                .min(ftb(&self.pt.z_lo[k], &self.dz_lo[k], frac))
+                .min(ftb(&self.pt.z_hi[k], &self.dz_hi[k], frac));
+        }
+        if c_pr >= a_pr {
+            (c_pr, c_du)
+        } else {
+            std::mem::swap(&mut self.step, &mut self.step_pred);
+            self.fraction_to_boundary();
+            (a_pr, a_du)
+        }
     }
 
     /// The bound duals' step (z∘slack = μ linearised) and the fraction-to-the-boundary step

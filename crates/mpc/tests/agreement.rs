@@ -84,6 +84,35 @@ fn native_matches_ipopt_on_100_random_instances() {
     );
 }
 
+/// With the second-order correction of each Newton step, cold starts reach IPOPT's solutions
+/// on the well-posed instances too.
+#[test]
+fn corrected_native_matches_ipopt_on_50_random_instances() {
+    let (mut n, mut seed) = (0, 0);
+    while n < 50 {
+        let (_, p) = random_problem(DIMS, 5, 0.5, 0.05, seed);
+        seed += 1;
+        let Some((_, b)) = well_posed(&p) else {
+            continue;
+        };
+        let a = NativeSolver::new(NativeOptions {
+            corrector: true,
+            ..Default::default()
+        })
+        .solve(&p, None)
+        .expect("corrected native solve");
+        let du = (&a.u[0] - &b.u[0]).amax();
+        let df = (a.objective - b.objective).abs() / b.objective.abs().max(1e-12);
+        assert!(
+            a.residuals.max() <= 1e-9 && du <= 1e-6 && df <= 1e-6,
+            "seed {}: residuals {:?}, |Δu₀| = {du:e}, objective gap {df:e}",
+            seed - 1,
+            a.residuals
+        );
+        n += 1;
+    }
+}
+
 /// On every instance, well-posed or not, the native solution is a solution of IPOPT's NLP:
 /// IPOPT warm-started there stays there.
 #[test]
@@ -175,6 +204,16 @@ fn fallback_solver_uses_ipopt_only_on_failure() {
 /// objective), so re-centring only changes the path, not what a converged point is.
 #[test]
 fn recentred_warm_starts_are_kkt_points_ipopt_confirms() {
+    recentred_warm_starts(false);
+}
+
+/// The same closed loops with the second-order correction of each Newton step.
+#[test]
+fn corrected_recentred_warm_starts_are_kkt_points_ipopt_confirms() {
+    recentred_warm_starts(true);
+}
+
+fn recentred_warm_starts(corrector: bool) {
     use mpc::instances::{pusher_initial_state, pusher_params, pusher_problem};
     use mpc::WarmEntry;
     use rand::SeedableRng;
@@ -183,6 +222,7 @@ fn recentred_warm_starts_are_kkt_points_ipopt_confirms() {
     let mut native = NativeSolver::new(NativeOptions {
         mu_init_warm: 1e-3,
         warm_entry: WarmEntry::Recentre,
+        corrector,
         ..NativeOptions::default()
     });
     let mut ipopt = IpoptSolver::default();

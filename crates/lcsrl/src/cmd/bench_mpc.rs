@@ -56,6 +56,10 @@ pub struct MpcArgs {
     /// `mpc.native_tol`).
     #[arg(long, value_name = "TOL")]
     pub tol: Vec<f64>,
+    /// Also a native row with the second-order correction of each Newton step
+    /// (`mpc.native_corrector`).
+    #[arg(long)]
+    pub corrector: bool,
     /// Skip the learned models (only the synthetic LCS).
     #[arg(long)]
     pub no_learned: bool,
@@ -169,6 +173,15 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
             label: format!("native tol={tol:e}"),
             settings: MpcSettings {
                 native_tol: tol,
+                ..base.clone()
+            },
+        });
+    }
+    if a.corrector {
+        out.push(LoopSolver {
+            label: "native corrector".into(),
+            settings: MpcSettings {
+                native_corrector: true,
                 ..base.clone()
             },
         });
