@@ -167,7 +167,10 @@ pub enum Resolve {
 /// per iteration (5: 58.9%, the cells' spread ±20 points), π_old the rollout's own μ with warm
 /// re-solves at μ = 1e-7 (cold: approximate KL up to 1e18 after an update from solutions that
 /// jump; 2.5× the time), σ0 = 6 mm (4 mm: 68.2%, 8 mm: 69.1%; 6 mm: 79.1% over 5 seeds), lr
-/// 1e-4 (3e-4: 74.5% with one seed collapsing, 1e-3: 44.7%).
+/// 3e-4 since the tenth round (with Θ tied to the reflection, 5 seeds each: the sugar box
+/// 86.7% against 82.1% at 1e-4, its main phase still climbing at 30 minutes; the cube 93.2
+/// against 92.4%; untied, before the seventh round, 3e-4 had given 74.5% on the cube with one
+/// seed collapsing and 1e-3 44.7%).
 impl Default for PpoSettings {
     fn default() -> Self {
         Self {
@@ -176,7 +179,7 @@ impl Default for PpoSettings {
             rollouts_per_iter: 25,
             epochs: 10,
             minibatch: 50,
-            lr: 1e-4,
+            lr: 3e-4,
             lr_blocks: Default::default(),
             lr_anneal: false,
             log_std_lr: 3e-3,
