@@ -622,12 +622,17 @@ struct Ipm<'a> {
     wu: Vec<f64>,
     factor: Option<KktFactor>,
     step: kkt::Step,
-    /// The predictor step while the corrector is tried, and the corrector's Δλ∘Δs.
+    /// The corrector's buffers (`NativeOptions::corrector`; `None` when off).
+    corr: Option<Corrector>,
+}
+
+/// What [`Ipm::correct_step`] keeps: the predictor step while the corrected one is tried, its
+/// Δλ∘Δs, and the second-order bound terms Δz·Δslack / slack (below, above).
+struct Corrector {
     step_pred: kkt::Step,
-    comp_corr: Vec<DVector<f64>>,
-    /// The corrector's second-order bound terms Δz·Δslack / slack (below, above).
-    corr_lo: Vec<DVector<f64>>,
-    corr_hi: Vec<DVector<f64>>,
+    comp: Vec<DVector<f64>>,
+    lo: Vec<DVector<f64>>,
+    hi: Vec<DVector<f64>>,
 }
 
 impl<'a> Ipm<'a> {
@@ -675,10 +680,12 @@ impl<'a> Ipm<'a> {
             wu: vec![0.0; nu],
             factor: None,
             step: kkt::Step::zeros(p),
-            step_pred: kkt::Step::zeros(p),
-            comp_corr: vec![DVector::zeros(p.nl()); h],
-            corr_lo: vec![DVector::zeros(nu); h],
-            corr_hi: vec![DVector::zeros(nu); h],
+            corr: o.corrector.then(|| Corrector {
+                step_pred: kkt::Step::zeros(p),
+                comp: vec![DVector::zeros(p.nl()); h],
+                lo: vec![DVector::zeros(nu); h],
+                hi: vec![DVector::zeros(nu); h],
+            }),
         })
     }
 
@@ -863,37 +870,41 @@ impl<'a> Ipm<'a> {
     /// primal fraction to the boundary is at least the predictor's, else the predictor.
     fn correct_step(&mut self, a_pr: f64, a_du: f64) -> (f64, f64) {
         let (p, h, nu, nl) = (self.p, self.p.horizon, self.p.nu(), self.p.nl());
+        let mut c = self
+            .corr
+            .take()
+            .expect("corrector buffers (NativeOptions::corrector)");
         for k in 0..h {
             for i in 0..nl {
-                self.comp_corr[k][i] = self.step.dlam[k][i] * self.step.ds[k][i];
-                self.cons.comp[k][i] += self.comp_corr[k][i];
+                c.comp[k][i] = self.step.dlam[k][i] * self.step.ds[k][i];
+                self.cons.comp[k][i] += c.comp[k][i];
             }
             for i in 0..nu {
                 let (u, du) = (self.pt.u[k][i], self.step.du[k][i]);
                 // (z + Δz)(slack + Δslack) = μ with the predictor's Δz·Δslack moved to the
                 // right: Δz gains −Δz·Δslack/slack (Δslack = Δu below, −Δu above)
-                self.corr_lo[k][i] = if p.u_lo[i].is_finite() {
+                c.lo[k][i] = if p.u_lo[i].is_finite() {
                     self.dz_lo[k][i] * du / (u - p.u_lo[i])
                 } else {
                     0.0
                 };
-                self.corr_hi[k][i] = if p.u_hi[i].is_finite() {
+                c.hi[k][i] = if p.u_hi[i].is_finite() {
                     -self.dz_hi[k][i] * du / (p.u_hi[i] - u)
                 } else {
                     0.0
                 };
                 // stationarity in u holds −z_lo + z_hi
-                self.g_u[k][i] += self.corr_lo[k][i] - self.corr_hi[k][i];
+                self.g_u[k][i] += c.lo[k][i] - c.hi[k][i];
             }
         }
-        std::mem::swap(&mut self.step, &mut self.step_pred);
+        std::mem::swap(&mut self.step, &mut c.step_pred);
         self.solve_step();
         for k in 0..h {
             for i in 0..nl {
-                self.cons.comp[k][i] -= self.comp_corr[k][i];
+                self.cons.comp[k][i] -= c.comp[k][i];
             }
             for i in 0..nu {
-                self.g_u[k][i] -= self.corr_lo[k][i] - self.corr_hi[k][i];
+                self.g_u[k][i] -= c.lo[k][i] - c.hi[k][i];
             }
         }
         let (c_pr, _) = self.fraction_to_boundary();
@@ -901,20 +912,22 @@ impl<'a> Ipm<'a> {
         let mut c_du: f64 = 1.0;
         for k in 0..h {
             for i in 0..nu {
-                self.dz_lo[k][i] -= self.corr_lo[k][i];
-                self.dz_hi[k][i] -= self.corr_hi[k][i];
+                self.dz_lo[k][i] -= c.lo[k][i];
+                self.dz_hi[k][i] -= c.hi[k][i];
             }
             c_du = c_du
                 .min(ftb(&self.pt.z_lo[k], &self.dz_lo[k], frac))
                 .min(ftb(&self.pt.z_hi[k], &self.dz_hi[k], frac));
         }
-        if c_pr >= a_pr {
+        let out = if c_pr >= a_pr {
             (c_pr, c_du)
         } else {
-            std::mem::swap(&mut self.step, &mut self.step_pred);
+            std::mem::swap(&mut self.step, &mut c.step_pred);
             self.fraction_to_boundary();
             (a_pr, a_du)
-        }
+        };
+        self.corr = Some(c);
+        out
     }
 
     /// The bound duals' step (z∘slack = μ linearised) and the fraction-to-the-boundary step
