@@ -52,6 +52,14 @@ const BUILTIN_CONFIGS: [(&str, &str); 4] = [
     ("ppo", include_str!("../../../../configs/paper/ppo.toml")),
 ];
 
+/// Built-in configurations of one (method, task), before the method's own: the settings a task
+/// needs beyond the method's defaults (docs/results.md says why each one).
+const BUILTIN_TASK_CONFIGS: [(&str, &str, &str); 1] = [(
+    "lcs-rl",
+    "sugar-box",
+    include_str!("../../../../configs/paper/lcs-rl-sugar-box.toml"),
+)];
+
 pub const TRANSFER_SUFFIX: &str = "-from-cube";
 
 /// A column of the grid: the method trained and whether it starts from the cube's model.
@@ -135,7 +143,8 @@ fn default_methods(task: &str) -> Vec<GridMethod> {
         .collect()
 }
 
-/// The configuration file of a (method, task): --config-dir's, else the built-in one.
+/// The configuration file of a (method, task): --config-dir's, else the built-in one of the
+/// (method, task), else the method's.
 fn find_config(
     out: &Path,
     config_dir: Option<&Path>,
@@ -156,11 +165,21 @@ fn find_config(
             }
         }
     }
-    match BUILTIN_CONFIGS.iter().find(|(n, _)| *n == m.base) {
+    let builtin = BUILTIN_TASK_CONFIGS
+        .iter()
+        .find(|(b, t, _)| *b == m.base && *t == task)
+        .map(|(b, t, text)| (format!("{b}-{t}"), *text))
+        .or_else(|| {
+            BUILTIN_CONFIGS
+                .iter()
+                .find(|(n, _)| *n == m.base)
+                .map(|(n, text)| (n.to_string(), *text))
+        });
+    match builtin {
         Some((n, text)) => {
             let p = out.join("configs").join(format!("{n}.toml"));
             std::fs::create_dir_all(out.join("configs"))?;
-            if std::fs::read_to_string(&p).ok().as_deref() != Some(*text) {
+            if std::fs::read_to_string(&p).ok().as_deref() != Some(text) {
                 lcs::io::write_atomic(&p, text.as_bytes())?;
             }
             Ok(Some(p))
@@ -385,6 +404,28 @@ mod tests {
         ]);
         assert_eq!(names, want);
         assert_eq!(cells.last().unwrap().parent, Some(1));
+    }
+
+    #[test]
+    fn the_sugar_box_plans_with_its_own_built_in_configuration() {
+        let cells = build_grid(&args("sugar-box,mug", Some("lcs-rl,lcs-rl-from-cube,vio"), 1))
+            .unwrap();
+        let config = |name: &str| {
+            let c = &cells[find_cell(&cells, name).unwrap()];
+            let p = c.config.clone().unwrap();
+            let text = std::fs::read_to_string(&p).unwrap();
+            (p.file_name().unwrap().to_string_lossy().into_owned(), text)
+        };
+        for cell in ["sugar-box/lcs-rl/seed1", "sugar-box/lcs-rl-from-cube/seed1"] {
+            let (file, text) = config(cell);
+            assert_eq!(file, "lcs-rl-sugar-box.toml", "{cell}");
+            let cfg = learn::config::TrainConfig::from_toml_str(&text).unwrap();
+            assert_eq!(cfg.mpc.horizon, 8, "{cell}");
+        }
+        for cell in ["mug/lcs-rl/seed1", "cube/lcs-rl/seed1"] {
+            assert_eq!(config(cell).0, "lcs-rl.toml", "{cell}");
+        }
+        assert_eq!(config("sugar-box/vio/seed1").0, "vio.toml");
     }
 
     #[test]
