@@ -408,8 +408,12 @@ mod tests {
 
     #[test]
     fn the_sugar_box_plans_with_its_own_built_in_configuration() {
-        let cells = build_grid(&args("sugar-box,mug", Some("lcs-rl,lcs-rl-from-cube,vio"), 1))
-            .unwrap();
+        let cells = build_grid(&args(
+            "sugar-box,mug",
+            Some("lcs-rl,lcs-rl-from-cube,vio"),
+            1,
+        ))
+        .unwrap();
         let config = |name: &str| {
             let c = &cells[find_cell(&cells, name).unwrap()];
             let p = c.config.clone().unwrap();
