@@ -216,7 +216,8 @@ pub fn footprint_asymmetry(task: &Task) -> f64 {
 /// The most footprint asymmetry ([`footprint_asymmetry`]) an object declared mirror-symmetric
 /// may have, a fifth: the scans of the symmetric YCB objects measure 4–13% (the fish can
 /// 4.1%, the mug 12.2%, the sugar box 2.2% on its side (12.9% upright); `tests/ycb.rs`), the wrench, whose jaw is on one
-/// side, 14.6%, the clamp 33% and the banana 53%. A plausibility check on the declaration, not
+/// side, 14.6% (declared all the same, as an approximation that measured better), the clamp 33%
+/// and the banana 53%. A plausibility check on the declaration, not
 /// a proof of symmetry: what a declared object's reflection really does is measured, not
 /// assumed (docs/results.md, issue 14's eighth round).
 pub const MAX_DECLARED_ASYMMETRY: f64 = 0.2;

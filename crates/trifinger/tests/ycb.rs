@@ -328,8 +328,9 @@ fn the_push_policy_reaches_and_pushes_every_builtin_object() {
 }
 
 /// `object.mirror_symmetric`: a scan of a symmetric object may be declared mirror-symmetric, as
-/// the built-in sugar box, fish can and mug are (what needs the task's symmetry then accepts
-/// it); a declaration the footprint contradicts is refused, with the measured share named.
+/// the built-in sugar box, fish can and mug are, and the wrench as an approximation (what needs
+/// the task's symmetry then accepts it); a declaration the footprint contradicts is refused,
+/// with the measured share named.
 #[test]
 fn only_objects_with_a_nearly_symmetric_footprint_may_be_declared_mirror_symmetric() {
     use trifinger::symmetry::{footprint_asymmetry, mirror_asymmetry, MAX_DECLARED_ASYMMETRY};
@@ -338,8 +339,8 @@ fn only_objects_with_a_nearly_symmetric_footprint_may_be_declared_mirror_symmetr
         let declared = task.object.mirror_symmetric == Some(true);
         assert_eq!(
             declared,
-            ["sugar-box", "fish-can", "mug"].contains(&name),
-            "{name}: the built-in tasks declare the symmetric objects"
+            ["sugar-box", "fish-can", "mug", "wrench"].contains(&name),
+            "{name}: the built-in tasks declare the (nearly) symmetric objects"
         );
         assert_eq!(mirror_asymmetry(&task).is_none(), declared, "{name}");
         task.object.mirror_symmetric = None;
