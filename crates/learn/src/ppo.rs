@@ -83,6 +83,15 @@ pub struct PpoSettings {
     /// linearly over this many main-phase iterations (0: the robot's at once). Iteration k
     /// (from 0) plans with the fraction min(1, (k + 1)/n) of the way.
     pub bounds_widen_iters: usize,
+    /// `lcs-rl`: the MPC's input bounds become parameters of the policy that PPO trains beside
+    /// Θ, from the main phase's starting bounds (the robot's, or the trust region with
+    /// `keep_warmup_bounds`), within the robot's ±action_bound. A first action held on a
+    /// bound has zero sensitivity to Θ but sensitivity one (plus the plan's coupling) to the
+    /// bound itself (`mpc::vjp_theta_bounds`), so PPO can move a trust region that pins most
+    /// actions. Off by default.
+    pub learn_bounds: bool,
+    /// `learn_bounds`: Adam's rate for the bounds (m per update).
+    pub bounds_lr: f64,
     /// How μ_Θ(x_t) is re-solved for PPO's ratio and gradient (see [`Resolve`]).
     pub resolve: Resolve,
     /// The barrier parameter at which the native solver re-enters a `resolve = "rollout"`
@@ -200,6 +209,8 @@ impl Default for PpoSettings {
             value_pretrain_epochs: 0,
             keep_warmup_bounds: false,
             bounds_widen_iters: 0,
+            learn_bounds: false,
+            bounds_lr: 1e-5,
             resolve: Resolve::Rollout,
             resolve_mu_warm: 1e-7,
             reuse_iters: 0,
@@ -274,6 +285,7 @@ impl PpoSettings {
             ("ppo.sigma0", self.sigma0, 1.0),
             ("ppo.sigma_decay", self.sigma_decay, 1.0),
             ("ppo.sigma_floor", self.sigma_floor, 1.0),
+            ("ppo.bounds_lr", self.bounds_lr, 1e-2),
         ] {
             check_real(k, v, Range::open_closed(0.0, hi))?;
         }
@@ -335,6 +347,24 @@ impl PpoSettings {
                 "bounds_widen_iters",
                 "widens the trust region to the robot's bounds: it contradicts keep_warmup_bounds = true",
             );
+        }
+        if self.learn_bounds {
+            let why = |what: &str| format!("learn_bounds = true needs {what}");
+            if self.bounds_widen_iters > 0 {
+                return bad(
+                    "bounds_widen_iters",
+                    &why("bounds_widen_iters = 0 (PPO moves the bounds)"),
+                );
+            }
+            if self.grad_barrier != 0.0 {
+                return bad(
+                    "grad_barrier",
+                    &why("grad_barrier = 0 (the bounds' gradient is the exact MPC's)"),
+                );
+            }
+            if self.optimizer != Optimizer::Adam {
+                return bad("optimizer", &why("optimizer = \"adam\""));
+            }
         }
         check_int("ppo.group_size", self.group_size, 1, self.rollouts_per_iter)?;
         if !self.rollouts_per_iter.is_multiple_of(self.group_size) {
@@ -467,6 +497,9 @@ pub struct MpcContext<'a> {
     /// μ_s > 0: PPO's gradient dμ/dΘ is that of the barrier problem at μ_s, solved from each
     /// sample's MPC solution (`ppo.grad_barrier`); 0: the exact MPC's, pinned at active bounds.
     pub grad_barrier: f64,
+    /// Also differentiate L_PPO with respect to the input bounds (`ppo.learn_bounds`;
+    /// [`PpoLoss::d_lo`], [`PpoLoss::d_hi`]); needs `grad_barrier = 0`.
+    pub grad_bounds: bool,
 }
 
 impl MpcContext<'_> {
@@ -523,6 +556,10 @@ pub struct PpoLoss {
     pub d_theta: Vec<f64>,
     /// dL/d log σ.
     pub d_log_std: Vec<f64>,
+    /// dL/du_lo and dL/du_hi, the MPC's input bounds (with the gradient and
+    /// [`MpcContext::grad_bounds`]; empty otherwise).
+    pub d_lo: Vec<f64>,
+    pub d_hi: Vec<f64>,
     /// Fraction of samples with |h − c| > ε.
     pub clip_fraction: f64,
     /// Mean of (r − 1) − log r, r = h / c (an estimate of KL(π_θk ‖ π)).
@@ -548,6 +585,7 @@ struct PerSample {
     sol: Option<MpcSolution>,
     loss: f64,
     d_theta: Option<Vec<f64>>,
+    d_bounds: Option<(Vec<f64>, Vec<f64>)>,
     d_log_std: Vec<f64>,
     clipped: bool,
     kl: f64,
@@ -609,6 +647,7 @@ pub fn ppo_loss_with(
         params.n_params(),
         nu,
         with_grad,
+        with_grad && ctx.grad_bounds,
         keep_samples,
     ))
 }
@@ -667,19 +706,29 @@ fn per_sample(
     let dl_dlogp = if active { -a * h } else { 0.0 };
     let (dlogp_dmu, dlogp_dls) = gaussian::log_density_grads(&s.u, mu, log_std);
     let d_log_std: Vec<f64> = dlogp_dls.iter().map(|g| dl_dlogp * g).collect();
-    let d_theta = if with_grad && dl_dlogp != 0.0 {
+    let (d_theta, d_bounds) = if with_grad && dl_dlogp != 0.0 {
         // dL/dΘ = (dL/dμ)ᵀ dμ/dΘ: one VJP through the MPC's KKT system.
         let w = DVector::from_iterator(nu, dlogp_dmu.iter().map(|g| dl_dlogp * g));
         if ctx.grad_barrier > 0.0 {
             let bar = mpc::NativeSolver::default()
                 .solve_barrier(&p, &sol, ctx.grad_barrier)
                 .ok()?;
-            Some(mpc::vjp_theta_barrier(&p, &bar, params, &w).ok()?)
+            (
+                Some(mpc::vjp_theta_barrier(&p, &bar, params, &w).ok()?),
+                None,
+            )
+        } else if ctx.grad_bounds {
+            // The same adjoint gives dL/d(u_lo, u_hi): pinned actions move with their bound.
+            let (g, lo, hi) = mpc::vjp_theta_bounds(&p, &sol, params, &w).ok()?;
+            (
+                Some(g),
+                Some((lo.as_slice().to_vec(), hi.as_slice().to_vec())),
+            )
         } else {
-            Some(mpc::vjp_theta(&p, &sol, params, &w).ok()?)
+            (Some(mpc::vjp_theta(&p, &sol, params, &w).ok()?), None)
         }
     } else {
-        None
+        (None, None)
     };
     let r = h / c;
     Some(PerSample {
@@ -687,6 +736,7 @@ fn per_sample(
         sol: keep_samples.then(|| sol.clone()),
         loss,
         d_theta,
+        d_bounds,
         d_log_std,
         clipped: (h - c).abs() > clip,
         kl: (r - 1.0) - r.ln(),
@@ -704,6 +754,7 @@ fn reduce(
     n_params: usize,
     nu: usize,
     with_grad: bool,
+    with_bounds: bool,
     keep_samples: bool,
 ) -> PpoLoss {
     let n = n_samples.max(1) as f64;
@@ -715,6 +766,16 @@ fn reduce(
             Vec::new()
         },
         d_log_std: vec![0.0; nu],
+        d_lo: if with_bounds {
+            vec![0.0; nu]
+        } else {
+            Vec::new()
+        },
+        d_hi: if with_bounds {
+            vec![0.0; nu]
+        } else {
+            Vec::new()
+        },
         clip_fraction: 0.0,
         approx_kl: 0.0,
         failures: 0,
@@ -741,6 +802,14 @@ fn reduce(
         out.loss += r.loss / n;
         if let Some(g) = r.d_theta {
             for (o, gi) in out.d_theta.iter_mut().zip(&g) {
+                *o += gi / n;
+            }
+        }
+        if let Some((lo, hi)) = r.d_bounds {
+            for (o, gi) in out.d_lo.iter_mut().zip(&lo) {
+                *o += gi / n;
+            }
+            for (o, gi) in out.d_hi.iter_mut().zip(&hi) {
                 *o += gi / n;
             }
         }
@@ -970,5 +1039,23 @@ mod tests {
         };
         assert!(s.validate().unwrap_err().to_string().contains("ppo.clip"));
         assert!(PpoSettings::default().validate().is_ok());
+        let learned = |f: fn(&mut PpoSettings)| {
+            let mut s = PpoSettings {
+                learn_bounds: true,
+                ..Default::default()
+            };
+            f(&mut s);
+            s.validate().map_err(|e| e.to_string())
+        };
+        assert!(learned(|_| {}).is_ok());
+        assert!(learned(|s| s.bounds_widen_iters = 5)
+            .unwrap_err()
+            .contains("ppo.bounds_widen_iters"));
+        assert!(learned(|s| s.grad_barrier = 1e-3)
+            .unwrap_err()
+            .contains("ppo.grad_barrier"));
+        assert!(learned(|s| s.bounds_lr = 0.0)
+            .unwrap_err()
+            .contains("ppo.bounds_lr"));
     }
 }

@@ -72,6 +72,10 @@ pub struct RlRun {
     /// The last `ppo.reuse_iters` main-phase iterations' episodes, oldest first.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub replay: Vec<Vec<ReplayEpisode>>,
+    /// `ppo.learn_bounds`: Adam's state for the bounds [u_lo; u_hi] (which `main_bounds`
+    /// holds), from the main phase's first update.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bounds_adam: Option<Adam>,
     #[serde(skip)]
     params: Option<LcsParams>,
 }
@@ -206,6 +210,8 @@ struct Update {
     grad_norms: Vec<(String, f64)>,
     natural_alpha: f64,
     failures: usize,
+    /// `ppo.learn_bounds`: the bounds after the update.
+    bounds: Option<Bounds>,
 }
 
 /// The mean, NaN for none.
@@ -285,6 +291,11 @@ fn diagnostics(
     for (name, gn) in &update.grad_norms {
         put(&format!("grad_norm_{name}"), *gn);
     }
+    if let Some(b) = &update.bounds {
+        // `ppo.learn_bounds`: the mean width hi − lo of the bounds PPO moved (m).
+        let w: Vec<f64> = b.hi.iter().zip(&b.lo).map(|(h, l)| h - l).collect();
+        put("bounds_width", mean(&w));
+    }
     diagnostics
 }
 
@@ -324,6 +335,7 @@ impl RlRun {
             metrics: Vec::new(),
             wall_s: 0.0,
             replay: Vec::new(),
+            bounds_adam: None,
             params: None,
             cfg,
         })
@@ -512,6 +524,7 @@ impl RlRun {
             bounds: &bounds,
             make_solver: &make,
             grad_barrier: s.grad_barrier,
+            grad_bounds: s.learn_bounds,
         };
 
         // Algorithm 2 line 3: A_t by GAE (eq. 5; or a group estimator), R_t = GAE's A_t + V(x_t).
@@ -527,6 +540,7 @@ impl RlRun {
             batch.before.loss,
             &lr_theta,
             &batch.vio_data,
+            task.action_bound,
         )?;
         // The same batch after the update: has the surrogate improved, and how far did π move?
         let after_ls = match s.sigma_mode {
@@ -534,6 +548,12 @@ impl RlRun {
             SigmaMode::Learned => update.log_std.clone(),
         };
         let fresh: Vec<&Sample> = batch.samples[..batch.n_fresh].iter().collect();
+        // `learn_bounds`: the policy after the update plans within its new bounds.
+        let bounds = update.bounds.clone().unwrap_or_else(|| bounds.clone());
+        let ctx = MpcContext {
+            bounds: &bounds,
+            ..ctx
+        };
         let after = ppo::ppo_loss(&ctx, &params, &after_ls, &fresh, s.clip, false)?;
         if s.optimizer == Optimizer::Natural {
             update.ppo_losses.push(after.loss);
@@ -543,6 +563,9 @@ impl RlRun {
         self.theta = std::mem::take(&mut update.theta);
         self.params = Some(params);
         self.log_std = std::mem::take(&mut update.log_std);
+        if update.bounds.is_some() {
+            self.main_bounds = update.bounds.clone();
+        }
 
         // Algorithm 2 lines 8–9: fit V_φ by MSE to R_t.
         let value_loss = self.value.fit(
@@ -981,6 +1004,7 @@ impl RlRun {
         before_loss: f64,
         lr_theta: &[f64],
         vio_data: &lcs::Dataset,
+        action_bound: f64,
     ) -> Result<Update, LearnError> {
         let s = self.cfg.ppo.clone();
         let tie = self.cfg.lcs.tie();
@@ -997,7 +1021,13 @@ impl RlRun {
             grad_norms: Vec::new(),
             natural_alpha: f64::NAN,
             failures: 0,
+            bounds: None,
         };
+        // `learn_bounds`: the bounds the minibatches plan with, moved by each update.
+        let mut cur_bounds = ctx.bounds.clone();
+        if s.learn_bounds && self.bounds_adam.is_none() {
+            self.bounds_adam = Some(Adam::new(2 * cur_bounds.lo.len(), s.bounds_lr));
+        }
         if s.optimizer == Optimizer::Natural {
             let fresh: Vec<&Sample> = samples[..n_fresh].iter().collect();
             let step =
@@ -1029,7 +1059,12 @@ impl RlRun {
                     SigmaMode::Schedule => log_std.to_vec(),
                     SigmaMode::Learned => up.log_std.clone(),
                 };
-                let r = ppo::ppo_loss(ctx, params, &cur_ls, &batch, s.clip, true)?;
+                let ctx_now = MpcContext {
+                    weights: ctx.weights.clone(),
+                    bounds: &cur_bounds,
+                    ..*ctx
+                };
+                let r = ppo::ppo_loss(&ctx_now, params, &cur_ls, &batch, s.clip, true)?;
                 up.failures += r.failures;
                 up.clip_fracs.push(r.clip_fraction);
                 up.kls.push(r.approx_kl);
@@ -1056,6 +1091,19 @@ impl RlRun {
                 if let Some(m) = &tie {
                     m.symmetrize(params)?;
                     up.theta = params.theta();
+                }
+                if let (true, Some(adam)) = (s.learn_bounds, self.bounds_adam.as_mut()) {
+                    let mut b: Vec<f64> = cur_bounds
+                        .lo
+                        .iter()
+                        .chain(&cur_bounds.hi)
+                        .copied()
+                        .collect();
+                    let g: Vec<f64> = r.d_lo.iter().chain(&r.d_hi).map(|g| s.beta * g).collect();
+                    adam.step(&mut b, &g)?;
+                    let nu = cur_bounds.lo.len();
+                    cur_bounds = admissible_bounds(&b[..nu], &b[nu..], action_bound, tie.is_some());
+                    up.bounds = Some(cur_bounds.clone());
                 }
                 if s.sigma_mode == SigmaMode::Learned {
                     self.log_std_adam.step(&mut up.log_std, &g_ls)?;
@@ -1128,6 +1176,50 @@ pub const DIAGNOSTICS: [&str; 23] = [
     "grad_norm_H",
     "grad_norm_c",
 ];
+
+/// The narrowest bounds `ppo.learn_bounds` keeps (m): hi − lo at least this.
+pub const MIN_BOUNDS_WIDTH: f64 = 1e-3;
+
+/// `ppo.learn_bounds`: bounds after a step, made admissible: within the robot's
+/// ±`action_bound`, hi − lo ≥ [`MIN_BOUNDS_WIDTH`] (about the midpoint), and with `mirror`
+/// the average of the box and its reflection (`trifinger::symmetry::mirror_action`), as the
+/// tied model's warm-up's trust region is.
+pub fn admissible_bounds(lo: &[f64], hi: &[f64], action_bound: f64, mirror: bool) -> Bounds {
+    let (mut lo, mut hi) = (lo.to_vec(), hi.to_vec());
+    if mirror {
+        // The reflection maps component i to ±component π(i); a sign flip swaps lo and hi.
+        let n = lo.len();
+        let (mut mlo, mut mhi) = (vec![0.0; n], vec![0.0; n]);
+        for i in 0..n {
+            let mut e = [0.0; trifinger::NU];
+            e[i] = 1.0;
+            let m = trifinger::symmetry::mirror_action(&e);
+            let j = (0..n).find(|&j| m[j] != 0.0).expect("a signed permutation");
+            if m[j] > 0.0 {
+                (mlo[j], mhi[j]) = (lo[i], hi[i]);
+            } else {
+                (mlo[j], mhi[j]) = (-hi[i], -lo[i]);
+            }
+        }
+        for i in 0..n {
+            lo[i] = 0.5 * (lo[i] + mlo[i]);
+            hi[i] = 0.5 * (hi[i] + mhi[i]);
+        }
+    }
+    for i in 0..lo.len() {
+        let (l, h) = (lo[i].max(-action_bound), hi[i].min(action_bound));
+        if h - l >= MIN_BOUNDS_WIDTH {
+            (lo[i], hi[i]) = (l, h);
+        } else {
+            let c = (0.5 * (l + h)).clamp(
+                -action_bound + 0.5 * MIN_BOUNDS_WIDTH,
+                action_bound - 0.5 * MIN_BOUNDS_WIDTH,
+            );
+            (lo[i], hi[i]) = (c - 0.5 * MIN_BOUNDS_WIDTH, c + 0.5 * MIN_BOUNDS_WIDTH);
+        }
+    }
+    Bounds { lo, hi }
+}
 
 /// 1 − Var(R − V) / Var(R): the share of the returns' variance the value function explains
 /// (NaN when the returns do not vary).
@@ -1223,6 +1315,40 @@ mod tests {
         let v = [0.5, 2.5, 2.5, 4.5];
         assert!((explained_variance(&r, &v) - 0.8).abs() < 1e-12);
         assert!(explained_variance(&[1.0, 1.0], &[0.0, 0.0]).is_nan());
+    }
+
+    #[test]
+    fn admissible_bounds_clamp_keep_a_width_and_are_mirror_symmetric() {
+        let b = admissible_bounds(
+            &[-0.02, -0.004, 0.001, -0.003, -0.005, -0.002],
+            &[0.01, 0.006, 0.0012, 0.004, 0.002, 0.003],
+            0.015,
+            false,
+        );
+        assert_eq!(b.lo[0], -0.015); // clamped to the robot's bound
+        assert_eq!(b.hi[0], 0.01);
+        // a too narrow interval widened about its midpoint
+        assert!((b.hi[2] - b.lo[2] - MIN_BOUNDS_WIDTH).abs() < 1e-15);
+        assert!((b.hi[2] + b.lo[2] - 0.0022).abs() < 1e-15);
+        let m = admissible_bounds(&b.lo, &b.hi, 0.015, true);
+        // the reflection of every admissible point of the symmetric box is admissible
+        for corner in 0..64u32 {
+            let u: Vec<f64> = (0..6)
+                .map(|i| {
+                    if corner >> i & 1 == 1 {
+                        m.hi[i]
+                    } else {
+                        m.lo[i]
+                    }
+                })
+                .collect();
+            let r = trifinger::symmetry::mirror_action(&u);
+            for (i, ri) in r.iter().enumerate() {
+                assert!(*ri >= m.lo[i] - 1e-15 && *ri <= m.hi[i] + 1e-15, "{i}");
+            }
+        }
+        // and symmetric bounds stay as they are
+        assert_eq!(admissible_bounds(&m.lo, &m.hi, 0.015, true), m);
     }
 
     #[test]

@@ -82,6 +82,7 @@ fn check_gradient(warm: bool, reused: bool) {
         bounds: &bounds,
         make_solver: &make,
         grad_barrier: 0.0,
+        grad_bounds: false,
     };
     let lcs = params.to_lcs();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
@@ -188,6 +189,7 @@ fn clipped_samples_carry_no_gradient() {
         bounds: &bounds,
         make_solver: &make,
         grad_barrier: 0.0,
+        grad_bounds: false,
     };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let x = pusher_initial_state(&mut rng);
@@ -231,6 +233,7 @@ fn fisher_matrix_predicts_the_kl_and_its_gradient_is_eq_8() {
         bounds: &bounds,
         make_solver: &make,
         grad_barrier: 0.0,
+        grad_bounds: false,
     };
     let lcs = params.to_lcs();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
@@ -297,4 +300,89 @@ fn fisher_matrix_predicts_the_kl_and_its_gradient_is_eq_8() {
     let (kl, loss) = kl_at(&th);
     assert!((kl - 1e-4).abs() <= 0.1 * 1e-4, "KL of the step {kl:.4e}");
     assert!(loss < r.loss, "surrogate {loss} not below {}", r.loss);
+}
+
+/// dL/du_lo and dL/du_hi (`ppo.learn_bounds`, [`MpcContext::grad_bounds`]) against central
+/// finite differences of the loss re-solved with one bound moved, with bounds narrow enough
+/// that most samples hold some first-action components on them (as a trust region does).
+#[test]
+fn ppo_bounds_gradient_matches_central_differences() {
+    let params = pusher_params(0.02, 11);
+    let bounds = Bounds {
+        lo: vec![-0.004, -0.003, -0.005, -0.004, -0.003, -0.004],
+        hi: vec![0.003, 0.004, 0.004, 0.005, 0.004, 0.003],
+    };
+    let make = make_solver;
+    let ctx = MpcContext {
+        weights: trifinger::CostWeights::default(),
+        horizon: 5,
+        eps: 1e-5,
+        bounds: &bounds,
+        make_solver: &make,
+        grad_barrier: 0.0,
+        grad_bounds: true,
+    };
+    let lcs = params.to_lcs();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let log_std = vec![0.004f64.ln(); 6];
+    let mut samples = Vec::new();
+    while samples.len() < 6 {
+        let (x, goal, sol) = draw_solved(&ctx, &lcs, &mut rng);
+        let mu = sol.u[0].as_slice().to_vec();
+        let u = gaussian::sample(&mu, &log_std, &mut rng);
+        samples.push(Sample {
+            x: x.as_slice().to_vec(),
+            goal,
+            logp_old: gaussian::log_density(&u, &mu, &log_std),
+            logp_k: None,
+            u,
+            adv: rng.random_range(-1.0..=1.0),
+            mu_rollout: mu,
+            warm: Some(sol),
+        });
+    }
+    let batch: Vec<&Sample> = samples.iter().collect();
+    let r = ppo_loss(&ctx, &params, &log_std, &batch, 0.2, true).unwrap();
+    assert_eq!(r.failures, 0);
+    assert!(
+        r.pinned_fraction > 0.2,
+        "too few pinned: {}",
+        r.pinned_fraction
+    );
+    let g: Vec<f64> = r.d_lo.iter().chain(&r.d_hi).copied().collect();
+    let g_norm = g.iter().map(|v| v * v).sum::<f64>().sqrt();
+    assert!(g_norm > 1.0, "bounds gradient trivially small: {g_norm}");
+    // Without `grad_bounds` the Θ gradient is the same and the bounds' is not computed.
+    let plain = MpcContext {
+        grad_bounds: false,
+        weights: ctx.weights.clone(),
+        ..ctx
+    };
+    let r0 = ppo_loss(&plain, &params, &log_std, &batch, 0.2, true).unwrap();
+    assert_eq!(r0.d_theta, r.d_theta);
+    assert!(r0.d_lo.is_empty() && r0.d_hi.is_empty());
+    let h = 1e-7;
+    for (n, &an) in g.iter().enumerate() {
+        let at = |d: f64| {
+            let mut b = bounds.clone();
+            if n < 6 {
+                b.lo[n] += d;
+            } else {
+                b.hi[n - 6] += d;
+            }
+            let c = MpcContext {
+                bounds: &b,
+                weights: ctx.weights.clone(),
+                ..ctx
+            };
+            let r = ppo_loss(&c, &params, &log_std, &batch, 0.2, false).unwrap();
+            assert_eq!(r.failures, 0);
+            r.loss
+        };
+        let fd = (at(h) - at(-h)) / (2.0 * h);
+        assert!(
+            (fd - an).abs() <= 1e-4 * g_norm,
+            "bound {n}: finite difference {fd:.6e}, analytic {an:.6e} (|g| {g_norm:.3e})"
+        );
+    }
 }

@@ -182,6 +182,7 @@ fn ppo_through_the_mpc_raises_the_return_of_a_misspecified_model() {
         bounds: &bounds,
         make_solver: &make,
         grad_barrier: 0.0,
+        grad_bounds: false,
     };
 
     // 1. The problem is real.

@@ -169,6 +169,52 @@ fn reused_samples_join_the_update_and_survive_a_resume() {
     assert_ne!(a.theta, c.theta);
 }
 
+/// Learned bounds (`ppo.learn_bounds`): the main phase starts from the warm-up's trust region
+/// (`keep_warmup_bounds`), PPO moves it, the bounds stay within the robot's and are part of
+/// the checkpoint (Adam's state too), so a resumed run still matches an uninterrupted one.
+#[test]
+fn learned_bounds_move_stay_admissible_and_survive_a_resume() {
+    let task = trifinger::Task::builtin("cube").unwrap();
+    let mut cfg = tiny(Method::LcsRl);
+    cfg.ppo.keep_warmup_bounds = true;
+    cfg.ppo.learn_bounds = true;
+    cfg.ppo.bounds_lr = 1e-4;
+    let mut a = RlRun::new(cfg.clone(), &cube()).unwrap();
+    let mut start = None;
+    while !a.is_done() {
+        if a.main_iter == 0 && a.iter == 2 {
+            start = Some(a.bounds(&task)); // the warm-up's last trust region
+        }
+        a.step(&task).unwrap();
+    }
+    let (start, end) = (start.unwrap(), a.bounds(&task));
+    assert_ne!(start, end, "PPO moved the bounds");
+    for i in 0..6 {
+        assert!(end.lo[i] >= -task.action_bound && end.hi[i] <= task.action_bound);
+        assert!(end.hi[i] - end.lo[i] >= 1e-3 - 1e-15);
+    }
+    for m in &a.metrics[2..] {
+        assert!(m.diagnostics["bounds_width"] > 0.0);
+    }
+    let mut b = RlRun::new(cfg.clone(), &cube()).unwrap();
+    while !b.is_done() {
+        b.step(&task).unwrap();
+        b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
+    }
+    assert_eq!(strip_wall(&a.metrics), strip_wall(&b.metrics));
+    assert_eq!(a.bounds(&task), b.bounds(&task));
+    assert_eq!(a.theta, b.theta);
+    // Off: the bounds stay the trust region, and Θ's update is not the same.
+    cfg.ppo.learn_bounds = false;
+    let mut c = RlRun::new(cfg, &cube()).unwrap();
+    while !c.is_done() {
+        c.step(&task).unwrap();
+    }
+    assert_eq!(c.bounds(&task), start);
+    assert!(!c.metrics[2].diagnostics.contains_key("bounds_width"));
+    assert_ne!(a.theta, c.theta);
+}
+
 /// Rollout groups (`ppo.group_size`): the members of a group start alike with the same goal
 /// and act with their own noise; the leave-one-out advantage (`ppo.advantage = "rloo"`) gives
 /// another update than GAE; a bad combination is refused, naming the key.

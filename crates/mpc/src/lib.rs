@@ -43,7 +43,9 @@ pub mod sens;
 pub use native::{NativeOptions, NativeSolver, WarmEntry};
 pub use planner::{Fallback, Plan, PlanSource, Planner};
 pub use problem::{KktResiduals, MpcProblem, MpcSolution, QuadCost, SolveStatus, DEFAULT_EPS};
-pub use sens::{jacobian, jacobian_theta, vjp, vjp_theta, vjp_theta_barrier, vjp_theta_x0};
+pub use sens::{
+    jacobian, jacobian_theta, vjp, vjp_theta, vjp_theta_barrier, vjp_theta_bounds, vjp_theta_x0,
+};
 
 /// A solver of the LCS-MPC problem.
 pub trait MpcSolver: Send {

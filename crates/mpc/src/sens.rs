@@ -12,7 +12,15 @@
 //! ∂/∂d = v_{ν_k}                       ∂/∂c = v_{η_k}                         (v_{x_0} = 0)
 //! ```
 //!
-//! Active bounds (dual larger than slack) pin their components of u: zero sensitivity.
+//! Active bounds (dual larger than slack) pin their components of u: zero sensitivity to Θ.
+//! A pinned u_{k,i} = b_i is a constraint whose right-hand side is the bound b_i itself; its
+//! multiplier in the adjoint system is the residual of u_{k,i}'s stationarity row,
+//!
+//! ```text
+//! wᵀ du₀*/db_i = Σ_{k pinned at b_i} ( w_i [k = 0] − 2 (R v_{u_k})_i − (Bᵀ v_{ν_k})_i − (Eᵀ v_{η_k})_i )
+//! ```
+//!
+//! (the bounds are shared by every stage), which [`VjpParts::u_lo`] and [`VjpParts::u_hi`] hold.
 
 use lcs::{LcsGrad, LcsParams};
 use nalgebra::{DMatrix, DVector};
@@ -30,6 +38,11 @@ pub struct VjpParts {
     pub x0: DVector<f64>,
     /// With respect to the cost's reference state x_ref.
     pub x_ref: DVector<f64>,
+    /// With respect to the input bounds u_lo and u_hi (one vector each, shared by every
+    /// stage): nonzero only on components that some stage's solution holds on that bound.
+    pub u_lo: DVector<f64>,
+    /// See `u_lo`.
+    pub u_hi: DVector<f64>,
 }
 
 /// The factorised KKT matrix at a solution, for any number of vector-Jacobian products.
@@ -198,10 +211,34 @@ impl<'a> Sensitivity<'a> {
             let q = if k == h { &p.cost.q_f } else { &p.cost.q };
             g_ref += 2.0 * (q * &v.dx[k - 1]);
         }
+        let (mut g_lo, mut g_hi) = (DVector::zeros(nu), DVector::zeros(nu));
+        let pinned = active_bounds(p, sol);
+        for (k, pin) in pinned.iter().enumerate() {
+            if !pin.iter().any(|&b| b) {
+                continue;
+            }
+            // The pin's multiplier: u_{k,i}'s stationarity row's residual (module docs).
+            let row = 2.0 * (&p.cost.r * &v.du[k])
+                + p.lcs.b.transpose() * &v.nu[k]
+                + p.lcs.e.transpose() * &v.eta[k];
+            for i in 0..nu {
+                if !pin[i] {
+                    continue;
+                }
+                let m = if k == 0 { w[i] } else { 0.0 } - row[i];
+                if p.u_hi[i] - sol.u[k][i] < sol.u[k][i] - p.u_lo[i] {
+                    g_hi[i] += m;
+                } else {
+                    g_lo[i] += m;
+                }
+            }
+        }
         Ok(VjpParts {
             lcs: out,
             x0: g_x0,
             x_ref: g_ref,
+            u_lo: g_lo,
+            u_hi: g_hi,
         })
     }
 
@@ -248,6 +285,22 @@ pub fn vjp_theta_x0(
     check_params(p, params)?;
     let parts = Sensitivity::new(p, sol)?.vjp_parts(w)?;
     Ok((params.pullback(&parts.lcs), parts.x0, parts.x_ref))
+}
+
+/// (wᵀ du₀*/dΘ, wᵀ du₀*/du_lo, wᵀ du₀*/du_hi).
+pub type ThetaBoundsVjp = (Vec<f64>, DVector<f64>, DVector<f64>);
+
+/// wᵀ du₀*/dΘ and wᵀ du₀* differentiated with respect to the input bounds (shared by every
+/// stage; [`VjpParts::u_lo`]) from one adjoint solve (Θ of `params`, as in [`vjp_theta`]).
+pub fn vjp_theta_bounds(
+    p: &MpcProblem,
+    sol: &MpcSolution,
+    params: &LcsParams,
+    w: &DVector<f64>,
+) -> Result<ThetaBoundsVjp, MpcError> {
+    check_params(p, params)?;
+    let parts = Sensitivity::new(p, sol)?.vjp_parts(w)?;
+    Ok((params.pullback(&parts.lcs), parts.u_lo, parts.u_hi))
 }
 
 /// wᵀ du₀/dΘ of the barrier problem's solution `sol` ([`Sensitivity::barrier`]).

@@ -271,3 +271,74 @@ fn x0_vjp_matches_finite_differences() {
         "only {checked} strictly complementary instances"
     );
 }
+
+/// wᵀ du₀*/du_lo and wᵀ du₀*/du_hi (`VjpParts::u_lo`, `u_hi`: the bounds shared by every
+/// stage) against central finite differences of problems re-solved with one bound moved, on
+/// random instances with tight bounds (several components pinned, strictly complementary).
+#[test]
+fn bounds_vjp_matches_finite_differences() {
+    let (mut checked, mut coupled) = (0, 0);
+    for seed in 0..200 {
+        let u_max = [0.1, 0.2, 0.3][seed as usize % 3];
+        let (params, p) = random_problem(DIMS, 5, u_max, 0.3, seed);
+        let sol = solver().solve(&p, None).expect("solve");
+        if sol.status != SolveStatus::Optimal || !strictly_complementary(&p, &sol) {
+            continue;
+        }
+        let n_pinned = active_bounds(&p, &sol)
+            .iter()
+            .flatten()
+            .filter(|&&b| b)
+            .count();
+        // Mixed: some inputs pinned, some free (all pinned makes u₀ the bounds themselves).
+        if n_pinned == 0 || n_pinned == p.horizon * p.nu() {
+            continue;
+        }
+        let w = DVector::from_fn(p.nu(), |i, _| (i as f64 * 0.7).sin() + 0.3);
+        let (g_theta, g_lo, g_hi) = mpc::vjp_theta_bounds(&p, &sol, &params, &w).unwrap();
+        assert_eq!(g_theta, vjp_theta(&p, &sol, &params, &w).unwrap());
+        let scale = g_lo.amax().max(g_hi.amax()).max(1e-3);
+        let h = 1e-7;
+        for i in 0..p.nu() {
+            for (hi, g) in [(false, &g_lo), (true, &g_hi)] {
+                let at = |d: f64| {
+                    let mut pp = p.clone();
+                    if hi {
+                        pp.u_hi[i] += d;
+                    } else {
+                        pp.u_lo[i] += d;
+                    }
+                    let s = solver().solve(&pp, Some(&sol)).expect("re-solve");
+                    assert_eq!(s.status, SolveStatus::Optimal);
+                    s.u[0].clone()
+                };
+                let fd = w.dot(&((at(h) - at(-h)) / (2.0 * h)));
+                assert!(
+                    (fd - g[i]).abs() <= 1e-4 * scale,
+                    "seed {seed}: wᵀ∂u₀/∂u_{}[{i}]: fd {fd:e} vs {:e}",
+                    if hi { "hi" } else { "lo" },
+                    g[i]
+                );
+            }
+        }
+        // The pins couple through the plan: a bound moves free components of u₀ too.
+        let pin0 = &active_bounds(&p, &sol)[0];
+        if (0..p.nu()).any(|i| !pin0[i] && (g_lo[i] != 0.0 || g_hi[i] != 0.0))
+            || (0..p.nu()).any(|i| pin0[i] && (g_lo[i] + g_hi[i] - w[i]).abs() > 1e-6)
+        {
+            coupled += 1;
+        }
+        checked += 1;
+        if checked == 6 {
+            break;
+        }
+    }
+    assert!(
+        checked >= 4,
+        "only {checked} strictly complementary instances with pinned and free inputs"
+    );
+    assert!(
+        coupled >= 2,
+        "only {coupled} instances where the pins couple through the plan"
+    );
+}
