@@ -17,6 +17,19 @@ fn make_solver() -> Box<dyn MpcSolver> {
     }))
 }
 
+/// The MPC of these tests: the paper's cost weights, H = 5, ε = 1e-5, the exact MPC's gradient.
+fn context(bounds: &Bounds) -> MpcContext<'_> {
+    MpcContext {
+        weights: trifinger::CostWeights::default(),
+        horizon: 5,
+        eps: 1e-5,
+        bounds,
+        make_solver: &make_solver,
+        grad_barrier: 0.0,
+        grad_bounds: false,
+    }
+}
+
 /// Every input component at every stage either clearly inside its bounds or clearly on one.
 fn strictly_complementary(p: &mpc::MpcProblem, sol: &mpc::MpcSolution) -> bool {
     (0..p.horizon).all(|k| {
@@ -51,6 +64,35 @@ fn draw_solved(
     }
 }
 
+/// `n` samples of the policy at Θ (π_old = π_θ, warm re-solves from each sample's own
+/// solution) at random strictly complementary states and goals, with random advantages.
+fn on_policy_samples(
+    ctx: &MpcContext<'_>,
+    lcs: &lcs::Lcs,
+    log_std: &[f64],
+    n: usize,
+    seed: u64,
+) -> Vec<Sample> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut samples = Vec::new();
+    while samples.len() < n {
+        let (x, goal, sol) = draw_solved(ctx, lcs, &mut rng);
+        let mu = sol.u[0].as_slice().to_vec();
+        let u = gaussian::sample(&mu, log_std, &mut rng);
+        samples.push(Sample {
+            x: x.as_slice().to_vec(),
+            goal,
+            logp_old: gaussian::log_density(&u, &mu, log_std),
+            logp_k: None,
+            u,
+            adv: rng.random_range(-1.0..=1.0),
+            mu_rollout: mu,
+            warm: Some(sol),
+        });
+    }
+    samples
+}
+
 #[test]
 fn ppo_gradient_matches_central_differences_through_the_mpc() {
     check_gradient(false, false);
@@ -74,16 +116,7 @@ fn ppo_gradient_matches_central_differences_for_reused_samples() {
 fn check_gradient(warm: bool, reused: bool) {
     let params = pusher_params(0.02, 11);
     let bounds = Bounds::symmetric(6, 0.015);
-    let make = make_solver;
-    let ctx = MpcContext {
-        weights: trifinger::CostWeights::default(),
-        horizon: 5,
-        eps: 1e-5,
-        bounds: &bounds,
-        make_solver: &make,
-        grad_barrier: 0.0,
-        grad_bounds: false,
-    };
+    let ctx = context(&bounds);
     let lcs = params.to_lcs();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
     let sigma = 0.004f64;
@@ -181,16 +214,7 @@ fn clipped_samples_carry_no_gradient() {
     // A single sample with A > 0 and h > 1 + ε: the loss is −(1 + ε)A, flat in θ.
     let params = pusher_params(0.02, 3);
     let bounds = Bounds::symmetric(6, 0.015);
-    let make = make_solver;
-    let ctx = MpcContext {
-        weights: trifinger::CostWeights::default(),
-        horizon: 5,
-        eps: 1e-5,
-        bounds: &bounds,
-        make_solver: &make,
-        grad_barrier: 0.0,
-        grad_bounds: false,
-    };
+    let ctx = context(&bounds);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let x = pusher_initial_state(&mut rng);
     let goal = [0.03, -0.02, 0.2];
@@ -225,35 +249,9 @@ fn fisher_matrix_predicts_the_kl_and_its_gradient_is_eq_8() {
     use learn::ppo::{fisher, natural_step};
     let params = pusher_params(0.02, 11);
     let bounds = Bounds::symmetric(6, 0.015);
-    let make = make_solver;
-    let ctx = MpcContext {
-        weights: trifinger::CostWeights::default(),
-        horizon: 5,
-        eps: 1e-5,
-        bounds: &bounds,
-        make_solver: &make,
-        grad_barrier: 0.0,
-        grad_bounds: false,
-    };
-    let lcs = params.to_lcs();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+    let ctx = context(&bounds);
     let log_std = vec![0.004f64.ln(); 6];
-    let mut samples = Vec::new();
-    while samples.len() < 8 {
-        let (x, goal, sol) = draw_solved(&ctx, &lcs, &mut rng);
-        let mu = sol.u[0].as_slice().to_vec();
-        let u = gaussian::sample(&mu, &log_std, &mut rng);
-        samples.push(Sample {
-            x: x.as_slice().to_vec(),
-            goal,
-            logp_old: gaussian::log_density(&u, &mu, &log_std),
-            logp_k: None,
-            u,
-            adv: rng.random_range(-1.0..=1.0),
-            mu_rollout: mu,
-            warm: Some(sol),
-        });
-    }
+    let samples = on_policy_samples(&ctx, &params.to_lcs(), &log_std, 8, 9);
     let batch: Vec<&Sample> = samples.iter().collect();
     let clip = 0.2;
     let r = ppo_loss(&ctx, &params, &log_std, &batch, clip, true).unwrap();
@@ -278,6 +276,7 @@ fn fisher_matrix_predicts_the_kl_and_its_gradient_is_eq_8() {
     };
     // KL along random directions and along the natural step itself.
     let step = natural_step(&f, 1e-4, 1e-6).expect("a natural step");
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(10);
     let mut dirs: Vec<Vec<f64>> = (0..3)
         .map(|_| (0..n).map(|_| rng.random_range(-1.0..=1.0)).collect())
         .collect();
@@ -312,35 +311,12 @@ fn ppo_bounds_gradient_matches_central_differences() {
         lo: vec![-0.004, -0.003, -0.005, -0.004, -0.003, -0.004],
         hi: vec![0.003, 0.004, 0.004, 0.005, 0.004, 0.003],
     };
-    let make = make_solver;
     let ctx = MpcContext {
-        weights: trifinger::CostWeights::default(),
-        horizon: 5,
-        eps: 1e-5,
-        bounds: &bounds,
-        make_solver: &make,
-        grad_barrier: 0.0,
         grad_bounds: true,
+        ..context(&bounds)
     };
-    let lcs = params.to_lcs();
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let log_std = vec![0.004f64.ln(); 6];
-    let mut samples = Vec::new();
-    while samples.len() < 6 {
-        let (x, goal, sol) = draw_solved(&ctx, &lcs, &mut rng);
-        let mu = sol.u[0].as_slice().to_vec();
-        let u = gaussian::sample(&mu, &log_std, &mut rng);
-        samples.push(Sample {
-            x: x.as_slice().to_vec(),
-            goal,
-            logp_old: gaussian::log_density(&u, &mu, &log_std),
-            logp_k: None,
-            u,
-            adv: rng.random_range(-1.0..=1.0),
-            mu_rollout: mu,
-            warm: Some(sol),
-        });
-    }
+    let samples = on_policy_samples(&ctx, &params.to_lcs(), &log_std, 6, 3);
     let batch: Vec<&Sample> = samples.iter().collect();
     let r = ppo_loss(&ctx, &params, &log_std, &batch, 0.2, true).unwrap();
     assert_eq!(r.failures, 0);
