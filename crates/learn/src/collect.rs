@@ -272,7 +272,10 @@ pub fn collect(
                         settings,
                         bounds,
                         ..
-                    } => Some(MpcPolicy::new(lcs.clone(), &task.cost, settings, bounds)?),
+                    } => Some(
+                        MpcPolicy::new(lcs.clone(), &task.cost, settings, bounds)?
+                            .for_episodes(task.episode_len),
+                    ),
                 };
                 Ok((env, policy))
             },

@@ -249,6 +249,10 @@ pub struct MpcSettings {
     /// first, the interior point after it if that does not converge
     /// (`mpc::NativeOptions::active_set`; measured by `lcsrl bench mpc --active-set`).
     pub native_active_set: bool,
+    /// Plan min(H, steps left in the episode) steps ahead, so that the final cost C_f falls
+    /// on the episode's last state, where success is judged (eq. 12), instead of beyond it.
+    /// Off by default (the paper's MPC plans H steps ahead at every step).
+    pub shrink_horizon: bool,
 }
 
 impl Default for MpcSettings {
@@ -262,6 +266,7 @@ impl Default for MpcSettings {
             native_tol: 1e-9,
             native_corrector: false,
             native_active_set: false,
+            shrink_horizon: false,
         }
     }
 }
@@ -551,6 +556,13 @@ impl TrainConfig {
         check_int("eval.n_goals", self.eval.n_goals, 1, MAX_COUNT)?;
         check_int("eval.every", self.eval.every, 1, MAX_COUNT)?;
         self.ppo.validate()?;
+        if m.shrink_horizon && self.ppo.resolve == crate::ppo::Resolve::Cold {
+            // Cold re-solves take no horizon from the rollout's solution.
+            return bad(
+                "mpc.shrink_horizon",
+                "needs ppo.resolve = \"rollout\" (each sample re-solved with the horizon it was planned with)",
+            );
+        }
         self.pddm.validate()?;
         Ok(())
     }

@@ -59,6 +59,14 @@ pub struct MpcPolicy {
     problem: MpcProblem,
     weights: trifinger::CostWeights,
     planner: Planner<Box<dyn MpcSolver>>,
+    /// H, the configured horizon.
+    horizon: usize,
+    /// T with `mpc.shrink_horizon` ([`MpcPolicy::for_episodes`]): step t plans
+    /// min(H, T − t) steps ahead.
+    episode_len: Option<usize>,
+    shrink: bool,
+    /// Steps planned since the last [`MpcPolicy::reset`].
+    t: usize,
 }
 
 impl MpcPolicy {
@@ -84,7 +92,26 @@ impl MpcPolicy {
             problem,
             weights,
             planner: Planner::new(solver_for(settings)?),
+            horizon: settings.horizon,
+            episode_len: None,
+            shrink: settings.shrink_horizon,
+            t: 0,
         })
+    }
+
+    /// The policy of episodes of T steps: with `mpc.shrink_horizon`, step t (counted from
+    /// [`MpcPolicy::reset`]) plans min(H, T − t) steps ahead; otherwise nothing changes.
+    pub fn for_episodes(mut self, episode_len: usize) -> Self {
+        self.episode_len = self.shrink.then_some(episode_len);
+        self
+    }
+
+    /// The horizon the next step plans with.
+    pub fn next_horizon(&self) -> usize {
+        match self.episode_len {
+            Some(t_end) => self.horizon.min(t_end.saturating_sub(self.t)).max(1),
+            None => self.horizon,
+        }
     }
 
     /// Solves that failed since construction (in [`MpcPolicy::act`] each replaced by the
@@ -96,12 +123,14 @@ impl MpcPolicy {
     /// Forgets the warm start (call at the start of an episode).
     pub fn reset(&mut self) {
         self.planner.reset();
+        self.t = 0;
     }
 
     /// The problem at state x for goal g.
     fn set(&mut self, x: &[f64], goal: &trifinger::Goal) {
         self.problem.x0 = DVector::from_column_slice(x);
         self.problem.cost = quad_cost(&self.weights, x_ref_for_goal(goal.pos, goal.yaw));
+        self.problem.horizon = self.next_horizon();
     }
 
     /// The problem [`MpcPolicy::solve`] solves at (x, goal), without solving it.
@@ -113,6 +142,7 @@ impl MpcPolicy {
     /// Solves the MPC at (x, goal), warm-started; the error is returned to the caller.
     pub fn solve(&mut self, x: &[f64], goal: &trifinger::Goal) -> Result<MpcSolution, MpcError> {
         self.set(x, goal);
+        self.t += 1;
         self.planner.solve(&self.problem)
     }
 
@@ -129,6 +159,7 @@ impl MpcPolicy {
         goal: &trifinger::Goal,
     ) -> (Vec<f64>, Option<MpcSolution>) {
         self.set(x, goal);
+        self.t += 1;
         match self.planner.plan(&self.problem) {
             Ok(plan) => (plan.u0.as_slice().to_vec(), plan.solution),
             Err(_) => (vec![0.0; self.problem.nu()], None),

@@ -485,6 +485,9 @@ pub struct Sample {
     pub adv: f64,
     pub mu_rollout: Vec<f64>,
     pub warm: Option<MpcSolution>,
+    /// The horizon the action was planned with (H, or fewer with `mpc.shrink_horizon`): the
+    /// re-solves plan as many steps ahead.
+    pub horizon: usize,
 }
 
 /// How μ_Θ(x) is computed: the MPC's cost weights, horizon, ε, input bounds and solver.
@@ -503,12 +506,19 @@ pub struct MpcContext<'a> {
 }
 
 impl MpcContext<'_> {
-    /// The LCS-MPC problem (eq. 3) at state x for goal [x, y, yaw].
-    pub fn problem(&self, lcs: &Lcs, x: &[f64], goal: &[f64; 3]) -> Result<MpcProblem, LearnError> {
+    /// The LCS-MPC problem (eq. 3) at state x for goal [x, y, yaw], planned `horizon` steps
+    /// ahead.
+    pub fn problem(
+        &self,
+        lcs: &Lcs,
+        x: &[f64],
+        goal: &[f64; 3],
+        horizon: usize,
+    ) -> Result<MpcProblem, LearnError> {
         Ok(MpcProblem::new(
             lcs.clone(),
             crate::cost::goal_cost(&self.weights, goal),
-            self.horizon,
+            horizon,
             DVector::from_column_slice(x),
             DVector::from_column_slice(&self.bounds.lo),
             DVector::from_column_slice(&self.bounds.hi),
@@ -516,17 +526,18 @@ impl MpcContext<'_> {
         )?)
     }
 
-    /// μ_Θ(x) by a solve from `warm` (cold when `None`), with the problem and solution for
-    /// the VJP.
+    /// μ_Θ(x) planned `horizon` steps ahead by a solve from `warm` (cold when `None`), with
+    /// the problem and solution for the VJP.
     pub fn solve(
         &self,
         solver: &mut dyn MpcSolver,
         lcs: &Lcs,
         x: &[f64],
         goal: &[f64; 3],
+        horizon: usize,
         warm: Option<&MpcSolution>,
     ) -> Result<(MpcProblem, MpcSolution), LearnError> {
-        let p = self.problem(lcs, x, goal)?;
+        let p = self.problem(lcs, x, goal, horizon)?;
         let sol = solver.solve(&p, warm)?;
         Ok((p, sol))
     }
@@ -538,7 +549,7 @@ impl MpcContext<'_> {
             .map_init(
                 || (self.make_solver)(),
                 |solver, (x, g)| {
-                    self.solve(solver.as_mut(), lcs, x, g, None)
+                    self.solve(solver.as_mut(), lcs, x, g, self.horizon, None)
                         .ok()
                         .map(|(_, s)| s.u[0].as_slice().to_vec())
                 },
@@ -668,7 +679,7 @@ fn per_sample(
 ) -> Option<PerSample> {
     let nu = log_std.len();
     let (p, sol) = ctx
-        .solve(solver, lcs, &s.x, &s.goal, s.warm.as_ref())
+        .solve(solver, lcs, &s.x, &s.goal, s.horizon, s.warm.as_ref())
         .ok()?;
     let mu = sol.u[0].as_slice();
     let (lo, hi) = (&ctx.bounds.lo, &ctx.bounds.hi);
@@ -871,7 +882,14 @@ pub fn fisher(
             || (ctx.make_solver)(),
             |solver, s| {
                 let (p, sol) = ctx
-                    .solve(solver.as_mut(), &lcs, &s.x, &s.goal, s.warm.as_ref())
+                    .solve(
+                        solver.as_mut(),
+                        &lcs,
+                        &s.x,
+                        &s.goal,
+                        s.horizon,
+                        s.warm.as_ref(),
+                    )
                     .ok()?;
                 let j = mpc::jacobian_theta(&p, &sol, params).ok()?;
                 let mu = sol.u[0].as_slice();

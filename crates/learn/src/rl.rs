@@ -152,6 +152,10 @@ pub struct ReplayStep {
     /// The re-solves' warm start (`resolve = "rollout"`): the latest solution at this sample,
     /// at the Θ of the last update it took part in.
     pub warm: Option<mpc::MpcSolution>,
+    /// The horizon the action was planned with (`Sample::horizon`); absent in checkpoints
+    /// written before `mpc.shrink_horizon`, whose horizon was H.
+    #[serde(default)]
+    pub horizon: Option<usize>,
 }
 
 /// Algorithm 2 line 2's rollouts of one iteration (complete episodes only).
@@ -848,6 +852,7 @@ impl RlRun {
                     adv: adv[t],
                     mu_rollout: mu_rollout.unwrap_or(mu),
                     warm: if warm_resolve { plans[t].clone() } else { None },
+                    horizon: plans[t].as_ref().map_or(ctx.horizon, |p| p.u.len()),
                 };
                 if s.reuse_iters > 0 {
                     steps.push(Some(ReplayStep {
@@ -856,6 +861,7 @@ impl RlRun {
                         logp_old: sample.logp_old,
                         mu_rollout: sample.mu_rollout.clone(),
                         warm: sample.warm.clone(),
+                        horizon: Some(sample.horizon),
                     }));
                 }
                 out.samples.push(sample);
@@ -895,6 +901,7 @@ impl RlRun {
                 adv: x.adv,
                 mu_rollout: Vec::new(),
                 warm: None,
+                horizon: x.horizon,
             })
             .collect();
         let refs: Vec<&Sample> = mirrored.iter().collect();
@@ -955,6 +962,7 @@ impl RlRun {
                         adv: adv[t],
                         mu_rollout: st.mu_rollout.clone(),
                         warm: st.warm.clone(),
+                        horizon: st.horizon.unwrap_or(ctx.horizon),
                     });
                     reused_at.push((b, j, t));
                 }

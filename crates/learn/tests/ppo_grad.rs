@@ -45,6 +45,7 @@ fn strictly_complementary(p: &mpc::MpcProblem, sol: &mpc::MpcSolution) -> bool {
 fn draw_solved(
     ctx: &MpcContext<'_>,
     lcs: &lcs::Lcs,
+    horizon: usize,
     rng: &mut rand_chacha::ChaCha8Rng,
 ) -> (nalgebra::DVector<f64>, [f64; 3], mpc::MpcSolution) {
     loop {
@@ -56,7 +57,7 @@ fn draw_solved(
         ];
         let mut solver = make_solver();
         let (p, sol) = ctx
-            .solve(solver.as_mut(), lcs, x.as_slice(), &goal, None)
+            .solve(solver.as_mut(), lcs, x.as_slice(), &goal, horizon, None)
             .unwrap();
         if strictly_complementary(&p, &sol) {
             return (x, goal, sol);
@@ -76,7 +77,7 @@ fn on_policy_samples(
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut samples = Vec::new();
     while samples.len() < n {
-        let (x, goal, sol) = draw_solved(ctx, lcs, &mut rng);
+        let (x, goal, sol) = draw_solved(ctx, lcs, 5, &mut rng);
         let mu = sol.u[0].as_slice().to_vec();
         let u = gaussian::sample(&mu, log_std, &mut rng);
         samples.push(Sample {
@@ -88,6 +89,7 @@ fn on_policy_samples(
             adv: rng.random_range(-1.0..=1.0),
             mu_rollout: mu,
             warm: Some(sol),
+            horizon: 5,
         });
     }
     samples
@@ -95,7 +97,7 @@ fn on_policy_samples(
 
 #[test]
 fn ppo_gradient_matches_central_differences_through_the_mpc() {
-    check_gradient(false, false);
+    check_gradient(false, false, &[5; 6]);
 }
 
 /// The same with every re-solve warm-started from the sample's own solution at Θ0
@@ -103,17 +105,26 @@ fn ppo_gradient_matches_central_differences_through_the_mpc() {
 /// define has the same derivative.
 #[test]
 fn ppo_gradient_matches_central_differences_with_warm_resolves() {
-    check_gradient(true, false);
+    check_gradient(true, false, &[5; 6]);
+}
+
+/// Samples planned with the horizons of the episode's last steps (`mpc.shrink_horizon`):
+/// each re-solved with its own horizon (a re-solve at H would move μ and fail the μ-gap
+/// check below).
+#[test]
+fn ppo_gradient_matches_central_differences_with_shrinking_horizons() {
+    check_gradient(true, false, &[5, 4, 3, 2, 1, 2]);
 }
 
 /// Reused samples (`ppo.reuse_iters`, GePPO): π_old is an older policy, e^0.3 times less
 /// likely than π_θk, and the clip range is centred at c = π_θk/π_old instead of 1.
 #[test]
 fn ppo_gradient_matches_central_differences_for_reused_samples() {
-    check_gradient(true, true);
+    check_gradient(true, true, &[5; 6]);
 }
 
-fn check_gradient(warm: bool, reused: bool) {
+/// Sample j planned `horizons[j]` steps ahead.
+fn check_gradient(warm: bool, reused: bool, horizons: &[usize; 6]) {
     let params = pusher_params(0.02, 11);
     let bounds = Bounds::symmetric(6, 0.015);
     let ctx = context(&bounds);
@@ -127,10 +138,10 @@ fn check_gradient(warm: bool, reused: bool) {
     let offsets = [0.05, -0.08, 0.02, -0.03, 0.1, -0.5];
     let advs = [1.0, -0.7, 0.4, -1.2, 0.8, -1.0];
     while samples.len() < offsets.len() {
-        let (x, goal, sol) = draw_solved(&ctx, &lcs, &mut rng);
+        let j = samples.len();
+        let (x, goal, sol) = draw_solved(&ctx, &lcs, horizons[j], &mut rng);
         let mu = sol.u[0].as_slice().to_vec();
         let u = gaussian::sample(&mu, &log_std, &mut rng);
-        let j = samples.len();
         let logp_k = gaussian::log_density(&u, &mu, &log_std) - offsets[j];
         let older = if reused { 0.3 } else { 0.0 };
         samples.push(Sample {
@@ -142,6 +153,7 @@ fn check_gradient(warm: bool, reused: bool) {
             adv: advs[j],
             mu_rollout: mu.clone(),
             warm: warm.then(|| sol.clone()),
+            horizon: horizons[j],
         });
     }
     let batch: Vec<&Sample> = samples.iter().collect();
@@ -232,6 +244,7 @@ fn clipped_samples_carry_no_gradient() {
         adv: 2.0,
         mu_rollout: mu.clone(),
         warm: None,
+        horizon: 5,
     };
     let r = ppo_loss(&ctx, &params, &log_std, &[&s], 0.2, true).unwrap();
     assert!((r.loss + 1.2 * 2.0).abs() < 1e-12, "{}", r.loss);

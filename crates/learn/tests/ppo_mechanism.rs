@@ -132,7 +132,14 @@ fn rollout(
     };
     for t in 0..EPISODE_LEN {
         let (_, sol) = ctx
-            .solve(solver.as_mut(), model, x.as_slice(), goal, None)
+            .solve(
+                solver.as_mut(),
+                model,
+                x.as_slice(),
+                goal,
+                ctx.horizon,
+                None,
+            )
             .unwrap_or_else(|e| panic!("MPC solve failed at step {t}: {e}"));
         let mu = sol.u[0].as_slice().to_vec();
         let u = match (noise, rng.as_mut()) {
@@ -254,6 +261,7 @@ fn ppo_through_the_mpc_raises_the_return_of_a_misspecified_model() {
                     adv: 0.0,
                     mu_rollout: e.mu[t].clone(),
                     warm: None,
+                    horizon: ctx.horizon,
                 });
             }
         }

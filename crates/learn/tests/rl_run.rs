@@ -215,6 +215,70 @@ fn learned_bounds_move_stay_admissible_and_survive_a_resume() {
     assert_ne!(a.theta, c.theta);
 }
 
+/// A horizon that shrinks towards the episode's end (`mpc.shrink_horizon`): step t of a
+/// rollout plans min(H, T − t) steps ahead, the run trains (each PPO sample re-solved with its
+/// own horizon reproduces the rollout's μ), a resumed run matches an uninterrupted one, and
+/// the updates differ from those of the fixed horizon. Cold re-solves are refused, naming the key.
+#[test]
+fn a_shrinking_horizon_plans_to_the_episodes_end_and_trains() {
+    use learn::collect::{collect, Behaviour, EpisodeSpec};
+    let task = cube();
+    let mut cfg = tiny(Method::LcsRl);
+    cfg.mpc.shrink_horizon = true;
+    let mut a = RlRun::new(cfg.clone(), &task).unwrap();
+    while !a.is_done() {
+        a.step(&task).unwrap();
+    }
+    for m in &a.metrics[2..] {
+        assert!(m.diagnostics["mu_gap_before"] < 1e-4 && m.diagnostics["kl_before"] < 1e-6);
+        assert_eq!(m.diagnostics["ppo_solve_failures"], 0.0);
+    }
+    let lcs = a.params().to_lcs();
+    let bounds = a.bounds(&task);
+    let log_std = vec![0.004f64.ln(); 6];
+    let spec = EpisodeSpec {
+        seed: 7,
+        goal: None,
+        noise_seed: None,
+    };
+    let behaviour = Behaviour::Gaussian {
+        lcs: &lcs,
+        settings: &cfg.mpc,
+        bounds: &bounds,
+        log_std: &log_std,
+    };
+    let ep = collect(&task, behaviour, &[spec]).unwrap().remove(0);
+    let horizons: Vec<usize> = ep
+        .plans
+        .unwrap()
+        .iter()
+        .map(|p| p.as_ref().unwrap().u.len())
+        .collect();
+    let t_end = task.episode_len;
+    let expected: Vec<usize> = (0..t_end).map(|t| 5.min(t_end - t)).collect();
+    assert_eq!(horizons, expected);
+
+    let mut b = RlRun::new(cfg.clone(), &task).unwrap();
+    while !b.is_done() {
+        b.step(&task).unwrap();
+        b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
+    }
+    assert_eq!(strip_wall(&a.metrics), strip_wall(&b.metrics));
+    assert_eq!(a.theta, b.theta);
+
+    cfg.mpc.shrink_horizon = false;
+    let mut c = RlRun::new(cfg.clone(), &task).unwrap();
+    while !c.is_done() {
+        c.step(&task).unwrap();
+    }
+    assert_ne!(a.theta, c.theta);
+
+    cfg.mpc.shrink_horizon = true;
+    cfg.ppo.resolve = learn::ppo::Resolve::Cold;
+    let e = RlRun::new(cfg, &task).err().expect("refused").to_string();
+    assert!(e.contains("mpc.shrink_horizon"), "{e}");
+}
+
 /// Rollout groups (`ppo.group_size`): the members of a group start alike with the same goal
 /// and act with their own noise; the leave-one-out advantage (`ppo.advantage = "rloo"`) gives
 /// another update than GAE; a bad combination is refused, naming the key.

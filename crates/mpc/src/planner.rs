@@ -80,12 +80,16 @@ impl<S: MpcSolver> Planner<S> {
 }
 
 impl<S: MpcSolver> Planner<S> {
-    /// The previous plan shifted by one step, when it fits `p`.
+    /// The previous plan shifted by one step, when it fits `p`: the same horizon, or one step
+    /// shorter (a horizon that shrinks towards the episode's end: the shifted plan without its
+    /// repeated last stage).
     fn warm_start(&self, p: &MpcProblem) -> Option<MpcSolution> {
-        self.last
-            .as_ref()
-            .filter(|l| l.check_fits(p).is_ok())
-            .map(|l| l.shifted())
+        let l = self.last.as_ref()?;
+        let h = l.u.len();
+        if h != p.horizon && h != p.horizon + 1 {
+            return None;
+        }
+        Some(l.shifted_to(p.horizon)).filter(|w| w.check_fits(p).is_ok())
     }
 
     /// Solves `p` warm-started from the previous plan, without the fallback: a failed solve

@@ -349,21 +349,30 @@ impl MpcSolution {
     /// The warm start for the next control step: everything moved one stage earlier, the last
     /// stage repeated.
     pub fn shifted(&self) -> MpcSolution {
-        fn shift(v: &[DVector<f64>]) -> Vec<DVector<f64>> {
-            let mut out: Vec<_> = v[1..].to_vec();
-            out.push(v[v.len() - 1].clone());
-            out
+        self.shifted_to(self.u.len())
+    }
+
+    /// The warm start for the next control step planned `h` steps ahead: everything moved one
+    /// stage earlier, then the last stage repeated or the plan cut to `h` stages (a horizon
+    /// that shrinks towards the episode's end, `MpcPolicy`'s `shrink_horizon`). `h` ≥ 1.
+    pub fn shifted_to(&self, h: usize) -> MpcSolution {
+        let h = h.max(1);
+        // Stage k of the result is stage min(k + 1, last) of self (x has h + 1 stages).
+        fn shift(v: &[DVector<f64>], len: usize) -> Vec<DVector<f64>> {
+            (0..len)
+                .map(|k| v[(k + 1).min(v.len() - 1)].clone())
+                .collect()
         }
         MpcSolution {
-            u: shift(&self.u),
-            x: shift(&self.x),
-            lam: shift(&self.lam),
-            s: shift(&self.s),
-            nu: shift(&self.nu),
-            eta: shift(&self.eta),
-            zeta: shift(&self.zeta),
-            z_lo: shift(&self.z_lo),
-            z_hi: shift(&self.z_hi),
+            u: shift(&self.u, h),
+            x: shift(&self.x, h + 1),
+            lam: shift(&self.lam, h),
+            s: shift(&self.s, h),
+            nu: shift(&self.nu, h),
+            eta: shift(&self.eta, h),
+            zeta: shift(&self.zeta, h),
+            z_lo: shift(&self.z_lo, h),
+            z_hi: shift(&self.z_hi, h),
             ..self.clone()
         }
     }

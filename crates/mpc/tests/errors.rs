@@ -116,6 +116,90 @@ fn shifted_solution_is_a_good_warm_start() {
     assert_eq!(sh.u[2], sol.u[2]);
 }
 
+/// A horizon that shrinks by one step per control step (`shrink_horizon`): the planner's warm
+/// start is the previous plan moved one stage earlier without its repeated last stage, and it
+/// is used (the solver sees it and converges in fewer iterations than from cold); a horizon
+/// that grows, or shrinks by more than one step, starts cold.
+#[test]
+fn shrinking_horizons_are_warm_started_from_the_cut_plan() {
+    let mut p = random_problem(DIMS, 5, 1.0, 0.1, 0).1;
+    let full = NativeSolver::default().solve(&p, None).unwrap();
+    let cut = full.shifted_to(4);
+    assert_eq!(cut.u.len(), 4);
+    assert_eq!(cut.x.len(), 5);
+    for k in 0..4 {
+        assert_eq!(cut.u[k], full.u[k + 1]);
+        assert_eq!(cut.lam[k], full.lam[k + 1]);
+        assert_eq!(cut.z_hi[k], full.z_hi[k + 1]);
+    }
+    assert_eq!(cut.x[4], full.x[5]);
+    // The same horizon: `shifted` exactly.
+    let same = full.shifted_to(5);
+    let sh = full.shifted();
+    assert_eq!((same.u, same.x, same.nu), (sh.u, sh.x, sh.nu));
+
+    let mut planner = mpc::Planner::new(Seen {
+        inner: NativeSolver::default(),
+        warm: Vec::new(),
+    });
+    // A closed loop on the model itself: each step starts where the last plan predicted.
+    let mut problems = Vec::new();
+    for h in [5, 4, 3, 2, 1, 1, 3, 1] {
+        p.horizon = h;
+        let plan = planner.plan(&p).unwrap();
+        problems.push(p.clone());
+        p.x0 = plan.solution.unwrap().x[1].clone();
+    }
+    let seen = &planner.solver.warm;
+    assert_eq!(
+        seen.iter().map(|w| w.map(|(h, _)| h)).collect::<Vec<_>>(),
+        [
+            None,
+            Some(4),
+            Some(3),
+            Some(2),
+            Some(1),
+            Some(1),
+            None,
+            None
+        ],
+        "the warm starts' horizons"
+    );
+    // The cut plan is the tail of the previous optimum: a warm start that saves iterations
+    // against a cold solve of the same problem.
+    for k in 1..4 {
+        let cold = NativeSolver::default().solve(&problems[k], None).unwrap();
+        let warm = seen[k].unwrap().1;
+        assert!(
+            warm < cold.iterations,
+            "step {k}: {warm} vs {} iterations",
+            cold.iterations
+        );
+    }
+}
+
+/// The native solver, recording each solve's warm start: its horizon and the iterations
+/// taken.
+struct Seen {
+    inner: NativeSolver,
+    warm: Vec<Option<(usize, usize)>>,
+}
+
+impl MpcSolver for Seen {
+    fn name(&self) -> &'static str {
+        "seen"
+    }
+    fn solve(
+        &mut self,
+        p: &MpcProblem,
+        warm: Option<&mpc::MpcSolution>,
+    ) -> Result<mpc::MpcSolution, mpc::MpcError> {
+        let sol = self.inner.solve(p, warm)?;
+        self.warm.push(warm.map(|w| (w.u.len(), sol.iterations)));
+        Ok(sol)
+    }
+}
+
 /// A solver that always fails, to exercise the planner's fallback.
 struct Failing;
 
