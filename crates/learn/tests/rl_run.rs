@@ -275,7 +275,10 @@ fn a_shrinking_horizon_plans_to_the_episodes_end_and_trains() {
 
     cfg.mpc.shrink_horizon = true;
     cfg.ppo.resolve = learn::ppo::Resolve::Cold;
-    let e = RlRun::new(cfg, &task).err().expect("refused").to_string();
+    let Err(e) = RlRun::new(cfg, &task) else {
+        panic!("shrink_horizon with cold re-solves was accepted")
+    };
+    let e = e.to_string();
     assert!(e.contains("mpc.shrink_horizon"), "{e}");
 }
 
