@@ -74,6 +74,15 @@ fn eval_uses_the_runs_task_and_refuses_another() {
     let policy: Value = json(&run.join("policy.json"));
     assert_eq!(v["bounds"], policy, "the run's policy.json");
     assert!(v["success_rate"].is_number());
+    assert_eq!(v["mpc"]["shrink_horizon"], false);
+
+    // --shrink-horizon: recorded, and said in the output.
+    let out = ok(&eval(
+        &model,
+        &["--shrink-horizon", "--json", j.to_str().unwrap()],
+    ));
+    assert!(out.contains("shrinking to the episode's end"), "{out}");
+    assert_eq!(json(&j)["mpc"]["shrink_horizon"], true);
 
     // A contradicting --task is refused before any evaluation.
     let o = eval(&model, &["--task", "cube"]);

@@ -133,6 +133,8 @@ pub fn evaluate(
         config,
         solver,
         horizon,
+        // A configuration with `mpc.shrink_horizon = true` (`config=`) asks for it.
+        shrink_horizon: false,
         json: Some(path.clone()),
         episodes,
     };

@@ -64,6 +64,10 @@ pub struct EvalArgs {
     /// MPC horizon H, overriding the configuration's (for an ensemble: MPPI's horizon).
     #[arg(long, value_name = "H", value_parser = crate::opts::count(1, 200))]
     pub horizon: Option<usize>,
+    /// Plan min(H, steps left) steps ahead (`mpc.shrink_horizon = true`), overriding the
+    /// configuration's (LCS models only).
+    #[arg(long)]
+    pub shrink_horizon: bool,
     /// Write the result, with the settings it was made with, to this JSON file.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
@@ -151,6 +155,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
         }
     }
     if args.model.extension().is_some_and(|e| e == "safetensors") {
+        anyhow::ensure!(
+            !args.shrink_horizon,
+            "--shrink-horizon is for LCS models (MPPI plans its own horizon)"
+        );
         return run_pddm(&args, &prov);
     }
     let task = &prov.task;
@@ -167,6 +175,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     if let Some(h) = args.horizon {
         settings.horizon = h;
     }
+    settings.shrink_horizon |= args.shrink_horizon;
     let started = std::time::Instant::now();
     let (r, eps) = evaluate_episodes(
         task,
@@ -180,9 +189,14 @@ pub fn run(args: EvalArgs) -> Result<()> {
     print_result(&args, &prov, &r);
     println!("MPC failures  {}", r.mpc_failures);
     println!(
-        "MPC           {} H={} ε={:e}{}",
+        "MPC           {} H={}{} ε={:e}{}",
         settings.solver,
         settings.horizon,
+        if settings.shrink_horizon {
+            " (shrinking to the episode's end)"
+        } else {
+            ""
+        },
         settings.epsilon,
         from(&prov.config_path)
     );
