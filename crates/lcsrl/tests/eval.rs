@@ -84,6 +84,36 @@ fn eval_uses_the_runs_task_and_refuses_another() {
     assert!(out.contains("shrinking to the episode's end"), "{out}");
     assert_eq!(json(&j)["mpc"]["shrink_horizon"], true);
 
+    // A policy file with learned cost weights (a `ppo.learn_cost` run's policy.json): the MPC
+    // plans with them, said in the output and recorded; a negative weight is refused.
+    let mut learned = policy.clone();
+    learned["plan_cost"] = serde_json::json!({
+        "tip_obj": 10.0, "obj_pos": 200.0, "obj_yaw": 3.0, "u": 200.0,
+        "final_tip_obj": 6.0, "final_obj_pos": 200.0, "final_obj_yaw": 15.0
+    });
+    let pf = d.join("learned-policy.json");
+    std::fs::write(&pf, learned.to_string()).unwrap();
+    let args = [
+        "--bounds",
+        pf.to_str().unwrap(),
+        "--json",
+        j.to_str().unwrap(),
+    ];
+    let out = ok(&eval(&model, &args));
+    assert!(
+        out.contains("planner cost  stage 10 200 3 200, final 6 200 15"),
+        "{out}"
+    );
+    assert_eq!(json(&j)["mpc"]["plan_cost"]["obj_yaw"], 3.0);
+    learned["plan_cost"]["obj_yaw"] = serde_json::json!(-1.0);
+    std::fs::write(&pf, learned.to_string()).unwrap();
+    let o = eval(&model, &args);
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && e.contains("plan_cost.obj_yaw"),
+        "{e}"
+    );
+
     // A contradicting --task is refused before any evaluation.
     let o = eval(&model, &["--task", "cube"]);
     let e = String::from_utf8_lossy(&o.stderr);

@@ -253,6 +253,89 @@ pub struct MpcSettings {
     /// on the episode's last state, where success is judged (eq. 12), instead of beyond it.
     /// Off by default (the paper's MPC plans H steps ahead at every step).
     pub shrink_horizon: bool,
+    /// The planner's own cost weights (`[mpc.plan_cost]`): each key given replaces the
+    /// task's `[cost]` weight of that name in the MPC's C and C_f (eq. 3) only. The reward
+    /// (eq. 14) and the success test keep the task's weights. Empty by default: the MPC plans
+    /// with the task's cost, as in the paper.
+    #[serde(skip_serializing_if = "PlanCost::is_empty")]
+    pub plan_cost: PlanCost,
+}
+
+/// Weights of eq. 13 that the MPC plans with in place of the task's ([`MpcSettings::plan_cost`];
+/// the keys of a task's `[cost]`, each optional).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlanCost {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tip_obj: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub obj_pos: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub obj_yaw: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub u: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_tip_obj: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_obj_pos: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub final_obj_yaw: Option<f64>,
+}
+
+impl PlanCost {
+    /// No weight replaced.
+    pub fn is_empty(&self) -> bool {
+        self.entries().iter().all(|(_, v)| v.is_none())
+    }
+
+    /// (key, value) in the order of a task's `[cost]`.
+    fn entries(&self) -> [(&'static str, Option<f64>); 7] {
+        [
+            ("tip_obj", self.tip_obj),
+            ("obj_pos", self.obj_pos),
+            ("obj_yaw", self.obj_yaw),
+            ("u", self.u),
+            ("final_tip_obj", self.final_tip_obj),
+            ("final_obj_pos", self.final_obj_pos),
+            ("final_obj_yaw", self.final_obj_yaw),
+        ]
+    }
+
+    /// Every weight replaced by `w`'s.
+    pub fn from_weights(w: &trifinger::CostWeights) -> Self {
+        Self {
+            tip_obj: Some(w.tip_obj),
+            obj_pos: Some(w.obj_pos),
+            obj_yaw: Some(w.obj_yaw),
+            u: Some(w.u),
+            final_tip_obj: Some(w.final_tip_obj),
+            final_obj_pos: Some(w.final_obj_pos),
+            final_obj_yaw: Some(w.final_obj_yaw),
+        }
+    }
+
+    /// The weights the MPC plans with: the task's, with the keys given here replaced.
+    pub fn apply(&self, task: &trifinger::CostWeights) -> trifinger::CostWeights {
+        trifinger::CostWeights {
+            tip_obj: self.tip_obj.unwrap_or(task.tip_obj),
+            obj_pos: self.obj_pos.unwrap_or(task.obj_pos),
+            obj_yaw: self.obj_yaw.unwrap_or(task.obj_yaw),
+            u: self.u.unwrap_or(task.u),
+            final_tip_obj: self.final_tip_obj.unwrap_or(task.final_tip_obj),
+            final_obj_pos: self.final_obj_pos.unwrap_or(task.final_obj_pos),
+            final_obj_yaw: self.final_obj_yaw.unwrap_or(task.final_obj_yaw),
+        }
+    }
+
+    /// Every weight given is finite and non-negative, as a task's (`mpc.plan_cost.KEY`).
+    fn validate(&self) -> Result<(), LearnError> {
+        for (k, v) in self.entries() {
+            if let Some(v) = v {
+                check_real(&format!("mpc.plan_cost.{k}"), v, Range::closed(0.0, 1e9))?;
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for MpcSettings {
@@ -267,6 +350,7 @@ impl Default for MpcSettings {
             native_corrector: false,
             native_active_set: false,
             shrink_horizon: false,
+            plan_cost: PlanCost::default(),
         }
     }
 }
@@ -534,6 +618,7 @@ impl TrainConfig {
             Range::open_closed(0.0, 1e3),
         )?;
         check_real("mpc.native_tol", m.native_tol, Range::closed(1e-14, 1e-6))?;
+        m.plan_cost.validate()?;
         if !["native", "ipopt"].contains(&m.solver.as_str()) {
             return bad(
                 "mpc.solver",

@@ -47,3 +47,57 @@ pub fn quad_cost(w: &CostWeights, x_ref: DVector<f64>) -> QuadCost {
 pub fn goal_cost(w: &CostWeights, goal: &[f64; 3]) -> QuadCost {
     quad_cost(w, x_ref_for_goal([goal[0], goal[1]], goal[2]))
 }
+
+/// The keys of a task's `[cost]` (and of `[mpc.plan_cost]`, `ppo.learn_cost`), in order.
+pub const WEIGHT_KEYS: [&str; 7] = [
+    "tip_obj",
+    "obj_pos",
+    "obj_yaw",
+    "u",
+    "final_tip_obj",
+    "final_obj_pos",
+    "final_obj_yaw",
+];
+
+/// The weight named `key` (one of [`WEIGHT_KEYS`]).
+pub fn weight_mut<'a>(w: &'a mut CostWeights, key: &str) -> Option<&'a mut f64> {
+    Some(match key {
+        "tip_obj" => &mut w.tip_obj,
+        "obj_pos" => &mut w.obj_pos,
+        "obj_yaw" => &mut w.obj_yaw,
+        "u" => &mut w.u,
+        "final_tip_obj" => &mut w.final_tip_obj,
+        "final_obj_pos" => &mut w.final_obj_pos,
+        "final_obj_yaw" => &mut w.final_obj_yaw,
+        _ => return None,
+    })
+}
+
+/// The weight named `key`.
+pub fn weight(w: &CostWeights, key: &str) -> Option<f64> {
+    weight_mut(&mut w.clone(), key).map(|v| *v)
+}
+
+/// dℓ/dw for each weight named in `keys`, from ℓ's gradients with respect to the cost's
+/// matrices (`mpc::VjpParts::q`, `r`, `q_f`, along symmetric perturbations). Q, R and Q_f are
+/// linear in the weights, so dℓ/dw = ⟨G_Q, Q(e_w)⟩ + ⟨G_R, R(e_w)⟩ + ⟨G_Qf, Q_f(e_w)⟩ with
+/// e_w the weights that are 1 for `w` and 0 elsewhere.
+pub fn weight_grads(parts: &mpc::sens::VjpParts, keys: &[String]) -> Vec<f64> {
+    let zero = CostWeights {
+        tip_obj: 0.0,
+        obj_pos: 0.0,
+        obj_yaw: 0.0,
+        u: 0.0,
+        final_tip_obj: 0.0,
+        final_obj_pos: 0.0,
+        final_obj_yaw: 0.0,
+    };
+    keys.iter()
+        .map(|k| {
+            let mut e = zero.clone();
+            *weight_mut(&mut e, k).expect("keys checked by the configuration") = 1.0;
+            let unit = quad_cost(&e, DVector::zeros(9));
+            parts.q.dot(&unit.q) + parts.r.dot(&unit.r) + parts.q_f.dot(&unit.q_f)
+        })
+        .collect()
+}

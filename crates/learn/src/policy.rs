@@ -70,13 +70,15 @@ pub struct MpcPolicy {
 }
 
 impl MpcPolicy {
+    /// `weights` are the task's; the MPC plans with `settings.plan_cost` applied to them.
     pub fn new(
         lcs: lcs::Lcs,
         weights: &trifinger::CostWeights,
         settings: &MpcSettings,
         bounds: &Bounds,
     ) -> Result<Self, LearnError> {
-        let weights = weights.clone();
+        // `[mpc.plan_cost]`: the planner's own weights where given (the reward keeps the task's).
+        let weights = settings.plan_cost.apply(weights);
         let nx = lcs.a.nrows();
         let cost = quad_cost(&weights, x_ref_for_goal([0.0, 0.0], 0.0));
         let problem = MpcProblem::new(

@@ -92,6 +92,14 @@ pub struct PpoSettings {
     pub learn_bounds: bool,
     /// `learn_bounds`: Adam's rate for the bounds (m per update).
     pub bounds_lr: f64,
+    /// `lcs-rl`: weights of the MPC's cost (eq. 13; keys of a task's `[cost]`, e.g.
+    /// `["obj_yaw", "final_obj_yaw"]`) that PPO trains beside Θ, in log space, from the
+    /// planner's weights at the main phase's start (the task's, or `[mpc.plan_cost]`'s). The
+    /// reward keeps the task's weights: PPO tunes what the planner optimises for the return it
+    /// is judged by (`mpc::VjpParts::q`). Empty by default.
+    pub learn_cost: Vec<String>,
+    /// `learn_cost`: Adam's rate for the log-weights (per update).
+    pub cost_lr: f64,
     /// How μ_Θ(x_t) is re-solved for PPO's ratio and gradient (see [`Resolve`]).
     pub resolve: Resolve,
     /// The barrier parameter at which the native solver re-enters a `resolve = "rollout"`
@@ -211,6 +219,8 @@ impl Default for PpoSettings {
             bounds_widen_iters: 0,
             learn_bounds: false,
             bounds_lr: 1e-5,
+            learn_cost: Vec::new(),
+            cost_lr: 0.02,
             resolve: Resolve::Rollout,
             resolve_mu_warm: 1e-7,
             reuse_iters: 0,
@@ -286,6 +296,7 @@ impl PpoSettings {
             ("ppo.sigma_decay", self.sigma_decay, 1.0),
             ("ppo.sigma_floor", self.sigma_floor, 1.0),
             ("ppo.bounds_lr", self.bounds_lr, 1e-2),
+            ("ppo.cost_lr", self.cost_lr, 1.0),
         ] {
             check_real(k, v, Range::open_closed(0.0, hi))?;
         }
@@ -360,6 +371,32 @@ impl PpoSettings {
                 return bad(
                     "grad_barrier",
                     &why("grad_barrier = 0 (the bounds' gradient is the exact MPC's)"),
+                );
+            }
+            if self.optimizer != Optimizer::Adam {
+                return bad("optimizer", &why("optimizer = \"adam\""));
+            }
+        }
+        for (i, key) in self.learn_cost.iter().enumerate() {
+            if !crate::cost::WEIGHT_KEYS.contains(&key.as_str()) {
+                return bad(
+                    "learn_cost",
+                    &format!(
+                        "unknown cost weight {key:?} (known: {})",
+                        crate::cost::WEIGHT_KEYS.join(", ")
+                    ),
+                );
+            }
+            if self.learn_cost[..i].contains(key) {
+                return bad("learn_cost", &format!("{key:?} is listed twice"));
+            }
+        }
+        if !self.learn_cost.is_empty() {
+            let why = |what: &str| format!("learn_cost needs {what}");
+            if self.grad_barrier != 0.0 {
+                return bad(
+                    "grad_barrier",
+                    &why("grad_barrier = 0 (the weights' gradient is the exact MPC's)"),
                 );
             }
             if self.optimizer != Optimizer::Adam {
@@ -503,6 +540,9 @@ pub struct MpcContext<'a> {
     /// Also differentiate L_PPO with respect to the input bounds (`ppo.learn_bounds`;
     /// [`PpoLoss::d_lo`], [`PpoLoss::d_hi`]); needs `grad_barrier = 0`.
     pub grad_bounds: bool,
+    /// Also differentiate L_PPO with respect to these weights of the MPC's cost
+    /// (`ppo.learn_cost`; [`PpoLoss::d_cost`]); needs `grad_barrier = 0`.
+    pub grad_cost: &'a [String],
 }
 
 impl MpcContext<'_> {
@@ -571,6 +611,9 @@ pub struct PpoLoss {
     /// [`MpcContext::grad_bounds`]; empty otherwise).
     pub d_lo: Vec<f64>,
     pub d_hi: Vec<f64>,
+    /// dL/dw for the weights [`MpcContext::grad_cost`] names, in its order (with the gradient;
+    /// empty otherwise).
+    pub d_cost: Vec<f64>,
     /// Fraction of samples with |h − c| > ε.
     pub clip_fraction: f64,
     /// Mean of (r − 1) − log r, r = h / c (an estimate of KL(π_θk ‖ π)).
@@ -597,6 +640,7 @@ struct PerSample {
     loss: f64,
     d_theta: Option<Vec<f64>>,
     d_bounds: Option<(Vec<f64>, Vec<f64>)>,
+    d_cost: Option<Vec<f64>>,
     d_log_std: Vec<f64>,
     clipped: bool,
     kl: f64,
@@ -652,15 +696,12 @@ pub fn ppo_loss_with(
             },
         )
         .collect();
-    Ok(reduce(
-        per,
-        samples.len(),
-        params.n_params(),
-        nu,
-        with_grad,
-        with_grad && ctx.grad_bounds,
-        keep_samples,
-    ))
+    let sizes = GradSizes {
+        theta: if with_grad { params.n_params() } else { 0 },
+        bounds: if with_grad && ctx.grad_bounds { nu } else { 0 },
+        cost: if with_grad { ctx.grad_cost.len() } else { 0 },
+    };
+    Ok(reduce(per, samples.len(), nu, sizes, keep_samples))
 }
 
 /// One sample's part of L_PPO (eq. 4) and its gradient (eq. 8); `None` where its MPC solve
@@ -717,7 +758,7 @@ fn per_sample(
     let dl_dlogp = if active { -a * h } else { 0.0 };
     let (dlogp_dmu, dlogp_dls) = gaussian::log_density_grads(&s.u, mu, log_std);
     let d_log_std: Vec<f64> = dlogp_dls.iter().map(|g| dl_dlogp * g).collect();
-    let (d_theta, d_bounds) = if with_grad && dl_dlogp != 0.0 {
+    let (d_theta, d_bounds, d_cost) = if with_grad && dl_dlogp != 0.0 {
         // dL/dΘ = (dL/dμ)ᵀ dμ/dΘ: one VJP through the MPC's KKT system.
         let w = DVector::from_iterator(nu, dlogp_dmu.iter().map(|g| dl_dlogp * g));
         if ctx.grad_barrier > 0.0 {
@@ -727,19 +768,29 @@ fn per_sample(
             (
                 Some(mpc::vjp_theta_barrier(&p, &bar, params, &w).ok()?),
                 None,
+                None,
             )
-        } else if ctx.grad_bounds {
-            // The same adjoint gives dL/d(u_lo, u_hi): pinned actions move with their bound.
-            let (g, lo, hi) = mpc::vjp_theta_bounds(&p, &sol, params, &w).ok()?;
-            (
-                Some(g),
-                Some((lo.as_slice().to_vec(), hi.as_slice().to_vec())),
-            )
+        } else if ctx.grad_bounds || !ctx.grad_cost.is_empty() {
+            // The same adjoint gives dL/d(u_lo, u_hi) (pinned actions move with their bound)
+            // and dL/d(the cost's matrices), chained to the learned weights.
+            let parts = mpc::sens::Sensitivity::new(&p, &sol)
+                .ok()?
+                .vjp_parts(&w)
+                .ok()?;
+            let bounds = ctx.grad_bounds.then(|| {
+                (
+                    parts.u_lo.as_slice().to_vec(),
+                    parts.u_hi.as_slice().to_vec(),
+                )
+            });
+            let cost = (!ctx.grad_cost.is_empty())
+                .then(|| crate::cost::weight_grads(&parts, ctx.grad_cost));
+            (Some(params.pullback(&parts.lcs)), bounds, cost)
         } else {
-            (Some(mpc::vjp_theta(&p, &sol, params, &w).ok()?), None)
+            (Some(mpc::vjp_theta(&p, &sol, params, &w).ok()?), None, None)
         }
     } else {
-        (None, None)
+        (None, None, None)
     };
     let r = h / c;
     Some(PerSample {
@@ -748,6 +799,7 @@ fn per_sample(
         loss,
         d_theta,
         d_bounds,
+        d_cost,
         d_log_std,
         clipped: (h - c).abs() > clip,
         kl: (r - 1.0) - r.ln(),
@@ -757,36 +809,30 @@ fn per_sample(
     })
 }
 
+/// The lengths of the gradient's parts a loss is asked for (0: not requested).
+struct GradSizes {
+    theta: usize,
+    bounds: usize,
+    cost: usize,
+}
+
 /// The batch's means of the per-sample parts, summed in order: the same sums whatever the
 /// thread count.
 fn reduce(
     per: Vec<Option<PerSample>>,
     n_samples: usize,
-    n_params: usize,
     nu: usize,
-    with_grad: bool,
-    with_bounds: bool,
+    sizes: GradSizes,
     keep_samples: bool,
 ) -> PpoLoss {
     let n = n_samples.max(1) as f64;
     let mut out = PpoLoss {
         loss: 0.0,
-        d_theta: if with_grad {
-            vec![0.0; n_params]
-        } else {
-            Vec::new()
-        },
+        d_theta: vec![0.0; sizes.theta],
         d_log_std: vec![0.0; nu],
-        d_lo: if with_bounds {
-            vec![0.0; nu]
-        } else {
-            Vec::new()
-        },
-        d_hi: if with_bounds {
-            vec![0.0; nu]
-        } else {
-            Vec::new()
-        },
+        d_lo: vec![0.0; sizes.bounds],
+        d_hi: vec![0.0; sizes.bounds],
+        d_cost: vec![0.0; sizes.cost],
         clip_fraction: 0.0,
         approx_kl: 0.0,
         failures: 0,
@@ -821,6 +867,11 @@ fn reduce(
                 *o += gi / n;
             }
             for (o, gi) in out.d_hi.iter_mut().zip(&hi) {
+                *o += gi / n;
+            }
+        }
+        if let Some(c) = r.d_cost {
+            for (o, gi) in out.d_cost.iter_mut().zip(&c) {
                 *o += gi / n;
             }
         }

@@ -29,7 +29,7 @@ use trifinger::Task;
 
 use crate::clock::TaskClock;
 use crate::collect::{collect, Behaviour, EpisodeSpec};
-use crate::config::{Method, TrainConfig};
+use crate::config::{Method, MpcSettings, TrainConfig};
 use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
 use crate::policy::{solver_for, Bounds};
@@ -76,6 +76,13 @@ pub struct RlRun {
     /// holds), from the main phase's first update.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub bounds_adam: Option<Adam>,
+    /// `ppo.learn_cost`: the MPC's cost weights PPO trained, from its first update (`None`:
+    /// the configuration's, [`MpcSettings::plan_cost`] on the task's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan_cost: Option<trifinger::CostWeights>,
+    /// `ppo.learn_cost`: Adam's state for the learned weights' logarithms.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cost_adam: Option<Adam>,
     #[serde(skip)]
     params: Option<LcsParams>,
 }
@@ -216,6 +223,8 @@ struct Update {
     failures: usize,
     /// `ppo.learn_bounds`: the bounds after the update.
     bounds: Option<Bounds>,
+    /// `ppo.learn_cost`: the MPC's cost weights after the update.
+    cost: Option<trifinger::CostWeights>,
 }
 
 /// The mean, NaN for none.
@@ -300,6 +309,14 @@ fn diagnostics(
         let w: Vec<f64> = b.hi.iter().zip(&b.lo).map(|(h, l)| h - l).collect();
         put("bounds_width", mean(&w));
     }
+    if let Some(w) = &update.cost {
+        // `ppo.learn_cost`: the weights PPO moved.
+        for key in crate::cost::WEIGHT_KEYS {
+            if let Some(v) = crate::cost::weight(w, key) {
+                put(&format!("plan_cost_{key}"), v);
+            }
+        }
+    }
     diagnostics
 }
 
@@ -315,6 +332,18 @@ impl RlRun {
         }
         // VioRun draws the same initial Θ from the seed for both methods.
         let vio = VioRun::new(cfg.clone(), task)?;
+        let start = cfg.mpc.plan_cost.apply(&task.cost);
+        for key in &cfg.ppo.learn_cost {
+            match crate::cost::weight(&start, key) {
+                Some(w) if w > 0.0 => {}
+                _ => {
+                    return Err(LearnError::Config(format!(
+                        "ppo.learn_cost: the planner's weight {key} is 0 (the task's [cost] or \
+                         [mpc.plan_cost]); it is learned in log space and must start above 0"
+                    )))
+                }
+            }
+        }
         let clock = vio.clock;
         let theta = vio.theta.clone();
         let n_theta = theta.len();
@@ -340,6 +369,8 @@ impl RlRun {
             wall_s: 0.0,
             replay: Vec::new(),
             bounds_adam: None,
+            plan_cost: None,
+            cost_adam: None,
             params: None,
             cfg,
         })
@@ -400,6 +431,24 @@ impl RlRun {
             return v.params();
         }
         crate::run::params_of(&mut self.params, &self.cfg, &self.theta)
+    }
+
+    /// The weights the MPC plans with (eq. 13 in eq. 3): those PPO trained (`ppo.learn_cost`),
+    /// else the configuration's `[mpc.plan_cost]` on the task's.
+    pub fn planner_weights(&self, task: &Task) -> trifinger::CostWeights {
+        self.plan_cost
+            .clone()
+            .unwrap_or_else(|| self.cfg.mpc.plan_cost.apply(&task.cost))
+    }
+
+    /// The MPC settings the policy plans with: the configuration's, with the weights PPO
+    /// trained as its `plan_cost`.
+    pub fn mpc_settings(&self) -> MpcSettings {
+        let mut m = self.cfg.mpc.clone();
+        if let Some(w) = &self.plan_cost {
+            m.plan_cost = crate::config::PlanCost::from_weights(w);
+        }
+        m
     }
 
     /// The MPC's input bounds: Algorithm 1's during the warm-up; in the main phase the
@@ -522,13 +571,14 @@ impl RlRun {
         solver_for(&settings)?; // an unknown name fails here, not in a worker
         let make = move || solver_for(&settings).expect("checked above");
         let ctx = MpcContext {
-            weights: task.cost.clone(),
+            weights: self.planner_weights(task),
             horizon: self.cfg.mpc.horizon,
             eps: self.cfg.mpc.epsilon,
             bounds: &bounds,
             make_solver: &make,
             grad_barrier: s.grad_barrier,
             grad_bounds: s.learn_bounds,
+            grad_cost: &s.learn_cost,
         };
 
         // Algorithm 2 line 3: A_t by GAE (eq. 5; or a group estimator), R_t = GAE's A_t + V(x_t).
@@ -556,6 +606,8 @@ impl RlRun {
         let bounds = update.bounds.clone().unwrap_or_else(|| bounds.clone());
         let ctx = MpcContext {
             bounds: &bounds,
+            // `learn_cost`: and with its new weights.
+            weights: update.cost.clone().unwrap_or_else(|| ctx.weights.clone()),
             ..ctx
         };
         let after = ppo::ppo_loss(&ctx, &params, &after_ls, &fresh, s.clip, false)?;
@@ -569,6 +621,9 @@ impl RlRun {
         self.log_std = std::mem::take(&mut update.log_std);
         if update.bounds.is_some() {
             self.main_bounds = update.bounds.clone();
+        }
+        if update.cost.is_some() {
+            self.plan_cost = update.cost.clone();
         }
 
         // Algorithm 2 lines 8–9: fit V_φ by MSE to R_t.
@@ -592,7 +647,11 @@ impl RlRun {
 
         // Evaluate on the fixed goals with the updated model (the mean action, no noise).
         let last = self.is_done();
-        let eval = scheduled_evaluation(task, &lcs_new, &self.cfg, &bounds, self.iter, last)?;
+        let eval_cfg = TrainConfig {
+            mpc: self.mpc_settings(),
+            ..self.cfg.clone()
+        };
+        let eval = scheduled_evaluation(task, &lcs_new, &eval_cfg, &bounds, self.iter, last)?;
         let n_last = batch
             .samples
             .len()
@@ -738,9 +797,10 @@ impl RlRun {
                 }
             })
             .collect();
+        let settings = self.mpc_settings();
         let behaviour = Behaviour::Gaussian {
             lcs: lcs_now,
-            settings: &self.cfg.mpc,
+            settings: &settings,
             bounds,
             log_std,
         };
@@ -1030,11 +1090,17 @@ impl RlRun {
             natural_alpha: f64::NAN,
             failures: 0,
             bounds: None,
+            cost: None,
         };
         // `learn_bounds`: the bounds the minibatches plan with, moved by each update.
         let mut cur_bounds = ctx.bounds.clone();
         if s.learn_bounds && self.bounds_adam.is_none() {
             self.bounds_adam = Some(Adam::new(2 * cur_bounds.lo.len(), s.bounds_lr));
+        }
+        // `learn_cost`: likewise the cost weights.
+        let mut cur_weights = ctx.weights.clone();
+        if !s.learn_cost.is_empty() && self.cost_adam.is_none() {
+            self.cost_adam = Some(Adam::new(s.learn_cost.len(), s.cost_lr));
         }
         if s.optimizer == Optimizer::Natural {
             let fresh: Vec<&Sample> = samples[..n_fresh].iter().collect();
@@ -1068,7 +1134,7 @@ impl RlRun {
                     SigmaMode::Learned => up.log_std.clone(),
                 };
                 let ctx_now = MpcContext {
-                    weights: ctx.weights.clone(),
+                    weights: cur_weights.clone(),
                     bounds: &cur_bounds,
                     ..*ctx
                 };
@@ -1112,6 +1178,26 @@ impl RlRun {
                     let nu = cur_bounds.lo.len();
                     cur_bounds = admissible_bounds(&b[..nu], &b[nu..], action_bound, tie.is_some());
                     up.bounds = Some(cur_bounds.clone());
+                }
+                if let (false, Some(adam)) = (s.learn_cost.is_empty(), self.cost_adam.as_mut()) {
+                    // In log space: dL/d log w = w dL/dw.
+                    let mut logw: Vec<f64> = s
+                        .learn_cost
+                        .iter()
+                        .map(|k| crate::cost::weight(&cur_weights, k).expect("checked").ln())
+                        .collect();
+                    let g: Vec<f64> = r
+                        .d_cost
+                        .iter()
+                        .zip(&logw)
+                        .map(|(g, l)| s.beta * g * l.exp())
+                        .collect();
+                    adam.step(&mut logw, &g)?;
+                    for (k, l) in s.learn_cost.iter().zip(&logw) {
+                        *crate::cost::weight_mut(&mut cur_weights, k).expect("checked") =
+                            l.clamp(MIN_LOG_WEIGHT, MAX_LOG_WEIGHT).exp();
+                    }
+                    up.cost = Some(cur_weights.clone());
                 }
                 if s.sigma_mode == SigmaMode::Learned {
                     self.log_std_adam.step(&mut up.log_std, &g_ls)?;
@@ -1184,6 +1270,10 @@ pub const DIAGNOSTICS: [&str; 23] = [
     "grad_norm_H",
     "grad_norm_c",
 ];
+
+/// `ppo.learn_cost` keeps each learned weight within [e^MIN_LOG_WEIGHT, e^MAX_LOG_WEIGHT].
+const MIN_LOG_WEIGHT: f64 = -20.0;
+const MAX_LOG_WEIGHT: f64 = 20.0;
 
 /// The narrowest bounds `ppo.learn_bounds` keeps (m): hi − lo at least this.
 pub const MIN_BOUNDS_WIDTH: f64 = 1e-3;

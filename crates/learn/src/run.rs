@@ -293,6 +293,16 @@ pub enum Run {
     Pddm(Box<PddmRun>),
 }
 
+impl Run {
+    /// The MPC cost weights PPO trained (`ppo.learn_cost`), if any: the policy plans with them.
+    pub fn learned_plan_cost(&self) -> Option<trifinger::CostWeights> {
+        match self {
+            Run::Rl(r) => r.plan_cost.clone(),
+            _ => None,
+        }
+    }
+}
+
 impl std::ops::Deref for Run {
     type Target = dyn TrainingRun;
     fn deref(&self) -> &Self::Target {

@@ -27,6 +27,7 @@ fn context(bounds: &Bounds) -> MpcContext<'_> {
         make_solver: &make_solver,
         grad_barrier: 0.0,
         grad_bounds: false,
+        grad_cost: &[],
     }
 }
 
@@ -326,6 +327,7 @@ fn ppo_bounds_gradient_matches_central_differences() {
     };
     let ctx = MpcContext {
         grad_bounds: true,
+        grad_cost: &[],
         ..context(&bounds)
     };
     let log_std = vec![0.004f64.ln(); 6];
@@ -344,6 +346,7 @@ fn ppo_bounds_gradient_matches_central_differences() {
     // Without `grad_bounds` the Θ gradient is the same and the bounds' is not computed.
     let plain = MpcContext {
         grad_bounds: false,
+        grad_cost: &[],
         weights: ctx.weights.clone(),
         ..ctx
     };
@@ -372,6 +375,64 @@ fn ppo_bounds_gradient_matches_central_differences() {
         assert!(
             (fd - an).abs() <= 1e-4 * g_norm,
             "bound {n}: finite difference {fd:.6e}, analytic {an:.6e} (|g| {g_norm:.3e})"
+        );
+    }
+}
+
+/// dL/dw for the MPC's cost weights (`ppo.learn_cost`, [`MpcContext::grad_cost`]) against
+/// central finite differences of the loss re-solved with one weight moved, every weight of
+/// eq. 13, with bounds that pin some first-action components.
+#[test]
+fn ppo_cost_weight_gradient_matches_central_differences() {
+    let params = pusher_params(0.02, 11);
+    let bounds = Bounds {
+        lo: vec![-0.008, -0.006, -0.01, -0.008, -0.006, -0.008],
+        hi: vec![0.006, 0.008, 0.008, 0.01, 0.008, 0.006],
+    };
+    let keys: Vec<String> = learn::cost::WEIGHT_KEYS
+        .iter()
+        .map(|k| k.to_string())
+        .collect();
+    let ctx = MpcContext {
+        grad_cost: &keys,
+        ..context(&bounds)
+    };
+    let log_std = vec![0.004f64.ln(); 6];
+    let samples = on_policy_samples(&ctx, &params.to_lcs(), &log_std, 6, 5);
+    let batch: Vec<&Sample> = samples.iter().collect();
+    let r = ppo_loss(&ctx, &params, &log_std, &batch, 0.2, true).unwrap();
+    assert_eq!(r.failures, 0);
+    assert_eq!(r.d_cost.len(), keys.len());
+    // Without `grad_cost` the Θ gradient is the same and the weights' is not computed.
+    let plain = MpcContext {
+        grad_cost: &[],
+        weights: ctx.weights.clone(),
+        ..ctx
+    };
+    let r0 = ppo_loss(&plain, &params, &log_std, &batch, 0.2, true).unwrap();
+    assert_eq!(r0.d_theta, r.d_theta);
+    assert!(r0.d_cost.is_empty());
+    for (key, &an) in keys.iter().zip(&r.d_cost) {
+        let w0 = learn::cost::weight(&ctx.weights, key).unwrap();
+        let h = 1e-6 * w0;
+        let at = |d: f64| {
+            let mut w = ctx.weights.clone();
+            *learn::cost::weight_mut(&mut w, key).unwrap() += d;
+            let c = MpcContext {
+                weights: w,
+                grad_cost: &[],
+                ..ctx
+            };
+            let r = ppo_loss(&c, &params, &log_std, &batch, 0.2, false).unwrap();
+            assert_eq!(r.failures, 0);
+            r.loss
+        };
+        let fd = (at(h) - at(-h)) / (2.0 * h);
+        // Compared as d/d log w = w dL/dw, the scale Adam steps in.
+        let (fd_log, an_log) = (w0 * fd, w0 * an);
+        assert!(
+            (fd_log - an_log).abs() <= 1e-4 * an_log.abs().max(1e-3),
+            "{key}: finite difference {fd_log:.6e}, analytic {an_log:.6e} (per log w)"
         );
     }
 }

@@ -190,6 +190,7 @@ fn ppo_through_the_mpc_raises_the_return_of_a_misspecified_model() {
         make_solver: &make,
         grad_barrier: 0.0,
         grad_bounds: false,
+        grad_cost: &[],
     };
 
     // 1. The problem is real.

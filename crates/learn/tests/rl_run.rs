@@ -215,6 +215,61 @@ fn learned_bounds_move_stay_admissible_and_survive_a_resume() {
     assert_ne!(a.theta, c.theta);
 }
 
+/// Learned cost weights (`ppo.learn_cost`): PPO moves the named weights of the MPC's cost from
+/// the planner's (here `[mpc.plan_cost]`'s yaw), leaves the others, plans its next rollouts and
+/// its re-solves with them (the re-solved μ reproduces the rollout's), reports them, and keeps
+/// them and Adam's state in the checkpoint, so a resumed run matches an uninterrupted one. A
+/// weight of 0 or an unknown key is refused, naming it.
+#[test]
+fn learned_cost_weights_move_and_survive_a_resume() {
+    let task = cube();
+    let mut cfg = tiny(Method::LcsRl);
+    cfg.mpc.plan_cost.obj_yaw = Some(0.6);
+    cfg.ppo.learn_cost = vec!["obj_yaw".into(), "final_obj_yaw".into()];
+    cfg.ppo.cost_lr = 0.1;
+    let mut a = RlRun::new(cfg.clone(), &task).unwrap();
+    let start = a.planner_weights(&task);
+    assert_eq!(
+        (start.obj_yaw, start.final_obj_yaw),
+        (0.6, task.cost.final_obj_yaw)
+    );
+    while !a.is_done() {
+        a.step(&task).unwrap();
+    }
+    let end = a.planner_weights(&task);
+    assert!(end.obj_yaw != 0.6 && end.final_obj_yaw != task.cost.final_obj_yaw);
+    assert_eq!(
+        (end.u, end.obj_pos, end.tip_obj),
+        (task.cost.u, task.cost.obj_pos, task.cost.tip_obj)
+    );
+    assert_eq!(a.mpc_settings().plan_cost.apply(&task.cost), end);
+    for m in &a.metrics[2..] {
+        assert!(m.diagnostics["mu_gap_before"] < 1e-4 && m.diagnostics["kl_before"] < 1e-6);
+        assert!(m.diagnostics["plan_cost_obj_yaw"] > 0.0);
+    }
+    assert_eq!(
+        a.metrics.last().unwrap().diagnostics["plan_cost_obj_yaw"],
+        end.obj_yaw
+    );
+    let mut b = RlRun::new(cfg.clone(), &task).unwrap();
+    while !b.is_done() {
+        b.step(&task).unwrap();
+        b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
+    }
+    assert_eq!(strip_wall(&a.metrics), strip_wall(&b.metrics));
+    assert_eq!(a.plan_cost, b.plan_cost);
+    assert_eq!(a.theta, b.theta);
+
+    let mut bad = cfg.clone();
+    bad.mpc.plan_cost.obj_yaw = Some(0.0);
+    let e = RlRun::new(bad, &task).err().unwrap().to_string();
+    assert!(e.contains("ppo.learn_cost") && e.contains("obj_yaw"), "{e}");
+    let mut bad = cfg;
+    bad.ppo.learn_cost = vec!["yaw".into()];
+    let e = RlRun::new(bad, &task).err().unwrap().to_string();
+    assert!(e.contains("ppo.learn_cost") && e.contains("\"yaw\""), "{e}");
+}
+
 /// A horizon that shrinks towards the episode's end (`mpc.shrink_horizon`): step t of a
 /// rollout plans min(H, T − t) steps ahead, the run trains (each PPO sample re-solved with its
 /// own horizon reproduces the rollout's μ), a resumed run matches an uninterrupted one, and
@@ -280,6 +335,87 @@ fn a_shrinking_horizon_plans_to_the_episodes_end_and_trains() {
     };
     let e = e.to_string();
     assert!(e.contains("mpc.shrink_horizon"), "{e}");
+}
+
+/// The planner's own cost (`[mpc.plan_cost]`): the MPC plans with the weights given there and
+/// the task's for the rest; the reward keeps the task's. PPO's re-solves plan with the same
+/// weights as the rollouts (the re-solved μ reproduces the rollout's), the updates differ from
+/// those of the task's cost, and a bad weight or key is refused, naming it.
+#[test]
+fn the_planners_own_cost_replaces_the_tasks_in_the_mpc_only() {
+    use learn::collect::{collect, Behaviour, EpisodeSpec};
+    let task = cube();
+    let mut cfg = tiny(Method::LcsRl);
+    cfg.mpc.plan_cost.obj_yaw = Some(3.0);
+    cfg.mpc.plan_cost.final_obj_yaw = Some(15.0);
+    let text = cfg.to_toml();
+    assert!(text.contains("[mpc.plan_cost]"), "{text}");
+    assert_eq!(TrainConfig::from_toml_str(&text).unwrap(), cfg);
+    assert!(!tiny(Method::LcsRl).to_toml().contains("plan_cost"));
+
+    let mut a = RlRun::new(cfg.clone(), &task).unwrap();
+    while !a.is_done() {
+        a.step(&task).unwrap();
+    }
+    for m in &a.metrics[2..] {
+        assert!(m.diagnostics["mu_gap_before"] < 1e-4 && m.diagnostics["kl_before"] < 1e-6);
+    }
+    let lcs = a.params().to_lcs();
+    let bounds = a.bounds(&task);
+    let pol = learn::policy::MpcPolicy::new(lcs.clone(), &task.cost, &cfg.mpc, &bounds).unwrap();
+    let c = &pol.problem().cost;
+    assert_eq!((c.q[(2, 2)], c.q_f[(2, 2)]), (3.0, 15.0));
+    assert_eq!(c.r[(0, 0)], task.cost.u);
+    assert_eq!(c.q[(0, 0)], task.cost.obj_pos + 3.0 * task.cost.tip_obj);
+
+    // The same model, episode and noise: other actions, and rewards of the task's cost.
+    let spec = EpisodeSpec {
+        seed: 7,
+        goal: None,
+        noise_seed: None,
+    };
+    let episode = |settings: &learn::config::MpcSettings| {
+        let behaviour = Behaviour::Mpc {
+            lcs: &lcs,
+            settings,
+            bounds: &bounds,
+            explore_std: 0.0,
+        };
+        collect(&task, behaviour, &[spec]).unwrap().remove(0)
+    };
+    let (planned, plain) = (episode(&cfg.mpc), episode(&tiny(Method::LcsRl).mpc));
+    assert_ne!(planned.actions, plain.actions);
+    let goal = trifinger::Goal {
+        pos: [planned.goal[0], planned.goal[1]],
+        yaw: planned.goal[2],
+    };
+    let (x0, u0) = (&planned.states[0], &planned.actions[0]);
+    let r0 = -trifinger::stage_cost(
+        &task.cost,
+        x0.as_slice().try_into().unwrap(),
+        u0.as_slice().try_into().unwrap(),
+        &goal,
+    );
+    assert!(
+        (planned.rewards[0] - r0).abs() < 1e-12,
+        "{} vs {r0}",
+        planned.rewards[0]
+    );
+
+    let mut b = RlRun::new(tiny(Method::LcsRl), &task).unwrap();
+    while !b.is_done() {
+        b.step(&task).unwrap();
+    }
+    assert_ne!(a.theta, b.theta);
+
+    cfg.mpc.plan_cost.obj_yaw = Some(-1.0);
+    let e = RlRun::new(cfg.clone(), &task).err().unwrap().to_string();
+    assert!(e.contains("mpc.plan_cost.obj_yaw"), "{e}");
+    let e = TrainConfig::from_toml_str("[mpc.plan_cost]\nyaw = 3.0\n")
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("yaw"), "{e}");
 }
 
 /// Rollout groups (`ppo.group_size`): the members of a group start alike with the same goal

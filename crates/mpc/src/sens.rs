@@ -43,6 +43,16 @@ pub struct VjpParts {
     pub u_lo: DVector<f64>,
     /// See `u_lo`.
     pub u_hi: DVector<f64>,
+    /// With respect to the cost's Q, R and Q_f, along symmetric perturbations: for symmetric
+    /// δQ, wᵀ du₀* moves by ⟨`q`, δQ⟩ (Frobenius); `q` is symmetric. Q enters the
+    /// stationarity of x_k (1 ≤ k < H) as 2Q(x_k − x_ref), R that of u_k as 2R u_k, Q_f that of
+    /// x_H, so `q` = −Σ_k sym(2 v_{x_k} (x_k − x_ref)ᵀ), `r` = −Σ_k sym(2 v_{u_k} u_kᵀ),
+    /// `q_f` = −sym(2 v_{x_H} (x_H − x_ref)ᵀ).
+    pub q: DMatrix<f64>,
+    /// See `q`.
+    pub r: DMatrix<f64>,
+    /// See `q`.
+    pub q_f: DMatrix<f64>,
 }
 
 /// The factorised KKT matrix at a solution, for any number of vector-Jacobian products.
@@ -211,6 +221,19 @@ impl<'a> Sensitivity<'a> {
             let q = if k == h { &p.cost.q_f } else { &p.cost.q };
             g_ref += 2.0 * (q * &v.dx[k - 1]);
         }
+        // The cost's weight matrices: −2 Σ v (x − x_ref)ᵀ per term, symmetrised (field docs).
+        let (mut g_q, mut g_qf) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nx));
+        for k in 1..=h {
+            let e = &sol.x[k] - &p.cost.x_ref;
+            let g = if k == h { &mut g_qf } else { &mut g_q };
+            g.ger(-1.0, &v.dx[k - 1], &e, 1.0);
+            g.ger(-1.0, &e, &v.dx[k - 1], 1.0);
+        }
+        let mut g_r = DMatrix::zeros(nu, nu);
+        for k in 0..h {
+            g_r.ger(-1.0, &v.du[k], &sol.u[k], 1.0);
+            g_r.ger(-1.0, &sol.u[k], &v.du[k], 1.0);
+        }
         let (mut g_lo, mut g_hi) = (DVector::zeros(nu), DVector::zeros(nu));
         let pinned = active_bounds(p, sol);
         for (k, pin) in pinned.iter().enumerate() {
@@ -239,6 +262,9 @@ impl<'a> Sensitivity<'a> {
             x_ref: g_ref,
             u_lo: g_lo,
             u_hi: g_hi,
+            q: g_q,
+            r: g_r,
+            q_f: g_qf,
         })
     }
 

@@ -272,6 +272,81 @@ fn x0_vjp_matches_finite_differences() {
     );
 }
 
+/// wᵀ du₀* differentiated with respect to the cost's Q, R and Q_f (`VjpParts::q`, `r`, `q_f`)
+/// against central finite differences of problems re-solved with Q ± h δQ (δQ random and
+/// symmetric; likewise R and Q_f), on random strictly complementary instances, some with
+/// inputs pinned at tight bounds.
+#[test]
+fn cost_weight_vjp_matches_finite_differences() {
+    let (mut checked, mut with_pins) = (0, 0);
+    for seed in 0..60 {
+        let u_max = [0.5, 0.15][seed as usize % 2];
+        let (_, p) = random_problem(DIMS, 5, u_max, 0.3, seed);
+        let sol = solver().solve(&p, None).expect("solve");
+        if sol.status != SolveStatus::Optimal || !strictly_complementary(&p, &sol) {
+            continue;
+        }
+        let pins = active_bounds(&p, &sol)
+            .iter()
+            .flatten()
+            .filter(|&&b| b)
+            .count();
+        // u₀ entirely on its bounds has no sensitivity to check.
+        if active_bounds(&p, &sol)[0].iter().all(|&b| b) {
+            continue;
+        }
+        let w = DVector::from_fn(p.nu(), |i, _| (i as f64 * 0.7).sin() + 0.3);
+        let parts = Sensitivity::new(&p, &sol).unwrap().vjp_parts(&w).unwrap();
+        let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+        let sym = |n: usize, rng: &mut rand::rngs::StdRng| {
+            let a =
+                nalgebra::DMatrix::from_fn(n, n, |_, _| rand::Rng::random_range(rng, -1.0..1.0));
+            (&a + a.transpose()) * 0.5
+        };
+        let h = 1e-6;
+        for which in ["Q", "R", "Q_f"] {
+            let n = if which == "R" { p.nu() } else { p.nx() };
+            let dm = sym(n, &mut rng);
+            let at = |d: f64| {
+                let mut pp = p.clone();
+                match which {
+                    "Q" => pp.cost.q += &dm * d,
+                    "R" => pp.cost.r += &dm * d,
+                    _ => pp.cost.q_f += &dm * d,
+                }
+                let s = solver().solve(&pp, Some(&sol)).expect("re-solve");
+                assert_eq!(s.status, SolveStatus::Optimal);
+                s.u[0].clone()
+            };
+            let fd = w.dot(&((at(h) - at(-h)) / (2.0 * h)));
+            let g = match which {
+                "Q" => &parts.q,
+                "R" => &parts.r,
+                _ => &parts.q_f,
+            };
+            assert!(
+                (g - g.transpose()).amax() <= 1e-12 * g.amax().max(1.0),
+                "{which}'s gradient is symmetric"
+            );
+            let an = g.dot(&dm);
+            let scale = g.amax().max(1e-3);
+            assert!(
+                (fd - an).abs() <= 1e-4 * scale,
+                "seed {seed}: wᵀ∂u₀/∂{which}·δ: fd {fd:e} vs {an:e}"
+            );
+        }
+        checked += 1;
+        with_pins += (pins > 0) as usize;
+        if checked >= 6 && with_pins >= 2 {
+            break;
+        }
+    }
+    assert!(
+        checked >= 6 && with_pins >= 2,
+        "{checked} instances, {with_pins} with pins"
+    );
+}
+
 /// wᵀ du₀*/du_lo and wᵀ du₀*/du_hi (`VjpParts::u_lo`, `u_hi`: the bounds shared by every
 /// stage) against central finite differences of problems re-solved with one bound moved, on
 /// random instances with tight bounds (several components pinned, strictly complementary).

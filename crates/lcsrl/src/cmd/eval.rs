@@ -176,6 +176,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
         settings.horizon = h;
     }
     settings.shrink_horizon |= args.shrink_horizon;
+    // A policy file's learned cost weights (`ppo.learn_cost`) replace the configuration's.
+    if let Some(p) = &bounds_path {
+        if let Some(w) = read_plan_cost(p)? {
+            settings.plan_cost = learn::config::PlanCost::from_weights(&w);
+        }
+    }
     let started = std::time::Instant::now();
     let (r, eps) = evaluate_episodes(
         task,
@@ -200,6 +206,14 @@ pub fn run(args: EvalArgs) -> Result<()> {
         settings.epsilon,
         from(&prov.config_path)
     );
+    if !settings.plan_cost.is_empty() {
+        let w = settings.plan_cost.apply(&prov.task.cost);
+        println!(
+            "planner cost  stage {} {} {} {}, final {} {} {} (tip_obj obj_pos obj_yaw u; \
+             [mpc.plan_cost] or a learned policy file's; the reward keeps the task's)",
+            w.tip_obj, w.obj_pos, w.obj_yaw, w.u, w.final_tip_obj, w.final_obj_pos, w.final_obj_yaw
+        );
+    }
     println!("bounds        {bounds_note}");
     println!("wall          {wall:.1} s");
     let record = EvalRecord {
@@ -358,6 +372,26 @@ fn bounds_file(args: &EvalArgs, prov: &Provenance) -> (Option<PathBuf>, String) 
     } else {
         (None, robot)
     }
+}
+
+/// The cost weights a policy file holds beside its bounds (a run's policy.json with
+/// `ppo.learn_cost`), if any: finite and non-negative.
+fn read_plan_cost(p: &Path) -> Result<Option<trifinger::CostWeights>> {
+    let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("malformed {}", p.display()))?;
+    let Some(w) = v.get("plan_cost") else {
+        return Ok(None);
+    };
+    let w: trifinger::CostWeights = serde_json::from_value(w.clone())
+        .with_context(|| format!("{}: malformed plan_cost", p.display()))?;
+    let cfg = learn::config::PlanCost::from_weights(&w);
+    let mut check = TrainConfig::default();
+    check.mpc.plan_cost = cfg;
+    check
+        .validate()
+        .with_context(|| format!("{}: plan_cost", p.display()))?;
+    Ok(Some(w))
 }
 
 /// A bounds file: lo and hi of the task's action size, finite, lo ≤ hi.

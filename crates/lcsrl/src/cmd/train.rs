@@ -260,10 +260,15 @@ fn save_iteration(
         p.ensemble
             .save_safetensors(&out.join("ensemble.safetensors"))?;
     }
-    let bounds = state.bounds(task);
+    // The policy's MPC settings that the model file does not hold: its input bounds and, with
+    // `ppo.learn_cost`, the cost weights it plans with (`lcsrl eval` reads both).
+    let mut policy = serde_json::to_value(state.bounds(task))?;
+    if let Some(w) = state.learned_plan_cost() {
+        policy["plan_cost"] = serde_json::to_value(w)?;
+    }
     write_atomic(
         &out.join("policy.json"),
-        serde_json::to_string_pretty(&bounds)?.as_bytes(),
+        serde_json::to_string_pretty(&policy)?.as_bytes(),
     )?;
     let mut lines = String::new();
     for mm in state.metrics() {
