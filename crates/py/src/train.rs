@@ -81,7 +81,7 @@ pub fn train(
 /// Runs `lcsrl eval` (same arguments as the CLI's options) and returns its JSON record (the
 /// text of `--json`, written to `json` when given).
 #[pyfunction]
-#[pyo3(signature = (model, *, task=None, other_task=false, goals=1000, seed=0, bounds=None, config=None, solver=None, horizon=None, json=None, episodes=None))]
+#[pyo3(signature = (model, *, task=None, other_task=false, goals=1000, seed=0, bounds=None, config=None, solver=None, horizon=None, shrink_horizon=false, json=None, episodes=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     py: Python<'_>,
@@ -94,6 +94,7 @@ pub fn evaluate(
     config: Option<PathBuf>,
     solver: Option<String>,
     horizon: Option<usize>,
+    shrink_horizon: bool,
     json: Option<PathBuf>,
     episodes: Option<PathBuf>,
 ) -> PyResult<String> {
@@ -133,8 +134,8 @@ pub fn evaluate(
         config,
         solver,
         horizon,
-        // A configuration with `mpc.shrink_horizon = true` (`config=`) asks for it.
-        shrink_horizon: false,
+        // Or a configuration with `mpc.shrink_horizon = true` (`config=`).
+        shrink_horizon,
         json: Some(path.clone()),
         episodes,
     };

@@ -62,6 +62,9 @@ def test_train_and_evaluate_match_the_cli(tmp_path, lcsrl_bin):
               "task", "task_from", "bounds", "mpc"):
         assert r[k] == cli[k], k
     assert r["run"] == str(py_dir)
+    assert r["mpc"]["shrink_horizon"] is False
+    r = lcsrl.evaluate(run.model_path, goals=3, seed=5, shrink_horizon=True)
+    assert r["mpc"]["shrink_horizon"] is True
 
 
 def test_callback_exception_stops_the_run_and_resume_continues(tmp_path):

@@ -126,6 +126,7 @@ def evaluate(
     config: PathLike | None = None,
     solver: str | None = None,
     horizon: int | None = None,
+    shrink_horizon: bool = False,
     json_path: PathLike | None = None,
     episodes: PathLike | None = None,
 ) -> dict[str, Any]:
@@ -133,7 +134,9 @@ def evaluate(
     ``goals`` seeded goals, with the task, ``[mpc]`` settings and bounds of the model's run
     folder (as the CLI resolves them). Prints the CLI's result and returns its JSON record
     (``success_rate``, ``ci95``, ``mean_pos_err``, ``mean_yaw_err``, ``n_goals``,
-    ``mpc_failures``, and where each setting came from); also written to ``json_path``."""
+    ``mpc_failures``, and where each setting came from); also written to ``json_path``.
+    ``shrink_horizon=True`` is the CLI's ``--shrink-horizon`` (step t plans min(H, T − t)
+    steps ahead)."""
     text = _lcsrl.evaluate(
         os.fspath(model),
         task=task,
@@ -144,6 +147,7 @@ def evaluate(
         config=None if config is None else os.fspath(config),
         solver=solver,
         horizon=horizon,
+        shrink_horizon=shrink_horizon,
         json=None if json_path is None else os.fspath(json_path),
         episodes=None if episodes is None else os.fspath(episodes),
     )
