@@ -1245,6 +1245,9 @@ impl crate::run::Checkpoint for RlRun {
 /// `grad_norm_c` only when c is learned); `ppo_samples` of which `reused_samples` from
 /// earlier iterations (`ppo.reuse_iters`; the before/after keys are over the new ones only);
 /// the norm of L_vio's gradient at Θ_k on the iteration's transitions (`grad_norm_vio`).
+/// Optional keys beside these: `bounds_width` (`ppo.learn_bounds`: the mean width of the
+/// bounds after the update, m) and `plan_cost_<key>` for each weight of eq. 13
+/// (`ppo.learn_cost`: the planner's weights after the update).
 pub const DIAGNOSTICS: [&str; 23] = [
     "episode_return",
     "ppo_samples",

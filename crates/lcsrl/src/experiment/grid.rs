@@ -425,6 +425,9 @@ mod tests {
             assert_eq!(file, "lcs-rl-sugar-box.toml", "{cell}");
             let cfg = learn::config::TrainConfig::from_toml_str(&text).unwrap();
             assert_eq!(cfg.mpc.horizon, 8, "{cell}");
+            assert_eq!(cfg.mpc.plan_cost.obj_yaw, Some(3.0), "{cell}");
+            assert_eq!(cfg.mpc.plan_cost.final_obj_yaw, Some(15.0), "{cell}");
+            assert!(cfg.ppo.keep_warmup_bounds && cfg.ppo.learn_bounds, "{cell}");
         }
         for cell in ["mug/lcs-rl/seed1", "cube/lcs-rl/seed1"] {
             assert_eq!(config(cell).0, "lcs-rl.toml", "{cell}");
