@@ -157,7 +157,8 @@ impl<'a> Sensitivity<'a> {
     /// only stage 0's constraints, A x₀ (dynamics) and D x₀ (s-definition), so
     /// wᵀ du₀*/dx₀ = −(Aᵀ v_{ν₀} + Dᵀ v_{η₀}).
     pub fn vjp_with_x0(&self, w: &DVector<f64>) -> Result<(LcsGrad, DVector<f64>), MpcError> {
-        let p = self.vjp_parts(w)?;
+        // The plain VJP (PPO's default gradient) skips the cost matrices' parts.
+        let p = self.parts(w, false)?;
         Ok((p.lcs, p.x0))
     }
 
@@ -165,6 +166,12 @@ impl<'a> Sensitivity<'a> {
     /// adjoint solve. x_ref enters the stationarity of x_k (k >= 1) as −2 Q_k x_ref (Q_H =
     /// Q_f), so wᵀ du₀*/dx_ref = 2 Σ_k Q_k v_{x_k}.
     pub fn vjp_parts(&self, w: &DVector<f64>) -> Result<VjpParts, MpcError> {
+        self.parts(w, true)
+    }
+
+    /// [`Sensitivity::vjp_parts`]; without `with_cost` the cost matrices' parts are left
+    /// empty (0 × 0).
+    fn parts(&self, w: &DVector<f64>, with_cost: bool) -> Result<VjpParts, MpcError> {
         let (p, sol) = (self.p, self.sol);
         let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
         if w.len() != nu {
@@ -222,17 +229,20 @@ impl<'a> Sensitivity<'a> {
             g_ref += 2.0 * (q * &v.dx[k - 1]);
         }
         // The cost's weight matrices: −2 Σ v (x − x_ref)ᵀ per term, symmetrised (field docs).
-        let (mut g_q, mut g_qf) = (DMatrix::zeros(nx, nx), DMatrix::zeros(nx, nx));
-        for k in 1..=h {
-            let e = &sol.x[k] - &p.cost.x_ref;
-            let g = if k == h { &mut g_qf } else { &mut g_q };
-            g.ger(-1.0, &v.dx[k - 1], &e, 1.0);
-            g.ger(-1.0, &e, &v.dx[k - 1], 1.0);
-        }
-        let mut g_r = DMatrix::zeros(nu, nu);
-        for k in 0..h {
-            g_r.ger(-1.0, &v.du[k], &sol.u[k], 1.0);
-            g_r.ger(-1.0, &sol.u[k], &v.du[k], 1.0);
+        let (nq, nr) = if with_cost { (nx, nu) } else { (0, 0) };
+        let (mut g_q, mut g_qf) = (DMatrix::zeros(nq, nq), DMatrix::zeros(nq, nq));
+        let mut g_r = DMatrix::zeros(nr, nr);
+        if with_cost {
+            for k in 1..=h {
+                let e = &sol.x[k] - &p.cost.x_ref;
+                let g = if k == h { &mut g_qf } else { &mut g_q };
+                g.ger(-1.0, &v.dx[k - 1], &e, 1.0);
+                g.ger(-1.0, &e, &v.dx[k - 1], 1.0);
+            }
+            for k in 0..h {
+                g_r.ger(-1.0, &v.du[k], &sol.u[k], 1.0);
+                g_r.ger(-1.0, &sol.u[k], &v.du[k], 1.0);
+            }
         }
         let (mut g_lo, mut g_hi) = (DVector::zeros(nu), DVector::zeros(nu));
         let pinned = active_bounds(p, sol);
