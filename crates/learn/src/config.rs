@@ -249,6 +249,9 @@ pub struct MpcSettings {
     /// first, the interior point after it if that does not converge
     /// (`mpc::NativeOptions::active_set`; measured by `lcsrl bench mpc --active-set`).
     pub native_active_set: bool,
+    /// With `native_active_set`: after the active set fails on n warm starts in a row, the
+    /// next 2^n − 1 skip it (`mpc::NativeOptions::active_set_backoff`).
+    pub native_active_set_backoff: bool,
     /// Plan min(H, steps left in the episode) steps ahead, so that the final cost C_f falls
     /// on the episode's last state, where success is judged (eq. 12), instead of beyond it.
     /// Off by default (the paper's MPC plans H steps ahead at every step).
@@ -348,7 +351,8 @@ impl Default for MpcSettings {
             native_warm: mpc::WarmEntry::Recentre,
             native_tol: 1e-9,
             native_corrector: false,
-            native_active_set: false,
+            native_active_set: true,
+            native_active_set_backoff: true,
             shrink_horizon: false,
             plan_cost: PlanCost::default(),
         }

@@ -26,6 +26,7 @@ pub fn solver_for(settings: &MpcSettings) -> Result<Box<dyn MpcSolver>, LearnErr
             tol: settings.native_tol,
             corrector: settings.native_corrector,
             active_set: settings.native_active_set,
+            active_set_backoff: settings.native_active_set_backoff,
             ..mpc::NativeOptions::default()
         }))),
         "ipopt" => Ok(Box::new(mpc::ipopt::IpoptSolver::new(

@@ -773,6 +773,7 @@ impl Layout {
             restarts: 0,
             objective: raw.obj_val,
             residuals: Default::default(),
+            active_set: Default::default(),
         }
     }
 }

@@ -40,9 +40,11 @@ pub mod planner;
 pub mod problem;
 pub mod sens;
 
-pub use native::{NativeOptions, NativeSolver, WarmEntry};
+pub use native::{NativeOptions, NativeSolver, WarmEntry, ACTIVE_SET_MAX_BACKOFF};
 pub use planner::{Fallback, Plan, PlanSource, Planner};
-pub use problem::{KktResiduals, MpcProblem, MpcSolution, QuadCost, SolveStatus, DEFAULT_EPS};
+pub use problem::{
+    ActiveSetRecord, KktResiduals, MpcProblem, MpcSolution, QuadCost, SolveStatus, DEFAULT_EPS,
+};
 pub use sens::{
     jacobian, jacobian_theta, vjp, vjp_theta, vjp_theta_barrier, vjp_theta_bounds, vjp_theta_x0,
 };

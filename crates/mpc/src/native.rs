@@ -18,7 +18,9 @@ mod active_set;
 use nalgebra::DVector;
 
 use crate::kkt::{self, FactorError, HessianExtras, KktFactor, Rhs};
-use crate::problem::{KktResiduals, MpcProblem, MpcSolution, ObjectiveScratch, SolveStatus};
+use crate::problem::{
+    ActiveSetRecord, KktResiduals, MpcProblem, MpcSolution, ObjectiveScratch, SolveStatus,
+};
 use crate::{MpcError, MpcSolver};
 
 /// Options of [`NativeSolver`].
@@ -47,12 +49,19 @@ pub struct NativeOptions {
     /// the interior point from the same warm start if that does not converge
     /// (`native::active_set`).
     pub active_set: bool,
+    /// With `active_set`: after the active set fails on n warm starts in a row, the next
+    /// 2^n − 1 (at most 2^[`ACTIVE_SET_MAX_BACKOFF`] − 1) go to the interior point directly,
+    /// counted along the closed loop in the solutions ([`ActiveSetRecord`]).
+    pub active_set_backoff: bool,
 }
 
 /// The Newton steps a warm start's active-set iteration may take before the interior point
 /// takes over, and the step by which its active set must have stopped changing.
 pub const ACTIVE_SET_STEPS: usize = 12;
 pub const ACTIVE_SET_SETTLE: usize = 8;
+/// With `NativeOptions::active_set_backoff`, the most warm starts skipped after failures in a
+/// row are 2^this − 1.
+pub const ACTIVE_SET_MAX_BACKOFF: u32 = 4;
 
 /// How a warm start (the previous plan, shifted) re-enters the interior-point path.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -102,6 +111,7 @@ impl Default for NativeOptions {
             warm_entry: WarmEntry::default(),
             corrector: false,
             active_set: false,
+            active_set_backoff: false,
         }
     }
 }
@@ -392,6 +402,7 @@ pub(crate) fn cold_start(p: &MpcProblem, tau: f64, mu: f64) -> MpcSolution {
         restarts: 0,
         objective: f64::NAN,
         residuals: KktResiduals::default(),
+        active_set: ActiveSetRecord::default(),
     };
     for k in 0..h {
         let mut u = DVector::zeros(nu);
@@ -568,16 +579,31 @@ fn ipm_loop(
 ) -> Result<MpcSolution, (usize, MpcError)> {
     // Steps of the active-set iteration that did not converge, before the interior point's.
     let mut spent = 0;
+    // What the solution records of the active set (`ActiveSetRecord`).
+    let mut record = ActiveSetRecord::default();
     if let (true, None, Some(w)) = (o.active_set, barrier, warm) {
-        let holds = active_set::initial_holds(p, w);
-        match ipm.active_set_solve(holds, ACTIVE_SET_STEPS, ACTIVE_SET_SETTLE, o.tol) {
-            Ok((sol, res, used)) => {
-                log::trace!("active set: converged in {used} steps");
-                return Ok(finish(p, sol, used, SolveStatus::Optimal, res));
-            }
-            Err(used) => {
-                log::trace!("active set: not converged in {used} steps, the interior point");
-                spent = used;
+        let last = w.active_set;
+        if o.active_set_backoff && last.skip > 0 {
+            record = ActiveSetRecord {
+                fails: last.fails,
+                skip: last.skip - 1,
+            };
+        } else {
+            let holds = active_set::initial_holds(p, w);
+            match ipm.active_set_solve(holds, ACTIVE_SET_STEPS, ACTIVE_SET_SETTLE, o.tol) {
+                Ok((sol, res, used)) => {
+                    log::trace!("active set: converged in {used} steps");
+                    return Ok(finish(p, sol, used, SolveStatus::Optimal, res));
+                }
+                Err(used) => {
+                    log::trace!("active set: not converged in {used} steps, the interior point");
+                    spent = used;
+                    let fails = (last.fails + 1).min(ACTIVE_SET_MAX_BACKOFF);
+                    record = ActiveSetRecord {
+                        fails,
+                        skip: (1 << fails) - 1,
+                    };
+                }
             }
         }
     }
@@ -597,13 +623,9 @@ fn ipm_loop(
             None => res.max(),
         };
         if err <= o.tol {
-            return Ok(finish(
-                p,
-                ipm.take_point(),
-                spent + iter,
-                SolveStatus::Optimal,
-                res,
-            ));
+            let mut sol = finish(p, ipm.take_point(), spent + iter, SolveStatus::Optimal, res);
+            sol.active_set = record;
+            return Ok(sol);
         }
         if err <= o.acceptable_tol && best.as_ref().is_none_or(|(e, _)| err < *e) {
             best = Some((err, ipm.pt.clone()));
@@ -639,7 +661,9 @@ fn ipm_loop(
     let res = kkt::kkt_residuals(p, &ipm.pt);
     if let Some((_, b)) = best {
         let r = kkt::kkt_residuals(p, &b);
-        return Ok(finish(p, b, spent + o.max_iter, SolveStatus::Acceptable, r));
+        let mut sol = finish(p, b, spent + o.max_iter, SolveStatus::Acceptable, r);
+        sol.active_set = record;
+        return Ok(sol);
     }
     Err(not_converged(
         spent + o.max_iter,
@@ -868,6 +892,7 @@ impl<'a> Ipm<'a> {
             restarts: 0,
             objective: f64::NAN,
             residuals: KktResiduals::default(),
+            active_set: ActiveSetRecord::default(),
         };
         std::mem::replace(&mut self.pt, empty)
     }

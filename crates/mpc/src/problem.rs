@@ -279,6 +279,21 @@ pub struct MpcSolution {
     pub restarts: usize,
     pub objective: f64,
     pub residuals: KktResiduals,
+    /// The native solver's active set along a closed loop (`NativeOptions::active_set`),
+    /// carried from a solution to the warm start made of it.
+    #[serde(default)]
+    pub active_set: ActiveSetRecord,
+}
+
+/// How the native solver's active-set iteration fared on the warm starts leading to a
+/// solution: after it fails on `fails` warm starts in a row, the next 2^fails − 1 warm
+/// starts skip it (`skip` left) and go to the interior point directly; a success resets both.
+/// It lives in the solution, so a solve depends on its warm start alone, not on the solver's
+/// history.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ActiveSetRecord {
+    pub fails: u32,
+    pub skip: u32,
 }
 
 /// `Vec<DVector<f64>>` as a list of lists of numbers.
@@ -329,6 +344,7 @@ impl MpcSolution {
             restarts,
             objective,
             residuals,
+            active_set,
         } = other;
         blocks(&mut self.u, u);
         blocks(&mut self.x, x);
@@ -344,6 +360,7 @@ impl MpcSolution {
         self.restarts = *restarts;
         self.objective = *objective;
         self.residuals = *residuals;
+        self.active_set = *active_set;
     }
 
     /// The warm start for the next control step: everything moved one stage earlier, the last

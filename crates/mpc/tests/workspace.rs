@@ -23,6 +23,11 @@ fn options() -> Vec<NativeOptions> {
         },
         NativeOptions {
             active_set: true,
+            ..recentre.clone()
+        },
+        NativeOptions {
+            active_set: true,
+            active_set_backoff: true,
             ..recentre
         },
         NativeOptions {

@@ -64,6 +64,10 @@ pub struct MpcArgs {
     /// (`mpc.native_active_set`).
     #[arg(long)]
     pub active_set: bool,
+    /// Also a native row with the active set and its backoff after failures
+    /// (`mpc.native_active_set_backoff`).
+    #[arg(long)]
+    pub backoff: bool,
     /// Skip the learned models (only the synthetic LCS).
     #[arg(long)]
     pub no_learned: bool,
@@ -186,6 +190,16 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
             label: "native active set".into(),
             settings: MpcSettings {
                 native_active_set: true,
+                ..base.clone()
+            },
+        });
+    }
+    if a.backoff {
+        out.push(LoopSolver {
+            label: "native AS+backoff".into(),
+            settings: MpcSettings {
+                native_active_set: true,
+                native_active_set_backoff: true,
                 ..base.clone()
             },
         });
