@@ -56,18 +56,14 @@ pub struct MpcArgs {
     /// `mpc.native_tol`).
     #[arg(long, value_name = "TOL")]
     pub tol: Vec<f64>,
-    /// Also a native row with the second-order correction of each Newton step
-    /// (`mpc.native_corrector`).
+    /// Also a native row with the interior point alone and the second-order correction of
+    /// each Newton step (`mpc.native_corrector`, `native_active_set = false`).
     #[arg(long)]
     pub corrector: bool,
-    /// Also a native row whose warm starts try the bounds by a primal-dual active set first
-    /// (`mpc.native_active_set`).
+    /// Also a native row with the active set but without its backoff after failures
+    /// (`mpc.native_active_set_backoff = false`; the default has both).
     #[arg(long)]
     pub active_set: bool,
-    /// Also a native row with the active set and its backoff after failures
-    /// (`mpc.native_active_set_backoff`).
-    #[arg(long)]
-    pub backoff: bool,
     /// Skip the learned models (only the synthetic LCS).
     #[arg(long)]
     pub no_learned: bool,
@@ -139,23 +135,33 @@ fn learned_models(a: &MpcArgs) -> anyhow::Result<Vec<learn::mpcbench::LoopModel>
 }
 
 /// The solver rows: training's and evaluation's own settings first (they drive the recorded
-/// episodes), the native solver as it was before issue 15 (the barrier path re-entered at
-/// μ = 0.1), the extra re-centring parameters, then IPOPT (the objective's reference).
+/// episodes: the active set first, with its backoff), the interior point alone (the default
+/// before the active set became it), the native solver as it was before issue 15 (the barrier
+/// path re-entered at μ = 0.1), the extra settings asked for, then IPOPT (the objective's
+/// reference).
 fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>, usize)> {
     use learn::config::MpcSettings;
     use learn::mpcbench::LoopSolver;
     let base = MpcSettings::default();
+    let ipm = MpcSettings {
+        native_active_set: false,
+        ..base.clone()
+    };
     let mut out = vec![
         LoopSolver {
-            label: format!("native τw={:e}", base.native_mu_warm),
+            label: "native default".into(),
             settings: base.clone(),
+        },
+        LoopSolver {
+            label: "native IPM".into(),
+            settings: ipm.clone(),
         },
         LoopSolver {
             label: "native path 0.1".into(),
             settings: MpcSettings {
                 native_mu_warm: 0.1,
                 native_warm: mpc::WarmEntry::Path,
-                ..base.clone()
+                ..ipm.clone()
             },
         },
     ];
@@ -187,19 +193,9 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
     }
     if a.active_set {
         out.push(LoopSolver {
-            label: "native active set".into(),
+            label: "native AS only".into(),
             settings: MpcSettings {
-                native_active_set: true,
-                ..base.clone()
-            },
-        });
-    }
-    if a.backoff {
-        out.push(LoopSolver {
-            label: "native AS+backoff".into(),
-            settings: MpcSettings {
-                native_active_set: true,
-                native_active_set_backoff: true,
+                native_active_set_backoff: false,
                 ..base.clone()
             },
         });
@@ -209,7 +205,7 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
             label: "native corrector".into(),
             settings: MpcSettings {
                 native_corrector: true,
-                ..base.clone()
+                ..ipm.clone()
             },
         });
     }
