@@ -250,7 +250,8 @@ pub struct MpcSettings {
     /// (`mpc::NativeOptions::active_set`; measured by `lcsrl bench mpc --active-set`).
     pub native_active_set: bool,
     /// With `native_active_set`: after the active set fails on n warm starts in a row, the
-    /// next 2^n − 1 skip it (`mpc::NativeOptions::active_set_backoff`).
+    /// next 2^n − 1 skip it (`mpc::NativeOptions::active_set_backoff`; off by default, so that
+    /// runs made with the active set before it existed evaluate as they were trained).
     pub native_active_set_backoff: bool,
     /// Plan min(H, steps left in the episode) steps ahead, so that the final cost C_f falls
     /// on the episode's last state, where success is judged (eq. 12), instead of beyond it.
@@ -351,8 +352,8 @@ impl Default for MpcSettings {
             native_warm: mpc::WarmEntry::Recentre,
             native_tol: 1e-9,
             native_corrector: false,
-            native_active_set: true,
-            native_active_set_backoff: true,
+            native_active_set: false,
+            native_active_set_backoff: false,
             shrink_horizon: false,
             plan_cost: PlanCost::default(),
         }

@@ -3,10 +3,10 @@
 //! and `METHOD.jsonl` its metrics.jsonl without the wall times, as written by `lcsrl train
 //! --task cube --config tests/reference/METHOD.toml --seed 3` at commit 2885702 (before the
 //! runs took their clock from the task); `lcs-rl-mirror` (the mirrored warm-up, LCS-RL's
-//! default on the cube since issue 14's sixth round), `lcs-rl-tied` (Θ tied to the reflection,
-//! the default since the seventh) and `lcs-rl-active-set` (the MPC's input bounds by the active
-//! set first, the default since issue 15) were written when those defaults were made; the
-//! others pin `mpc.native_active_set = false`. A
+//! default on the cube since issue 14's sixth round) and `lcs-rl-tied` (Θ tied to the reflection,
+//! the default since the seventh) were written when those defaults were made, `lcs-rl-active-set`
+//! (the MPC's input bounds by the active set first, with its backoff; issue 15) when that
+//! option was. A
 //! change that is meant to change the numbers
 //! rewrites them: `LCSRL_BLESS=1 cargo test --release -p learn --test reference_metrics`, and
 //! says so in its commit.

@@ -56,12 +56,13 @@ pub struct MpcArgs {
     /// `mpc.native_tol`).
     #[arg(long, value_name = "TOL")]
     pub tol: Vec<f64>,
-    /// Also a native row with the interior point alone and the second-order correction of
-    /// each Newton step (`mpc.native_corrector`, `native_active_set = false`).
+    /// Also a native row with the second-order correction of each Newton step
+    /// (`mpc.native_corrector`).
     #[arg(long)]
     pub corrector: bool,
-    /// Also a native row with the active set but without its backoff after failures
-    /// (`mpc.native_active_set_backoff = false`; the default has both).
+    /// Also native rows whose warm starts try the bounds by a primal-dual active set first,
+    /// without and with its backoff after failures (`mpc.native_active_set`,
+    /// `native_active_set_backoff`).
     #[arg(long)]
     pub active_set: bool,
     /// Skip the learned models (only the synthetic LCS).
@@ -135,33 +136,23 @@ fn learned_models(a: &MpcArgs) -> anyhow::Result<Vec<learn::mpcbench::LoopModel>
 }
 
 /// The solver rows: training's and evaluation's own settings first (they drive the recorded
-/// episodes: the active set first, with its backoff), the interior point alone (the default
-/// before the active set became it), the native solver as it was before issue 15 (the barrier
-/// path re-entered at μ = 0.1), the extra settings asked for, then IPOPT (the objective's
-/// reference).
+/// episodes), the native solver as it was before issue 15 (the barrier path re-entered at
+/// μ = 0.1), the extra settings asked for, then IPOPT (the objective's reference).
 fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>, usize)> {
     use learn::config::MpcSettings;
     use learn::mpcbench::LoopSolver;
     let base = MpcSettings::default();
-    let ipm = MpcSettings {
-        native_active_set: false,
-        ..base.clone()
-    };
     let mut out = vec![
         LoopSolver {
             label: "native default".into(),
             settings: base.clone(),
         },
         LoopSolver {
-            label: "native IPM".into(),
-            settings: ipm.clone(),
-        },
-        LoopSolver {
             label: "native path 0.1".into(),
             settings: MpcSettings {
                 native_mu_warm: 0.1,
                 native_warm: mpc::WarmEntry::Path,
-                ..ipm.clone()
+                ..base.clone()
             },
         },
     ];
@@ -193,9 +184,17 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
     }
     if a.active_set {
         out.push(LoopSolver {
-            label: "native AS only".into(),
+            label: "native AS".into(),
             settings: MpcSettings {
-                native_active_set_backoff: false,
+                native_active_set: true,
+                ..base.clone()
+            },
+        });
+        out.push(LoopSolver {
+            label: "native AS+backoff".into(),
+            settings: MpcSettings {
+                native_active_set: true,
+                native_active_set_backoff: true,
                 ..base.clone()
             },
         });
@@ -205,7 +204,7 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
             label: "native corrector".into(),
             settings: MpcSettings {
                 native_corrector: true,
-                ..ipm.clone()
+                ..base.clone()
             },
         });
     }
