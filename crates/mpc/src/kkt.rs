@@ -192,6 +192,23 @@ pub(crate) fn constraints_into(p: &MpcProblem, pt: &MpcSolution, tau: f64, out: 
     }
 }
 
+/// [`constraints_into`] at target ε for a point whose dynamics and s-definition residuals
+/// `known` already holds (they do not depend on the target): the same numbers, bit for bit.
+pub(crate) fn constraints_from_trial(
+    p: &MpcProblem,
+    pt: &MpcSolution,
+    known: &Constraints,
+    out: &mut Constraints,
+) {
+    for k in 0..p.horizon {
+        out.dyn_[k].copy_from(&known.dyn_[k]);
+        out.sdef[k].copy_from(&known.sdef[k]);
+        for i in 0..p.nl() {
+            out.comp[k][i] = pt.lam[k][i] * pt.s[k][i] - p.eps;
+        }
+    }
+}
+
 /// The exact NLP's KKT residuals (λ∘s = ε, no barrier) at a primal-dual point.
 pub fn kkt_residuals(p: &MpcProblem, pt: &MpcSolution) -> KktResiduals {
     let finite = |v: &Vec<DVector<f64>>| v.iter().all(|e| e.iter().all(|x| x.is_finite()));

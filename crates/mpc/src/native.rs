@@ -700,6 +700,12 @@ struct Ipm<'a> {
     delta_last: f64,
     /// Consecutive iterations whose step collapsed below 1e-8.
     stalled: usize,
+    /// The barrier objective of `pt` at a μ, (μ, value), from the line search that made `pt`
+    /// (the next line search's φ(0) while μ stays).
+    f_pt: Option<(f64, f64)>,
+    /// `cons_trial` holds the dynamics and s-definition residuals of `pt` (the line search's
+    /// last trial point became it), which do not depend on τ.
+    cons_of_pt: bool,
     pt: MpcSolution,
     /// The buffers every Newton step reuses (kept by the solver for its next run).
     w: Box<Workspace>,
@@ -870,6 +876,8 @@ impl<'a> Ipm<'a> {
             rho: 0.0,
             delta_last: 0.0,
             stalled: 0,
+            f_pt: None,
+            cons_of_pt: false,
             pt,
             w,
         })
@@ -935,7 +943,11 @@ impl<'a> Ipm<'a> {
     /// The exact NLP's KKT residuals at the iterate (stationarity and constraints kept).
     fn residuals(&mut self) -> KktResiduals {
         kkt::stationarity_into(self.p, &self.pt, &mut self.w.st);
-        kkt::constraints_into(self.p, &self.pt, self.p.eps, &mut self.w.cons_eps);
+        if self.cons_of_pt {
+            kkt::constraints_from_trial(self.p, &self.pt, &self.w.cons_trial, &mut self.w.cons_eps);
+        } else {
+            kkt::constraints_into(self.p, &self.pt, self.p.eps, &mut self.w.cons_eps);
+        }
         kkt::residuals_from(self.p, &self.pt, &self.w.st, &self.w.cons_eps)
     }
 
@@ -947,22 +959,15 @@ impl<'a> Ipm<'a> {
             let shift = eps - self.tau_of(self.mu);
             let (pr, du, co) =
                 barrier_error(p, &self.pt, &self.w.st, &self.w.cons_eps, shift, self.mu);
-            if pr.max(du).max(co) > self.sched.kappa_eps * self.mu || self.mu <= self.mu_min {
-                break;
+            let e = pr.max(du).max(co);
+            if e > self.sched.kappa_eps * self.mu || self.mu <= self.mu_min {
+                // (the error at the μ kept)
+                return e;
             }
             self.mu = self
                 .mu_min
                 .max((self.sched.kappa_mu * self.mu).min(self.mu.powf(self.sched.theta_mu)));
         }
-        let (pr, du, co) = barrier_error(
-            p,
-            &self.pt,
-            &self.w.st,
-            &self.w.cons_eps,
-            eps - self.tau(),
-            self.mu,
-        );
-        pr.max(du).max(co)
     }
 
     /// The Newton QP's data: Σ, the barrier objective's gradient, the constraints at τ.
@@ -1245,7 +1250,11 @@ impl<'a> Ipm<'a> {
         }
         let rho = self.rho;
         let dphi = gtd - rho * c1;
-        let phi0 = barrier_objective(p, pt, mu, &mut self.w.obj) + rho * c1;
+        let f0 = match self.f_pt {
+            Some((m, f)) if m == mu => f,
+            _ => barrier_objective(p, pt, mu, &mut self.w.obj),
+        };
+        let phi0 = f0 + rho * c1;
         let mut alpha = a_pr;
         loop {
             take_step(
@@ -1259,8 +1268,11 @@ impl<'a> Ipm<'a> {
                 &mut self.w.trial,
             );
             kkt::constraints_into(p, &self.w.trial, tau, &mut self.w.cons_trial);
-            let phi = barrier_objective(p, &self.w.trial, mu, &mut self.w.obj)
-                + rho * self.w.cons_trial.norm1();
+            self.cons_of_pt = true;
+            let f_trial = barrier_objective(p, &self.w.trial, mu, &mut self.w.obj);
+            // (the trial point last evaluated becomes the iterate, whichever way this ends)
+            self.f_pt = Some((mu, f_trial));
+            let phi = f_trial + rho * self.w.cons_trial.norm1();
             // Armijo, with room for the merit's own rounding error near the solution.
             let roundoff = 10.0 * f64::EPSILON * phi0.abs().max(1.0);
             if phi <= phi0 + ARMIJO * alpha * dphi + roundoff {
