@@ -105,6 +105,10 @@ pub struct PpoSettings {
     /// The barrier parameter at which the native solver re-enters a `resolve = "rollout"`
     /// warm start (0: the MPC's own `mpc.native_mu_warm`).
     pub resolve_mu_warm: f64,
+    /// The native solver's convergence test for those re-solves, whose solutions PPO
+    /// differentiates: the tighter of this and `mpc.native_tol` (which the rollouts and the
+    /// evaluations plan with).
+    pub resolve_tol: f64,
     /// M: the samples of the last M main-phase iterations join each update beside the new
     /// ones (GePPO's sample reuse, Queeney et al. 2021): their advantages by GAE with the
     /// current V_φ, their ratio against the policy that acted, their clip range centred at
@@ -223,6 +227,7 @@ impl Default for PpoSettings {
             cost_lr: 0.02,
             resolve: Resolve::Rollout,
             resolve_mu_warm: 1e-7,
+            resolve_tol: 1e-9,
             reuse_iters: 0,
             group_size: 1,
             advantage: Advantage::Gae,
@@ -329,6 +334,7 @@ impl PpoSettings {
             self.resolve_mu_warm,
             Range::closed(0.0, 1e3),
         )?;
+        check_real("ppo.resolve_tol", self.resolve_tol, Range::closed(1e-14, 1e-6))?;
         check_real(
             "ppo.grad_barrier",
             self.grad_barrier,
