@@ -334,7 +334,11 @@ impl PpoSettings {
             self.resolve_mu_warm,
             Range::closed(0.0, 1e3),
         )?;
-        check_real("ppo.resolve_tol", self.resolve_tol, Range::closed(1e-14, 1e-6))?;
+        check_real(
+            "ppo.resolve_tol",
+            self.resolve_tol,
+            Range::closed(1e-14, 1e-6),
+        )?;
         check_real(
             "ppo.grad_barrier",
             self.grad_barrier,

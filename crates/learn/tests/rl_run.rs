@@ -597,3 +597,45 @@ fn a_tied_model_stays_mirror_symmetric_through_warm_up_and_ppo() {
 fn cube() -> trifinger::Task {
     trifinger::Task::builtin("cube").unwrap()
 }
+
+/// `ppo.resolve_tol`: with the plans converged only to 1e-6 (`mpc.native_tol`), PPO's
+/// re-solves still converge to 1e-9 by default: the rollouts (and the warm-up) are those of
+/// the same plans either way, the re-solved μ_Θ that PPO differentiates are not.
+#[test]
+fn ppo_re_solves_converge_to_their_own_tolerance() {
+    let task = trifinger::Task::builtin("cube").unwrap();
+    let run = |resolve_tol: f64| {
+        let mut c = tiny(Method::LcsRl);
+        c.mpc.native_tol = 1e-6;
+        c.ppo.resolve_tol = resolve_tol;
+        let mut r = RlRun::new(c, &cube()).unwrap();
+        while !r.is_done() {
+            r.step(&task).unwrap();
+        }
+        r
+    };
+    let (tight, loose) = (run(1e-9), run(1e-6));
+    // The warm-up plans with mpc.native_tol alone: the same numbers.
+    assert_eq!(
+        strip_wall(&tight.metrics[..2]),
+        strip_wall(&loose.metrics[..2])
+    );
+    // The first main-phase iteration acts with the same plans, and re-solves them to 1e-9 or
+    // stops at 1e-6: its PPO figures differ.
+    let (a, b) = (&tight.metrics[2], &loose.metrics[2]);
+    assert_eq!(a.rollout_success, b.rollout_success);
+    assert_eq!(
+        a.diagnostics["episode_return"],
+        b.diagnostics["episode_return"]
+    );
+    assert_ne!(
+        a.diagnostics["mu_gap_before"],
+        b.diagnostics["mu_gap_before"]
+    );
+    assert_ne!(a.ppo_loss, b.ppo_loss);
+    // A re-solve tolerance above 1e-6 is refused.
+    let mut c = tiny(Method::LcsRl);
+    c.ppo.resolve_tol = 1e-5;
+    let err = RlRun::new(c, &cube()).unwrap_err().to_string();
+    assert!(err.contains("ppo.resolve_tol"), "{err}");
+}
