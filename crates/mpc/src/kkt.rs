@@ -449,10 +449,23 @@ impl KktFactor {
             self.stage_hessian(p, pt, extras, k);
             self.pin_inputs(extras, k);
             self.factor_quu(k)?;
-            self.input_feedback(k);
-            self.cost_to_go(k);
+            if k > 0 {
+                self.input_feedback(k);
+                self.cost_to_go(k);
+            }
         }
         Ok(())
+    }
+
+    /// The first of stage k's columns in w = (Δx, Δu) that a solve uses: Δx₀ = 0 (x₀ is
+    /// given), so stage 0 needs only its Δu columns (its x-columns of K, S, G, the x-block of
+    /// its Hessian, its feedback and P₀ are never formed).
+    fn w0(&self, k: usize) -> usize {
+        if k == 0 {
+            self.nx
+        } else {
+            0
+        }
     }
 
     /// Stage k's M⁻¹, M = diag(s) + diag(λ) F.
@@ -482,23 +495,33 @@ impl KktFactor {
         let (fm, cm) = (p.lcs.f.as_slice(), p.lcs.c.as_slice());
         let lam = &pt.lam[k];
         let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
-        for j in 0..nw {
+        // (columns w0.. only: see `w0`)
+        let w0 = self.w0(k);
+        let nq = nw - w0;
+        for j in w0..nw {
             for i in 0..nl {
                 self.lam_de[j * nl + i] = lam[i] * self.de[j * nl + i];
             }
         }
-        let kmat = &mut self.k[k * nl * nw..(k + 1) * nl * nw];
-        gemm_nn(nl, nw, nl, -1.0, minv, &self.lam_de, 0.0, kmat);
-        let smat = &mut self.s[k * nl * nw..(k + 1) * nl * nw];
-        smat.copy_from_slice(&self.de);
-        gemm_nn(nl, nw, nl, 1.0, fm, kmat, 1.0, smat);
-        let g = &mut self.g[k * nx * nw..(k + 1) * nx * nw];
-        g.copy_from_slice(&self.ab);
-        gemm_nn(nx, nw, nl, 1.0, cm, kmat, 1.0, g);
+        let kmat = &mut self.k[k * nl * nw + w0 * nl..(k + 1) * nl * nw];
+        gemm_nn(nl, nq, nl, -1.0, minv, &self.lam_de[w0 * nl..], 0.0, kmat);
+        let smat = &mut self.s[k * nl * nw + w0 * nl..(k + 1) * nl * nw];
+        smat.copy_from_slice(&self.de[w0 * nl..]);
+        gemm_nn(nl, nq, nl, 1.0, fm, kmat, 1.0, smat);
+        let g = &mut self.g[k * nx * nw + w0 * nx..(k + 1) * nx * nw];
+        g.copy_from_slice(&self.ab[w0 * nx..]);
+        gemm_nn(nx, nq, nl, 1.0, cm, kmat, 1.0, g);
     }
 
-    /// Stage k's reduced Hessian in (Δx, Δu), into `qw`:
-    /// H_w = blockdiag(2Q, 2R + Σ + δ) + KᵀZS + SᵀZK + GᵀPG.
+    /// The side nq of stage k's Hessian in `qw` (its columns w0..) and the offset xo of its
+    /// Δu block there: (nw, nx) for k > 0, (nu, 0) for stage 0.
+    fn qw_layout(&self, k: usize) -> (usize, usize) {
+        let w0 = self.w0(k);
+        (self.nx + self.nu - w0, self.nx - w0)
+    }
+
+    /// Stage k's reduced Hessian in (Δx, Δu), into `qw` (its columns w0.., nq × nq; see
+    /// `qw_layout`): H_w = blockdiag(2Q, 2R + Σ + δ) + KᵀZS + SᵀZK + GᵀPG.
     fn stage_hessian(
         &mut self,
         p: &MpcProblem,
@@ -508,44 +531,48 @@ impl KktFactor {
     ) {
         let (nx, nu, nl) = (self.nx, self.nu, self.nl);
         let nw = nx + nu;
+        let (nq, xo) = self.qw_layout(k);
+        let w0 = nw - nq;
         let c = &p.cost;
         let zeta = &pt.zeta[k];
-        let kmat = &self.k[k * nl * nw..(k + 1) * nl * nw];
-        let smat = &self.s[k * nl * nw..(k + 1) * nl * nw];
-        let g = &self.g[k * nx * nw..(k + 1) * nx * nw];
-        let qw = &mut self.qw;
+        let kmat = &self.k[k * nl * nw + w0 * nl..(k + 1) * nl * nw];
+        let smat = &self.s[k * nl * nw + w0 * nl..(k + 1) * nl * nw];
+        let g = &self.g[k * nx * nw + w0 * nx..(k + 1) * nx * nw];
+        let qw = &mut self.qw[..nq * nq];
         qw.fill(0.0);
         let (q, r) = (c.q.as_slice(), c.r.as_slice());
-        for j in 0..nx {
-            for i in 0..nx {
-                qw[j * nw + i] = 2.0 * q[j * nx + i];
+        if xo > 0 {
+            for j in 0..nx {
+                for i in 0..nx {
+                    qw[j * nq + i] = 2.0 * q[j * nx + i];
+                }
             }
         }
         for j in 0..nu {
             for i in 0..nu {
-                qw[(nx + j) * nw + nx + i] = 2.0 * r[j * nu + i];
+                qw[(xo + j) * nq + xo + i] = 2.0 * r[j * nu + i];
             }
             let sig = extras.sigma_u.map_or(0.0, |sg| sg[k][j]);
-            qw[(nx + j) * nw + nx + j] += sig + extras.delta_u;
+            qw[(xo + j) * nq + xo + j] += sig + extras.delta_u;
         }
-        for j in 0..nw {
+        for j in 0..nq {
             for i in 0..nl {
                 self.zs[j * nl + i] = zeta[i] * smat[j * nl + i];
             }
         }
         // (upper triangles only; the sum is symmetric)
-        gemm_tn_upper(nw, nl, 1.0, kmat, &self.zs, qw);
-        gemm_tn_upper(nw, nl, 1.0, &self.zs, kmat, qw);
-        gemm_nn(nx, nw, nx, 1.0, &self.pk, g, 0.0, &mut self.pg);
-        gemm_tn_upper(nw, nx, 1.0, g, &self.pg, qw);
-        mirror_upper(nw, qw);
+        gemm_tn_upper(nq, nl, 1.0, kmat, &self.zs, qw);
+        gemm_tn_upper(nq, nl, 1.0, &self.zs, kmat, qw);
+        gemm_nn(nx, nq, nx, 1.0, &self.pk, g, 0.0, &mut self.pg);
+        gemm_tn_upper(nq, nx, 1.0, g, &self.pg, qw);
+        mirror_upper(nq, qw);
     }
 
     /// Records stage k's pinned inputs and replaces their rows and columns of `qw` by the
     /// identity's (a zero change of each).
     fn pin_inputs(&mut self, extras: &HessianExtras, k: usize) {
-        let (nx, nu) = (self.nx, self.nu);
-        let nw = nx + nu;
+        let nu = self.nu;
+        let (nq, xo) = self.qw_layout(k);
         let qw = &mut self.qw;
         let pinned = &mut self.pinned[k * nu..(k + 1) * nu];
         match extras.pinned {
@@ -554,25 +581,25 @@ impl KktFactor {
         }
         for (i, &pin) in pinned.iter().enumerate() {
             if pin {
-                let r = nx + i;
-                for j in 0..nw {
-                    qw[j * nw + r] = 0.0;
-                    qw[r * nw + j] = 0.0;
+                let r = xo + i;
+                for j in 0..nq {
+                    qw[j * nq + r] = 0.0;
+                    qw[r * nq + j] = 0.0;
                 }
-                qw[r * nw + r] = 1.0;
+                qw[r * nq + r] = 1.0;
             }
         }
     }
 
     /// Stage k's Cholesky factor of Q_uu (the u-block of `qw`); not PD is an inertia error.
     fn factor_quu(&mut self, k: usize) -> Result<(), FactorError> {
-        let (nx, nu) = (self.nx, self.nu);
-        let nw = nx + nu;
+        let nu = self.nu;
+        let (nq, xo) = self.qw_layout(k);
         let qw = &self.qw;
         let quu = &mut self.quu_l[k * nu * nu..(k + 1) * nu * nu];
         for j in 0..nu {
             for i in 0..nu {
-                quu[j * nu + i] = qw[(nx + j) * nw + nx + i];
+                quu[j * nu + i] = qw[(xo + j) * nq + xo + i];
             }
         }
         if !cholesky(nu, quu) {
@@ -706,7 +733,7 @@ impl KktFactor {
     }
 
     /// Stage k's linear term in (Δx, Δu), into `qwv`:
-    /// [g_x; g_u] + Kᵀ(Z ks + g_λ) + Sᵀ(Z kλ + g_s) + Gᵀ(P ā + p).
+    /// [g_x; g_u] + Kᵀ(Z ks + g_λ) + Sᵀ(Z kλ + g_s) + Gᵀ(P ā + p) (stage 0: its Δu rows).
     fn linear_term(
         &self,
         pt: &MpcSolution,
@@ -717,10 +744,12 @@ impl KktFactor {
     ) {
         let (nx, nu, nl) = (self.nx, self.nu, self.nl);
         let nw = nx + nu;
+        let w0 = self.w0(k);
+        let nq = nw - w0;
         let zeta = &pt.zeta[k];
-        let kmat = &self.k[k * nl * nw..(k + 1) * nl * nw];
-        let smat = &self.s[k * nl * nw..(k + 1) * nl * nw];
-        let g = &self.g[k * nx * nw..(k + 1) * nx * nw];
+        let kmat = &self.k[k * nl * nw + w0 * nl..(k + 1) * nl * nw];
+        let smat = &self.s[k * nl * nw + w0 * nl..(k + 1) * nl * nw];
+        let g = &self.g[k * nx * nw + w0 * nx..(k + 1) * nx * nw];
         let kl = &ff.klam[k * nl..(k + 1) * nl];
         let ksk = &ff.ks[k * nl..(k + 1) * nl];
         let ab = &ff.abar[k * nx..(k + 1) * nx];
@@ -728,8 +757,8 @@ impl KktFactor {
             sc.glh[i] = zeta[i] * ksk[i] + rhs_at(&rhs.g_lam, k, i);
             sc.gsh[i] = zeta[i] * kl[i] + rhs_at(&rhs.g_s, k, i);
         }
-        gemv_t(nl, nw, 1.0, kmat, &sc.glh, 0.0, &mut sc.qwv);
-        gemv_t(nl, nw, 1.0, smat, &sc.gsh, 1.0, &mut sc.qwv);
+        gemv_t(nl, nq, 1.0, kmat, &sc.glh, 0.0, &mut sc.qwv[w0..]);
+        gemv_t(nl, nq, 1.0, smat, &sc.gsh, 1.0, &mut sc.qwv[w0..]);
         if k > 0 {
             for i in 0..nx {
                 sc.qwv[i] += rhs.g_x[k - 1][i];
@@ -741,11 +770,11 @@ impl KktFactor {
         sc.t_x.copy_from_slice(&sc.pvec);
         let pm = &self.p_mats[k * nx * nx..(k + 1) * nx * nx];
         gemv_n(nx, nx, 1.0, pm, ab, 1.0, &mut sc.t_x);
-        gemv_t(nx, nw, 1.0, g, &sc.t_x, 1.0, &mut sc.qwv);
+        gemv_t(nx, nq, 1.0, g, &sc.t_x, 1.0, &mut sc.qwv[w0..]);
     }
 
     /// Stage k's feedforward of Δu, −Q_uu⁻¹ q_u (0 on pinned inputs), and from it the
-    /// cost-to-go gradient p_k = q_x + Q_xu k_ff, into `pvec`.
+    /// cost-to-go gradient p_k = q_x + Q_xu k_ff, into `pvec` (not for stage 0: Δx₀ = 0).
     fn feedforward(&self, k: usize, ff: &mut Feedforward, sc: &mut BackwardScratch) {
         let (nx, nu) = (self.nx, self.nu);
         let kf = &mut ff.kff[k * nu..(k + 1) * nu];
@@ -757,6 +786,9 @@ impl KktFactor {
             };
         }
         cholesky_solve(nu, &self.quu_l[k * nu * nu..(k + 1) * nu * nu], kf);
+        if k == 0 {
+            return;
+        }
         sc.pvec.copy_from_slice(&sc.qwv[..nx]);
         let qxu = &self.qxu[k * nx * nu..(k + 1) * nx * nu];
         gemv_n(nx, nu, 1.0, qxu, kf, 1.0, &mut sc.pvec);
@@ -781,28 +813,33 @@ impl KktFactor {
     }
 
     /// Stage k's Δu = k_ff + K_fb Δx, then with Δw = [Δx; Δu]: Δλ = K Δw + kλ,
-    /// Δs = S Δw + ks and Δx' = G Δw + ā.
+    /// Δs = S Δw + ks and Δx' = G Δw + ā (stage 0: Δx₀ = 0, its Δu columns alone).
     fn primal_step(&self, k: usize, ff: &Feedforward, sc: &mut ForwardScratch, out: &mut Step) {
         let (nx, nu, nl) = (self.nx, self.nu, self.nl);
         let nw = nx + nu;
-        let kfb = &self.kfb[k * nu * nx..(k + 1) * nu * nx];
+        let w0 = self.w0(k);
+        let nq = nw - w0;
         let du = out.du[k].as_mut_slice();
         du.copy_from_slice(&ff.kff[k * nu..(k + 1) * nu]);
-        gemv_n(nu, nx, 1.0, kfb, &sc.dx, 1.0, du);
+        if k > 0 {
+            let kfb = &self.kfb[k * nu * nx..(k + 1) * nu * nx];
+            gemv_n(nu, nx, 1.0, kfb, &sc.dx, 1.0, du);
+        }
         sc.dw[..nx].copy_from_slice(&sc.dx);
         sc.dw[nx..].copy_from_slice(du);
+        let dw = &sc.dw[w0..];
         let dlam = out.dlam[k].as_mut_slice();
         dlam.copy_from_slice(&ff.klam[k * nl..(k + 1) * nl]);
-        let kmat = &self.k[k * nl * nw..(k + 1) * nl * nw];
-        gemv_n(nl, nw, 1.0, kmat, &sc.dw, 1.0, dlam);
+        let kmat = &self.k[k * nl * nw + w0 * nl..(k + 1) * nl * nw];
+        gemv_n(nl, nq, 1.0, kmat, dw, 1.0, dlam);
         let ds = out.ds[k].as_mut_slice();
         ds.copy_from_slice(&ff.ks[k * nl..(k + 1) * nl]);
-        let smat = &self.s[k * nl * nw..(k + 1) * nl * nw];
-        gemv_n(nl, nw, 1.0, smat, &sc.dw, 1.0, ds);
+        let smat = &self.s[k * nl * nw + w0 * nl..(k + 1) * nl * nw];
+        gemv_n(nl, nq, 1.0, smat, dw, 1.0, ds);
         let dxn = out.dx[k].as_mut_slice();
         dxn.copy_from_slice(&ff.abar[k * nx..(k + 1) * nx]);
-        let g = &self.g[k * nx * nw..(k + 1) * nx * nw];
-        gemv_n(nx, nw, 1.0, g, &sc.dw, 1.0, dxn);
+        let g = &self.g[k * nx * nw + w0 * nx..(k + 1) * nx * nw];
+        gemv_n(nx, nq, 1.0, g, dw, 1.0, dxn);
     }
 
     /// Stage k's multipliers: ν_k = P_{k+1} Δx_{k+1} + p_{k+1}; s-stationarity
