@@ -129,16 +129,52 @@ fn gemm_tn_impl(
 pub fn gemm_tn_upper(n: usize, k: usize, alpha: f64, a: &[f64], b: &[f64], c: &mut [f64]) {
     debug_assert!(a.len() >= k * n && b.len() >= k * n && c.len() >= n * n);
     match (n, k) {
-        (15, 5) => gemm_tn_upper_impl(15, 5, alpha, a, b, c),
-        (15, 9) => gemm_tn_upper_impl(15, 9, alpha, a, b, c),
-        (_, 5) => gemm_tn_upper_impl(n, 5, alpha, a, b, c),
-        (_, 9) => gemm_tn_upper_impl(n, 9, alpha, a, b, c),
-        _ => gemm_tn_upper_impl(n, k, alpha, a, b, c),
+        (15, 5) => gemm_tn_upper_lanes::<15, 5, 75>(alpha, a, b, c),
+        (15, 9) => gemm_tn_upper_lanes::<15, 9, 135>(alpha, a, b, c),
+        (6, 5) => gemm_tn_upper_lanes::<6, 5, 30>(alpha, a, b, c),
+        (6, 9) => gemm_tn_upper_lanes::<6, 9, 54>(alpha, a, b, c),
+        (_, 5) => gemm_tn_upper_dots(n, 5, alpha, a, b, c),
+        (_, 9) => gemm_tn_upper_dots(n, 9, alpha, a, b, c),
+        _ => gemm_tn_upper_dots(n, k, alpha, a, b, c),
+    }
+}
+
+/// [`gemm_tn_upper`] at sizes known when compiled (NK = N × K): column j's dot products
+/// aᵢ·bⱼ (i ≤ j) side by side, one lane each. The lanes run over i (vectorised) and each sums
+/// over p in order from the sum's own zero, so every element is `dot`'s sum, bit for bit.
+#[inline(always)]
+fn gemm_tn_upper_lanes<const N: usize, const K: usize, const NK: usize>(
+    alpha: f64,
+    a: &[f64],
+    b: &[f64],
+    c: &mut [f64],
+) {
+    let (a, b, c) = (&a[..NK], &b[..NK], &mut c[..N * N]);
+    let mut at = [0.0; NK];
+    for i in 0..N {
+        for p in 0..K {
+            at[p * N + i] = a[i * K + p];
+        }
+    }
+    let zero: f64 = std::iter::empty::<f64>().sum();
+    for j in 0..N {
+        let bj = &b[j * K..(j + 1) * K];
+        // (all N lanes: a loop of constant length; those below the diagonal are dropped)
+        let mut d = [zero; N];
+        for p in 0..K {
+            let f = bj[p];
+            for (di, ai) in d.iter_mut().zip(&at[p * N..(p + 1) * N]) {
+                *di += ai * f;
+            }
+        }
+        for (ci, di) in c[j * N..j * N + j + 1].iter_mut().zip(&d) {
+            *ci += alpha * di;
+        }
     }
 }
 
 #[inline(always)]
-fn gemm_tn_upper_impl(n: usize, k: usize, alpha: f64, a: &[f64], b: &[f64], c: &mut [f64]) {
+fn gemm_tn_upper_dots(n: usize, k: usize, alpha: f64, a: &[f64], b: &[f64], c: &mut [f64]) {
     let (a, b, c) = (&a[..k * n], &b[..k * n], &mut c[..n * n]);
     for j in 0..n {
         let bj = &b[j * k..(j + 1) * k];
@@ -340,6 +376,16 @@ mod tests {
                 c.as_mut_slice(),
             );
             close(c.as_slice(), want.as_slice());
+        }
+        // The lanes' sums are the dot products' bit for bit.
+        for (n, k) in [(15, 9), (15, 5), (6, 5), (6, 9)] {
+            let a = rand_mat(k, n, &mut rng);
+            let b = rand_mat(k, n, &mut rng);
+            let c0 = rand_mat(n, n, &mut rng);
+            let (mut lanes, mut dots) = (c0.clone(), c0.clone());
+            gemm_tn_upper(n, k, -1.5, a.as_slice(), b.as_slice(), lanes.as_mut_slice());
+            gemm_tn_upper_dots(n, k, -1.5, a.as_slice(), b.as_slice(), dots.as_mut_slice());
+            assert_eq!(lanes.as_slice(), dots.as_slice());
         }
         for (n, k) in [(15, 9), (15, 5), (1, 3)] {
             let a = rand_mat(k, n, &mut rng);
