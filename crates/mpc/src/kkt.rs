@@ -371,6 +371,42 @@ pub(crate) struct KktFactor {
     bufs: SolveBuffers,
 }
 
+/// The stage sizes (nx, nu, nλ) of a factorisation, passed to its stages so that a caller can
+/// make them constants.
+#[derive(Clone, Copy)]
+struct Dims {
+    nx: usize,
+    nu: usize,
+    nl: usize,
+}
+
+impl Dims {
+    #[inline(always)]
+    fn new(nx: usize, nu: usize, nl: usize) -> Self {
+        Self { nx, nu, nl }
+    }
+
+    /// The first of stage k's columns in w = (Δx, Δu) that a solve uses: Δx₀ = 0 (x₀ is
+    /// given), so stage 0 needs only its Δu columns (its x-columns of K, S, G, the x-block of
+    /// its Hessian, its feedback and P₀ are never formed).
+    #[inline(always)]
+    fn w0(self, k: usize) -> usize {
+        if k == 0 {
+            self.nx
+        } else {
+            0
+        }
+    }
+
+    /// The side nq of stage k's Hessian in `qw` (its columns w0..) and the offset xo of its
+    /// Δu block there: (nw, nx) for k > 0, (nu, 0) for stage 0.
+    #[inline(always)]
+    fn qw_layout(self, k: usize) -> (usize, usize) {
+        let w0 = self.w0(k);
+        (self.nx + self.nu - w0, self.nx - w0)
+    }
+}
+
 /// Reason a factorisation failed.
 #[derive(Debug)]
 pub(crate) enum FactorError {
@@ -439,38 +475,51 @@ impl KktFactor {
     ) -> Result<(), FactorError> {
         let (h, nx, nu, nl) = (self.h, self.nx, self.nu, self.nl);
         debug_assert!(h == p.horizon && nx == p.nx() && nu == p.nu() && nl == p.nl());
+        // The stages' loops with the sizes constant at TriFinger's (nx 9, nu 6, nλ 5; see
+        // `dense`): the same operations, unrolled.
+        match (nx, nu, nl) {
+            (9, 6, 5) => self.refactor_sized(Dims::new(9, 6, 5), p, pt, extras),
+            _ => self.refactor_sized(Dims::new(nx, nu, nl), p, pt, extras),
+        }
+    }
+
+    #[inline(always)]
+    fn refactor_sized(
+        &mut self,
+        d: Dims,
+        p: &MpcProblem,
+        pt: &MpcSolution,
+        extras: &HessianExtras,
+    ) -> Result<(), FactorError> {
+        let nx = d.nx;
         for (dst, src) in self.pk.iter_mut().zip(p.cost.q_f.as_slice()) {
             *dst = 2.0 * src;
         }
-        for k in (0..h).rev() {
+        for k in (0..self.h).rev() {
             self.p_mats[k * nx * nx..(k + 1) * nx * nx].copy_from_slice(&self.pk);
-            self.factor_m(p, pt, k)?;
-            self.contact_gains(p, pt, k);
-            self.stage_hessian(p, pt, extras, k);
-            self.pin_inputs(extras, k);
-            self.factor_quu(k)?;
+            self.factor_m(d, p, pt, k)?;
+            self.contact_gains(d, p, pt, k);
+            self.stage_hessian(d, p, pt, extras, k);
+            self.pin_inputs(d, extras, k);
+            self.factor_quu(d, k)?;
             if k > 0 {
-                self.input_feedback(k);
-                self.cost_to_go(k);
+                self.input_feedback(d, k);
+                self.cost_to_go(d, k);
             }
         }
         Ok(())
     }
 
-    /// The first of stage k's columns in w = (Δx, Δu) that a solve uses: Δx₀ = 0 (x₀ is
-    /// given), so stage 0 needs only its Δu columns (its x-columns of K, S, G, the x-block of
-    /// its Hessian, its feedback and P₀ are never formed).
-    fn w0(&self, k: usize) -> usize {
-        if k == 0 {
-            self.nx
-        } else {
-            0
-        }
-    }
-
     /// Stage k's M⁻¹, M = diag(s) + diag(λ) F.
-    fn factor_m(&mut self, p: &MpcProblem, pt: &MpcSolution, k: usize) -> Result<(), FactorError> {
-        let nl = self.nl;
+    #[inline(always)]
+    fn factor_m(
+        &mut self,
+        d: Dims,
+        p: &MpcProblem,
+        pt: &MpcSolution,
+        k: usize,
+    ) -> Result<(), FactorError> {
+        let nl = d.nl;
         let fm = p.lcs.f.as_slice();
         let (lam, sv) = (&pt.lam[k], &pt.s[k]);
         for j in 0..nl {
@@ -490,13 +539,14 @@ impl KktFactor {
 
     /// Stage k's Δλ gain K = −M⁻¹ diag(λ) [D E], Δs gain S = [D E] + F K and dynamics
     /// G = [A B] + C K.
-    fn contact_gains(&mut self, p: &MpcProblem, pt: &MpcSolution, k: usize) {
-        let (nx, nl, nw) = (self.nx, self.nl, self.nx + self.nu);
+    #[inline(always)]
+    fn contact_gains(&mut self, d: Dims, p: &MpcProblem, pt: &MpcSolution, k: usize) {
+        let (nx, nl, nw) = (d.nx, d.nl, d.nx + d.nu);
         let (fm, cm) = (p.lcs.f.as_slice(), p.lcs.c.as_slice());
         let lam = &pt.lam[k];
         let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
         // (columns w0.. only: see `w0`)
-        let w0 = self.w0(k);
+        let w0 = d.w0(k);
         let nq = nw - w0;
         for j in w0..nw {
             for i in 0..nl {
@@ -513,25 +563,20 @@ impl KktFactor {
         gemm_nn(nx, nq, nl, 1.0, cm, kmat, 1.0, g);
     }
 
-    /// The side nq of stage k's Hessian in `qw` (its columns w0..) and the offset xo of its
-    /// Δu block there: (nw, nx) for k > 0, (nu, 0) for stage 0.
-    fn qw_layout(&self, k: usize) -> (usize, usize) {
-        let w0 = self.w0(k);
-        (self.nx + self.nu - w0, self.nx - w0)
-    }
-
     /// Stage k's reduced Hessian in (Δx, Δu), into `qw` (its columns w0.., nq × nq; see
     /// `qw_layout`): H_w = blockdiag(2Q, 2R + Σ + δ) + KᵀZS + SᵀZK + GᵀPG.
+    #[inline(always)]
     fn stage_hessian(
         &mut self,
+        d: Dims,
         p: &MpcProblem,
         pt: &MpcSolution,
         extras: &HessianExtras,
         k: usize,
     ) {
-        let (nx, nu, nl) = (self.nx, self.nu, self.nl);
+        let (nx, nu, nl) = (d.nx, d.nu, d.nl);
         let nw = nx + nu;
-        let (nq, xo) = self.qw_layout(k);
+        let (nq, xo) = d.qw_layout(k);
         let w0 = nw - nq;
         let c = &p.cost;
         let zeta = &pt.zeta[k];
@@ -570,9 +615,10 @@ impl KktFactor {
 
     /// Records stage k's pinned inputs and replaces their rows and columns of `qw` by the
     /// identity's (a zero change of each).
-    fn pin_inputs(&mut self, extras: &HessianExtras, k: usize) {
-        let nu = self.nu;
-        let (nq, xo) = self.qw_layout(k);
+    #[inline(always)]
+    fn pin_inputs(&mut self, d: Dims, extras: &HessianExtras, k: usize) {
+        let nu = d.nu;
+        let (nq, xo) = d.qw_layout(k);
         let qw = &mut self.qw;
         let pinned = &mut self.pinned[k * nu..(k + 1) * nu];
         match extras.pinned {
@@ -592,9 +638,10 @@ impl KktFactor {
     }
 
     /// Stage k's Cholesky factor of Q_uu (the u-block of `qw`); not PD is an inertia error.
-    fn factor_quu(&mut self, k: usize) -> Result<(), FactorError> {
-        let nu = self.nu;
-        let (nq, xo) = self.qw_layout(k);
+    #[inline(always)]
+    fn factor_quu(&mut self, d: Dims, k: usize) -> Result<(), FactorError> {
+        let nu = d.nu;
+        let (nq, xo) = d.qw_layout(k);
         let qw = &self.qw;
         let quu = &mut self.quu_l[k * nu * nu..(k + 1) * nu * nu];
         for j in 0..nu {
@@ -610,8 +657,9 @@ impl KktFactor {
 
     /// Stage k's feedback K_fb = −Q_uu⁻¹ Q_ux and Q_xu = Q_uxᵀ (column j of Q_ux: rows nx..
     /// of column j of `qw`).
-    fn input_feedback(&mut self, k: usize) {
-        let (nx, nu) = (self.nx, self.nu);
+    #[inline(always)]
+    fn input_feedback(&mut self, d: Dims, k: usize) {
+        let (nx, nu) = (d.nx, d.nu);
         let nw = nx + nu;
         let qw = &self.qw;
         let quu = &self.quu_l[k * nu * nu..(k + 1) * nu * nu];
@@ -628,8 +676,9 @@ impl KktFactor {
     }
 
     /// The cost-to-go Hessian of stage k, P_k = Q_xx + Q_xu K_fb symmetrised, into `pk`.
-    fn cost_to_go(&mut self, k: usize) {
-        let (nx, nu) = (self.nx, self.nu);
+    #[inline(always)]
+    fn cost_to_go(&mut self, d: Dims, k: usize) {
+        let (nx, nu) = (d.nx, d.nu);
         let nw = nx + nu;
         let qw = &self.qw;
         for j in 0..nx {
@@ -677,33 +726,48 @@ impl KktFactor {
         out: &mut Step,
     ) {
         bufs.reset();
-        self.backward_pass(p, pt, rhs, &mut bufs.ff, &mut bufs.back);
-        self.forward_pass(p, pt, rhs, &bufs.ff, &mut bufs.fwd, out);
+        // (the sizes constant at TriFinger's, as in `refactor`)
+        let d = match (self.nx, self.nu, self.nl) {
+            (9, 6, 5) => {
+                let d = Dims::new(9, 6, 5);
+                self.backward_pass(d, p, pt, rhs, &mut bufs.ff, &mut bufs.back);
+                self.forward_pass(d, p, pt, rhs, &bufs.ff, &mut bufs.fwd, out);
+                return;
+            }
+            (nx, nu, nl) => Dims::new(nx, nu, nl),
+        };
+        self.backward_pass(d, p, pt, rhs, &mut bufs.ff, &mut bufs.back);
+        self.forward_pass(d, p, pt, rhs, &bufs.ff, &mut bufs.fwd, out);
     }
 
     /// The backward pass over a right-hand side: per stage, the affine terms kλ, ks, ā, the
     /// feedforward of Δu and the cost-to-go gradient p_{k+1}.
+    #[inline(always)]
     fn backward_pass(
         &self,
+        d: Dims,
         p: &MpcProblem,
         pt: &MpcSolution,
         rhs: &Rhs,
         ff: &mut Feedforward,
         sc: &mut BackwardScratch,
     ) {
-        let (h, nx) = (self.h, self.nx);
+        let (h, nx) = (self.h, d.nx);
         sc.pvec.copy_from_slice(rhs.g_x[h - 1].as_slice());
         for k in (0..h).rev() {
             ff.p_vecs[k * nx..(k + 1) * nx].copy_from_slice(&sc.pvec);
-            self.affine_terms(p, pt, rhs, k, ff, sc);
-            self.linear_term(pt, rhs, k, ff, sc);
-            self.feedforward(k, ff, sc);
+            self.affine_terms(d, p, pt, rhs, k, ff, sc);
+            self.linear_term(d, pt, rhs, k, ff, sc);
+            self.feedforward(d, k, ff, sc);
         }
     }
 
     /// Stage k's kλ = −M⁻¹(λ∘r_s + r_c), ks = F kλ + r_s and ā = C kλ + r_dyn.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)] // one stage of the pass: inputs, scratch, output
     fn affine_terms(
         &self,
+        d: Dims,
         p: &MpcProblem,
         pt: &MpcSolution,
         rhs: &Rhs,
@@ -711,7 +775,7 @@ impl KktFactor {
         ff: &mut Feedforward,
         sc: &mut BackwardScratch,
     ) {
-        let (nx, nl) = (self.nx, self.nl);
+        let (nx, nl) = (d.nx, d.nl);
         let (fm, cm) = (p.lcs.f.as_slice(), p.lcs.c.as_slice());
         let lam = &pt.lam[k];
         let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
@@ -734,17 +798,19 @@ impl KktFactor {
 
     /// Stage k's linear term in (Δx, Δu), into `qwv`:
     /// [g_x; g_u] + Kᵀ(Z ks + g_λ) + Sᵀ(Z kλ + g_s) + Gᵀ(P ā + p) (stage 0: its Δu rows).
+    #[inline(always)]
     fn linear_term(
         &self,
+        d: Dims,
         pt: &MpcSolution,
         rhs: &Rhs,
         k: usize,
         ff: &Feedforward,
         sc: &mut BackwardScratch,
     ) {
-        let (nx, nu, nl) = (self.nx, self.nu, self.nl);
+        let (nx, nu, nl) = (d.nx, d.nu, d.nl);
         let nw = nx + nu;
-        let w0 = self.w0(k);
+        let w0 = d.w0(k);
         let nq = nw - w0;
         let zeta = &pt.zeta[k];
         let kmat = &self.k[k * nl * nw + w0 * nl..(k + 1) * nl * nw];
@@ -775,8 +841,9 @@ impl KktFactor {
 
     /// Stage k's feedforward of Δu, −Q_uu⁻¹ q_u (0 on pinned inputs), and from it the
     /// cost-to-go gradient p_k = q_x + Q_xu k_ff, into `pvec` (not for stage 0: Δx₀ = 0).
-    fn feedforward(&self, k: usize, ff: &mut Feedforward, sc: &mut BackwardScratch) {
-        let (nx, nu) = (self.nx, self.nu);
+    #[inline(always)]
+    fn feedforward(&self, d: Dims, k: usize, ff: &mut Feedforward, sc: &mut BackwardScratch) {
+        let (nx, nu) = (d.nx, d.nu);
         let kf = &mut ff.kff[k * nu..(k + 1) * nu];
         for i in 0..nu {
             kf[i] = if self.pinned[k * nu + i] {
@@ -796,8 +863,11 @@ impl KktFactor {
 
     /// The forward pass: per stage, the step (Δu, Δλ, Δs, Δx') from Δx and the multipliers
     /// (ν, ζ, η), into `out`.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)] // the pass: inputs, scratch, output
     fn forward_pass(
         &self,
+        d: Dims,
         p: &MpcProblem,
         pt: &MpcSolution,
         rhs: &Rhs,
@@ -806,18 +876,26 @@ impl KktFactor {
         out: &mut Step,
     ) {
         for k in 0..self.h {
-            self.primal_step(k, ff, sc, out);
-            self.multipliers(p, pt, rhs, k, ff, sc, out);
+            self.primal_step(d, k, ff, sc, out);
+            self.multipliers(d, p, pt, rhs, k, ff, sc, out);
             sc.dx.copy_from_slice(out.dx[k].as_slice());
         }
     }
 
     /// Stage k's Δu = k_ff + K_fb Δx, then with Δw = [Δx; Δu]: Δλ = K Δw + kλ,
     /// Δs = S Δw + ks and Δx' = G Δw + ā (stage 0: Δx₀ = 0, its Δu columns alone).
-    fn primal_step(&self, k: usize, ff: &Feedforward, sc: &mut ForwardScratch, out: &mut Step) {
-        let (nx, nu, nl) = (self.nx, self.nu, self.nl);
+    #[inline(always)]
+    fn primal_step(
+        &self,
+        d: Dims,
+        k: usize,
+        ff: &Feedforward,
+        sc: &mut ForwardScratch,
+        out: &mut Step,
+    ) {
+        let (nx, nu, nl) = (d.nx, d.nu, d.nl);
         let nw = nx + nu;
-        let w0 = self.w0(k);
+        let w0 = d.w0(k);
         let nq = nw - w0;
         let du = out.du[k].as_mut_slice();
         du.copy_from_slice(&ff.kff[k * nu..(k + 1) * nu]);
@@ -846,8 +924,10 @@ impl KktFactor {
     /// η = Z Δλ + g_s + λ∘ζ⁺, with ζ⁺ from λ-stationarity
     /// Mᵀζ⁺ = −(Z Δs + g_λ + Cᵀν + Fᵀ(Z Δλ + g_s)).
     #[allow(clippy::too_many_arguments)] // one stage of the pass: inputs, scratch, output
+    #[inline(always)]
     fn multipliers(
         &self,
+        d: Dims,
         p: &MpcProblem,
         pt: &MpcSolution,
         rhs: &Rhs,
@@ -856,7 +936,7 @@ impl KktFactor {
         sc: &mut ForwardScratch,
         out: &mut Step,
     ) {
-        let (nx, nl) = (self.nx, self.nl);
+        let (nx, nl) = (d.nx, d.nl);
         let (fm, cm) = (p.lcs.f.as_slice(), p.lcs.c.as_slice());
         let (lam, zeta) = (&pt.lam[k], &pt.zeta[k]);
         let minv = &self.minv[k * nl * nl..(k + 1) * nl * nl];
