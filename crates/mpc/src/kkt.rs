@@ -1074,15 +1074,16 @@ mod tests {
     use rand::{Rng, SeedableRng};
 
     /// The Riccati solve against a dense LU solve of the full KKT system
-    /// [W Jᵀ; J 0][Δz; y⁺] = −[g; r], at a random primal-dual point.
+    /// [W Jᵀ; J 0][Δz; y⁺] = −[g; r], at a random primal-dual point: at sizes of no task
+    /// and at TriFinger's, whose loops the factorisation compiles with constant sizes.
     #[test]
     fn riccati_step_matches_dense_kkt_solve() {
-        let dims = lcs::LcsDims {
-            nx: 4,
-            nu: 3,
-            nl: 2,
-        };
-        let (h, nx, nu, nl) = (3, 4, 3, 2);
+        riccati_against_dense(3, 4, 3, 2);
+        riccati_against_dense(5, 9, 6, 5);
+    }
+
+    fn riccati_against_dense(h: usize, nx: usize, nu: usize, nl: usize) {
+        let dims = lcs::LcsDims { nx, nu, nl };
         let (_, p) = random_problem(dims, h, 1.0, 0.3, 11);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
         let mut rv =
