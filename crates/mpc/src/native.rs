@@ -937,7 +937,7 @@ impl<'a> Ipm<'a> {
             &pt.u, &pt.x, &pt.lam, &pt.s, &pt.nu, &pt.eta, &pt.zeta, &pt.z_lo, &pt.z_hi,
         ]
         .iter()
-        .all(|g| g.iter().all(|e| e.iter().all(|v| v.is_finite())))
+        .all(|g| g.iter().all(|e| e.as_slice().iter().all(|v| v.is_finite())))
     }
 
     /// The exact NLP's KKT residuals at the iterate (stationarity and constraints kept).
@@ -1344,14 +1344,17 @@ fn take_step(
     a_du: f64,
     t: &mut MpcSolution,
 ) {
+    // (over the vectors' slices: nalgebra's own iterators do not vectorise)
     let lin = |out: &mut DVector<f64>, base: &DVector<f64>, d: &DVector<f64>, a: f64| {
-        for ((o, b), d) in out.iter_mut().zip(base.iter()).zip(d.iter()) {
+        let (out, base, d) = (out.as_mut_slice(), base.as_slice(), d.as_slice());
+        for ((o, b), d) in out.iter_mut().zip(base).zip(d) {
             *o = b + a * d;
         }
     };
     // Multipliers move towards the QP's: y + α (y⁺ − y).
     let toward = |out: &mut DVector<f64>, base: &DVector<f64>, y: &DVector<f64>, a: f64| {
-        for ((o, b), y) in out.iter_mut().zip(base.iter()).zip(y.iter()) {
+        let (out, base, y) = (out.as_mut_slice(), base.as_slice(), y.as_slice());
+        for ((o, b), y) in out.iter_mut().zip(base).zip(y) {
             *o = b + a * (y - b);
         }
     };

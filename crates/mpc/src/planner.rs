@@ -63,6 +63,7 @@ impl<S: MpcSolver> Planner<S> {
             }),
             // `solve` counted the failure and kept the previous plan.
             Err(e) => {
+                log::debug!("solve {} failed, the previous plan acts: {e}", self.solves);
                 let Some(prev) = self.warm_start(p) else {
                     self.last = None;
                     return Err(e);
