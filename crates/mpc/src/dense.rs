@@ -149,6 +149,7 @@ fn gemm_tn_upper_lanes<const N: usize, const K: usize, const NK: usize>(
     b: &[f64],
     c: &mut [f64],
 ) {
+    const { assert!(NK == N * K) };
     let (a, b, c) = (&a[..NK], &b[..NK], &mut c[..N * N]);
     let mut at = [0.0; NK];
     for i in 0..N {
@@ -385,7 +386,8 @@ mod tests {
             let (mut lanes, mut dots) = (c0.clone(), c0.clone());
             gemm_tn_upper(n, k, -1.5, a.as_slice(), b.as_slice(), lanes.as_mut_slice());
             gemm_tn_upper_dots(n, k, -1.5, a.as_slice(), b.as_slice(), dots.as_mut_slice());
-            assert_eq!(lanes.as_slice(), dots.as_slice());
+            let bits = |m: &DMatrix<f64>| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&lanes), bits(&dots));
         }
         for (n, k) in [(15, 9), (15, 5), (1, 3)] {
             let a = rand_mat(k, n, &mut rng);
