@@ -727,15 +727,22 @@ impl KktFactor {
     ) {
         bufs.reset();
         // (the sizes constant at TriFinger's, as in `refactor`)
-        let d = match (self.nx, self.nu, self.nl) {
-            (9, 6, 5) => {
-                let d = Dims::new(9, 6, 5);
-                self.backward_pass(d, p, pt, rhs, &mut bufs.ff, &mut bufs.back);
-                self.forward_pass(d, p, pt, rhs, &bufs.ff, &mut bufs.fwd, out);
-                return;
-            }
-            (nx, nu, nl) => Dims::new(nx, nu, nl),
-        };
+        match (self.nx, self.nu, self.nl) {
+            (9, 6, 5) => self.passes(Dims::new(9, 6, 5), p, pt, rhs, bufs, out),
+            (nx, nu, nl) => self.passes(Dims::new(nx, nu, nl), p, pt, rhs, bufs, out),
+        }
+    }
+
+    #[inline(always)]
+    fn passes(
+        &self,
+        d: Dims,
+        p: &MpcProblem,
+        pt: &MpcSolution,
+        rhs: &Rhs,
+        bufs: &mut SolveBuffers,
+        out: &mut Step,
+    ) {
         self.backward_pass(d, p, pt, rhs, &mut bufs.ff, &mut bufs.back);
         self.forward_pass(d, p, pt, rhs, &bufs.ff, &mut bufs.fwd, out);
     }
