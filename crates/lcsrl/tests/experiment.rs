@@ -44,11 +44,20 @@ fn tiny_configs(d: &Path) -> PathBuf {
 
 fn experiment(cfg: &Path, out: &Path, tasks: &str, methods: &str) -> Command {
     let mut c = Command::new(BIN);
-    c.args(["experiment", "paper", "--seeds", "1", "--jobs", "2"])
-        .args(["--tasks", tasks, "--methods", methods, "--config-dir"])
-        .arg(cfg)
-        .arg("--out")
-        .arg(out);
+    c.args([
+        "experiment",
+        "paper",
+        "--seeds",
+        "1",
+        "--jobs",
+        "2",
+        "--final-goals",
+        "3",
+    ])
+    .args(["--tasks", tasks, "--methods", methods, "--config-dir"])
+    .arg(cfg)
+    .arg("--out")
+    .arg(out);
     c
 }
 
@@ -110,9 +119,22 @@ fn grid_runs_in_parallel_resumes_a_killed_cell_skips_finished_ones_and_reports()
         lines(&vio.join("metrics.jsonl")) < 9,
         "vio finished before the kill"
     );
-    // The report holds the finished cell and names the unfinished one.
+    // The report holds the finished cell and names the unfinished one; the finished cell's
+    // final model was evaluated on the grid's final goals once trained.
     let table = std::fs::read_to_string(out.join("table1.md")).unwrap();
     assert!(table.contains("| LCS-RL |"), "{table}");
+    assert!(t.contains("evaluated cube/lcs-rl/seed1"), "{t}");
+    let fe: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(rl.join("final_eval.json")).unwrap())
+            .unwrap();
+    assert_eq!(fe["n_goals"], 3);
+    assert_eq!(fe["goals_seed"], 100);
+    assert!(
+        table.contains("## Table I: final models on 3 goals"),
+        "{table}"
+    );
+    assert!(table.contains("| cube | LCS-RL | 1 | "), "{table}");
+    assert!(!vio.join("final_eval.json").exists());
     assert!(table.contains("unfinished): cube/vio/seed1"), "{table}");
 
     // Second run: lcs-rl is skipped (its files untouched), vio resumes from its checkpoint.
@@ -138,6 +160,8 @@ fn grid_runs_in_parallel_resumes_a_killed_cell_skips_finished_ones_and_reports()
     let m = std::fs::read_to_string(vio.join("metrics.jsonl")).unwrap();
     assert_eq!(m.lines().count(), 9);
     assert_eq!(m.lines().next().unwrap(), first_vio_line, "vio restarted");
+    assert!(t.contains("evaluated cube/vio/seed1"), "{t}");
+    assert!(vio.join("final_eval.json").is_file());
     for f in [
         "table1.md",
         "summary.json",
@@ -151,8 +175,14 @@ fn grid_runs_in_parallel_resumes_a_killed_cell_skips_finished_ones_and_reports()
     assert!(!table.contains("unfinished"), "{table}");
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary.as_array().unwrap().len(), 2);
-    for g in summary.as_array().unwrap() {
+    assert_eq!(summary["curves"].as_array().unwrap().len(), 2);
+    let finals = summary["final"].as_array().unwrap();
+    assert_eq!(finals.len(), 2, "{summary}");
+    for f in finals {
+        let s = f["seeds"][0][1].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&s) && f["worst"] == f["mean"], "{f}");
+    }
+    for g in summary["curves"].as_array().unwrap() {
         assert_eq!(g["seeds"], 1);
         let (p, f) = (
             g["peak_mean"].as_f64().unwrap(),
@@ -189,16 +219,36 @@ fn grid_runs_in_parallel_resumes_a_killed_cell_skips_finished_ones_and_reports()
     assert!(t.contains("another configuration"), "{t}");
     assert_eq!(mtime(&rl.join("metrics.jsonl")), rl_mtime);
 
-    // The report alone.
+    // The report alone; it evaluates a finished cell whose evaluation is missing or is of
+    // another model (the digest), and keeps one that is current.
     for f in ["table1.md", "curves-cube.png", "transfer-cube-real.png"] {
         std::fs::remove_file(out.join(f)).unwrap();
     }
+    let fe_path = rl.join("final_eval.json");
+    let stale = std::fs::read_to_string(&fe_path)
+        .unwrap()
+        .replace(fe["model_digest"].as_str().unwrap(), "0000000000000000");
+    std::fs::write(&fe_path, stale).unwrap();
+    std::fs::remove_file(vio.join("final_eval.json")).unwrap();
+    let xfer = out.join("cube-real/vio-from-cube/seed1/final_eval.json");
+    let xfer_mtime = mtime(&xfer);
     let o = Command::new(BIN)
         .args(["experiment", "report"])
         .arg(&out)
         .output()
         .unwrap();
-    assert!(o.status.success(), "{}", text(&o));
+    let t = text(&o);
+    assert!(o.status.success(), "{t}");
+    assert!(t.contains("evaluating 2 finished cell(s)"), "{t}");
+    let again: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&fe_path).unwrap()).unwrap();
+    assert_eq!(again["model_digest"], fe["model_digest"]);
+    assert_eq!(
+        again["success_rate"], fe["success_rate"],
+        "not the same numbers"
+    );
+    assert!(vio.join("final_eval.json").is_file());
+    assert_eq!(mtime(&xfer), xfer_mtime);
     for f in ["table1.md", "curves-cube.png", "transfer-cube-real.png"] {
         assert!(out.join(f).is_file(), "{f} not regenerated");
     }

@@ -135,15 +135,23 @@ fn a_grid_on_slurm_gives_the_local_numbers_and_a_cancelled_cell_resumes() {
     let task_file = repo().join("configs/cube-real-kp3000.toml");
     let paper = |out: &Path, extra: &[&str]| {
         let mut c = Command::new(BIN);
-        c.args(["experiment", "paper", "--seeds", "2", "--tasks"])
-            .arg(format!("cube,{}", task_file.display()))
-            .args(["--methods", "vio,vio-from-cube", "--config-dir"])
-            .arg(&cfg)
-            .arg("--out")
-            .arg(out)
-            .args(extra)
-            .env("SLURM_CONF", &conf)
-            .current_dir(&d);
+        c.args([
+            "experiment",
+            "paper",
+            "--seeds",
+            "2",
+            "--final-goals",
+            "3",
+            "--tasks",
+        ])
+        .arg(format!("cube,{}", task_file.display()))
+        .args(["--methods", "vio,vio-from-cube", "--config-dir"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(out)
+        .args(extra)
+        .env("SLURM_CONF", &conf)
+        .current_dir(&d);
         c.output().unwrap()
     };
 

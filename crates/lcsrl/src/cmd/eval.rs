@@ -102,6 +102,9 @@ struct EvalRecord<'a> {
     result: &'a EvalResult,
     /// The model file evaluated.
     model: String,
+    /// FNV-1a of the model file's bytes (which model this is; `lcsrl experiment` keeps an
+    /// evaluation only while its cell's model has this digest).
+    model_digest: String,
     /// The run folder the model lies in, if any.
     run: Option<String>,
     /// The configuration whose settings were used, if any.
@@ -425,6 +428,7 @@ fn record<'a>(
     EvalRecord {
         result: r,
         model: args.model.display().to_string(),
+        model_digest: crate::experiment::final_eval::digest(&args.model).unwrap_or_default(),
         run: prov.run.as_ref().map(|p| p.display().to_string()),
         config: prov.config_path.as_ref().map(|p| p.display().to_string()),
         task: prov.task.name.clone(),

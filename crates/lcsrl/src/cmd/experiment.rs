@@ -54,9 +54,10 @@ pub enum Executor {
 
 #[derive(Args, Debug)]
 pub struct PaperArgs {
-    /// Seeds per cell: seed 1..=N.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=1000))]
-    pub seeds: u64,
+    /// Seeds per cell: N (seeds 1..=N), A-B, or a list of either (1-5,8). The seed protocol
+    /// (docs/seeds.md): choose settings on tuning seeds (101 and up), report seeds 1-10.
+    #[arg(long, value_name = "N|A-B,...", value_parser = crate::opts::seed_set)]
+    pub seeds: crate::opts::Seeds,
     /// The experiment folder.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,
@@ -80,6 +81,11 @@ pub struct PaperArgs {
     /// to DIR/configs/<base>.toml).
     #[arg(long, value_name = "DIR")]
     pub config_dir: Option<PathBuf>,
+    /// Goals of each trained cell's final evaluation (its final model with the run's task, MPC
+    /// settings and bounds on goal set 100, cached as CELL/final_eval.json; Table I of the
+    /// report). The paper's: 1000.
+    #[arg(long, value_name = "N", default_value_t = crate::experiment::final_eval::GOALS, value_parser = crate::opts::count(1, 100_000))]
+    pub final_goals: usize,
     /// Where the cells run.
     #[arg(long, value_enum, default_value = "local")]
     pub executor: Executor,
@@ -119,11 +125,12 @@ fn paper(args: PaperArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let spec = GridSpec {
-        seeds: args.seeds,
+        seeds: args.seeds.0.clone(),
         out: args.out.clone(),
         tasks: args.tasks.clone(),
         methods: args.methods.clone(),
         config_dir: args.config_dir.clone(),
+        final_goals: args.final_goals,
     };
     let cells = build_grid(&spec)?;
     // Each task loads once here, before any child starts (an unknown name fails now, and an
@@ -152,9 +159,9 @@ fn paper(args: PaperArgs) -> Result<()> {
     let bar = progress_bar(cells.len());
     let log = Log::open(&args.out, bar.clone())?;
     log.event(&format!(
-        "experiment: {} cells ({} seeds; tasks {}), {jobs} at once, {threads} rayon thread(s) each, in {}",
+        "experiment: {} cells (seeds {}; tasks {}), {jobs} at once, {threads} rayon thread(s) each, in {}",
         cells.len(),
-        args.seeds,
+        seed_list(&args.seeds.0),
         tasks.join(", "),
         args.out.display()
     ));
@@ -357,4 +364,23 @@ fn cell(dir: &std::path::Path, name: &str) -> Result<()> {
         Status::Failed(why) => bail!("{name}: {why}"),
         s => bail!("{name}: ended {s:?}"),
     }
+}
+
+/// Seeds as the user writes them: runs of consecutive seeds as A-B.
+pub fn seed_list(seeds: &[u64]) -> String {
+    let mut out: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < seeds.len() {
+        let mut j = i;
+        while j + 1 < seeds.len() && seeds[j + 1] == seeds[j] + 1 {
+            j += 1;
+        }
+        out.push(if j > i {
+            format!("{}-{}", seeds[i], seeds[j])
+        } else {
+            seeds[i].to_string()
+        });
+        i = j + 1;
+    }
+    out.join(",")
 }

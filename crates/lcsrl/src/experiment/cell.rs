@@ -1,6 +1,7 @@
 //! One cell: where its run folder stands, and training it to the end as a child process
 //! (`lcsrl train ... --quiet`, output in the folder's train.log): fresh, resumed from its
-//! checkpoint, or skipped when finished. The local executor and the Slurm jobs (`lcsrl
+//! checkpoint, or skipped when finished; then its final model evaluated on 1000 goals
+//! ([`super::final_eval`]) unless that is done. The local executor and the Slurm jobs (`lcsrl
 //! experiment cell`) both run a cell through [`run_cell`], so a cell is the same whichever
 //! executor runs it.
 
@@ -145,10 +146,20 @@ pub fn run_cell(
         Err(e) => return fail(format!("{e:#}")),
     };
     if state == CellState::Finished {
-        log.event(&format!("skip {name} (finished)"));
-        return Status::Done {
-            ran: false,
-            secs: 0.0,
+        if super::final_eval::cached(&dir, Some(cell.final_goals)).is_some() {
+            log.event(&format!("skip {name} (finished)"));
+            return Status::Done {
+                ran: false,
+                secs: 0.0,
+            };
+        }
+        let start = Instant::now();
+        return match final_evaluation(&dir, cell, threads, exe, log) {
+            Ok(()) => Status::Done {
+                ran: true,
+                secs: start.elapsed().as_secs_f64(),
+            },
+            Err(e) => fail(format!("{e:#}")),
         };
     }
     if let Some(who) = live_trainer(&dir) {
@@ -212,7 +223,13 @@ pub fn run_cell(
         Ok(s) if s.success() => match cell_state(&dir, Some(&expected)) {
             Ok(CellState::Finished) => {
                 log.event(&format!("done {name} in {secs:.0} s"));
-                Status::Done { ran: true, secs }
+                match final_evaluation(&dir, cell, threads, exe, log) {
+                    Ok(()) => Status::Done {
+                        ran: true,
+                        secs: start.elapsed().as_secs_f64(),
+                    },
+                    Err(e) => fail(format!("{e:#}")),
+                }
             }
             Ok(s) => fail(format!("train exited but the run is not finished ({s:?})")),
             Err(e) => fail(format!("{e:#}")),
@@ -224,6 +241,20 @@ pub fn run_cell(
         )),
         Err(e) => fail(format!("waiting for lcsrl train: {e}")),
     }
+}
+
+/// The paper's evaluation of a trained cell ([`super::final_eval`]), logged.
+fn final_evaluation(dir: &Path, cell: &Cell, threads: usize, exe: &Path, log: &Log) -> Result<()> {
+    let start = Instant::now();
+    let s = super::final_eval::evaluate(dir, cell.final_goals, threads, exe)?;
+    log.event(&format!(
+        "evaluated {}: {:.1}% of {} goals in {:.0} s",
+        cell.name(),
+        100.0 * s,
+        cell.final_goals,
+        start.elapsed().as_secs_f64()
+    ));
+    Ok(())
 }
 
 /// The last non-empty line of a log (the child's error message).

@@ -15,8 +15,8 @@ use crate::cmd::train::task_label;
 /// What `lcsrl experiment paper` was asked for.
 #[derive(Clone, Debug)]
 pub struct GridSpec {
-    /// Seeds per cell: seed 1..=N.
-    pub seeds: u64,
+    /// Seeds per cell, in order (each distinct, at least 1).
+    pub seeds: Vec<u64>,
     /// The experiment folder.
     pub out: PathBuf,
     /// Tasks: built-in names or task files (None: the cube and the six YCB objects).
@@ -25,6 +25,8 @@ pub struct GridSpec {
     pub methods: Option<Vec<String>>,
     /// Where to look for configurations before the built-in ones.
     pub config_dir: Option<PathBuf>,
+    /// Goals of each trained cell's final evaluation (the paper's 1000).
+    pub final_goals: usize,
 }
 
 /// The values of `--methods`.
@@ -107,6 +109,13 @@ pub struct Cell {
     pub config: Option<PathBuf>,
     /// The cube cell whose final model this one starts from (transfer).
     pub parent: Option<usize>,
+    /// Goals of the final model's evaluation once trained ([`super::final_eval`]).
+    #[serde(default = "default_final_goals")]
+    pub final_goals: usize,
+}
+
+fn default_final_goals() -> usize {
+    super::final_eval::GOALS
 }
 
 impl Cell {
@@ -190,8 +199,8 @@ fn find_config(
 
 /// The grid: cube cells first (transfer cells wait for them), seeds in order.
 pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
-    if args.seeds == 0 {
-        bail!("--seeds must be at least 1");
+    if args.seeds.is_empty() {
+        bail!("--seeds: no seed");
     }
     let tasks: Vec<String> = match &args.tasks {
         Some(t) => t.clone(),
@@ -247,7 +256,7 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
     }
     pairs.sort_by_key(|(t, _)| t != CUBE); // stable: cube first, otherwise as given
     let mut cells: Vec<Cell> = Vec::new();
-    for seed in 1..=args.seeds {
+    for &seed in &args.seeds {
         for (t, m) in pairs.iter().filter(|(t, _)| t == CUBE) {
             cells.push(Cell {
                 task: t.clone(),
@@ -255,10 +264,11 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
                 seed,
                 config: find_config(&args.out, args.config_dir.as_deref(), m, t)?,
                 parent: None,
+                final_goals: args.final_goals,
             });
         }
     }
-    for seed in 1..=args.seeds {
+    for &seed in &args.seeds {
         for (t, m) in pairs.iter().filter(|(t, _)| t != CUBE) {
             let parent = if m.from_cube {
                 let i = cells
@@ -280,6 +290,7 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
                 seed,
                 config: find_config(&args.out, args.config_dir.as_deref(), m, task_label(t))?,
                 parent,
+                final_goals: args.final_goals,
             });
         }
     }
@@ -341,7 +352,7 @@ mod tests {
 
     fn args(tasks: &str, methods: Option<&str>, seeds: u64) -> GridSpec {
         GridSpec {
-            seeds,
+            seeds: (1..=seeds).collect(),
             // Each call its own folder: the tests run in parallel and write configs/.
             out: std::env::temp_dir().join(format!(
                 "lcsrl-grid-unit-{}-{}",
@@ -351,7 +362,18 @@ mod tests {
             tasks: Some(tasks.split(',').map(String::from).collect()),
             methods: methods.map(|m| m.split(',').map(String::from).collect()),
             config_dir: None,
+            final_goals: 1000,
         }
+    }
+
+    #[test]
+    fn cells_run_the_given_seeds_in_order() {
+        let mut a = args("mug", Some("lcs-rl"), 1);
+        a.seeds = vec![103, 101];
+        let names: Vec<String> = build_grid(&a).unwrap().iter().map(|c| c.name()).collect();
+        assert_eq!(names, ["mug/lcs-rl/seed103", "mug/lcs-rl/seed101"]);
+        a.seeds.clear();
+        assert!(build_grid(&a).is_err());
     }
 
     #[test]

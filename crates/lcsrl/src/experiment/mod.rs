@@ -7,6 +7,7 @@
 //! - [`grid`]: the cell list, their folders, configurations and dependencies (DIR/grid.json);
 //! - [`cell`]: one cell's state and its training to the end (the one code path every
 //!   executor runs);
+//! - [`final_eval`]: the paper's evaluation of a trained cell (1000 goals, final_eval.json);
 //! - [`local`]: the local executor (child processes, `jobs` at once);
 //! - [`slurm`]: the Slurm executor (array jobs, dependencies, resubmission);
 //! - [`status`]: where every cell stands;
@@ -17,7 +18,8 @@
 //!
 //! ```text
 //! DIR/<task>/<method>/seed<k>/   a run folder (config.toml, metrics.jsonl, model.json, ...,
-//!                                checkpoint.json) and train.log; <method> is vio, lcs-rl,
+//!                                checkpoint.json), train.log, and final_eval.json with
+//!                                eval.log (the final model on 1000 goals); <method> is vio, lcs-rl,
 //!                                ppo, pddm, or lcs-rl-from-cube / vio-from-cube (transfer)
 //! DIR/grid.json                  the cells of the last `experiment paper`
 //! DIR/configs/<method>.toml      the built-in configurations (when --config-dir has none)
@@ -32,6 +34,7 @@
 //! ```
 
 pub mod cell;
+pub mod final_eval;
 pub mod grid;
 pub mod local;
 pub mod report;

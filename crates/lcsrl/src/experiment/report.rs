@@ -14,11 +14,14 @@ use learn::stats::{align, mean_ci};
 use crate::cmd::compare::read_evaluations;
 use crate::plot::{success_curves, Curve};
 
-/// One finished run's evaluations: (iteration, minutes of data, success rate).
+/// One finished run's evaluations: (iteration, minutes of data, success rate), and its
+/// final model's success on 1000 goals ([`super::final_eval`]).
 struct CellCurve {
     task: String,
     label: String,
+    seed: String,
     points: Vec<(i64, f64, f64)>,
+    final_eval: Option<super::final_eval::Cached>,
 }
 
 /// Per (task, method): the curve over seeds and peak/final statistics (fractions).
@@ -79,12 +82,62 @@ fn scan(dir: &Path) -> Result<(Vec<CellCurve>, Vec<String>)> {
                 cells.push(CellCurve {
                     task: name(&t),
                     label: name(&m),
+                    seed: name(&s).trim_start_matches("seed").to_string(),
                     points,
+                    final_eval: super::final_eval::cached(&s, None),
                 });
             }
         }
     }
     Ok((cells, unfinished))
+}
+
+/// The finished cells of DIR whose final model is not yet evaluated on 1000 goals.
+fn unevaluated(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    for t in sorted_subdirs(dir) {
+        for m in sorted_subdirs(&t) {
+            for s in sorted_subdirs(&m) {
+                if s.join("config.toml").is_file()
+                    && matches!(cell_state(&s, None), Ok(CellState::Finished))
+                    && super::final_eval::cached(&s, None).is_none()
+                {
+                    out.push(s);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// Evaluates DIR's finished cells that lack their final evaluation (1000 goals), one per
+/// core, printing each result; the cells that could not be evaluated are named and left out
+/// of the 1000-goal table.
+pub fn evaluate_finished(dir: &Path) -> Result<()> {
+    let todo = unevaluated(dir);
+    if todo.is_empty() {
+        return Ok(());
+    }
+    let exe = std::env::current_exe()?;
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    eprintln!(
+        "evaluating {} finished cell(s) on their final models, {} at once",
+        todo.len(),
+        cores.min(todo.len())
+    );
+    // The grid's own count where DIR is a grid's folder (`experiment paper --final-goals`).
+    let goals = super::grid::load_grid(dir)
+        .ok()
+        .and_then(|c| c.first().map(|c| c.final_goals))
+        .unwrap_or(super::final_eval::GOALS);
+    super::final_eval::evaluate_all(&todo, goals, cores, 1, &exe, |d, r| {
+        let rel = d.strip_prefix(dir).unwrap_or(d).display().to_string();
+        match r {
+            Ok(s) => eprintln!("evaluated {rel}: {:.1}%", 100.0 * s),
+            Err(e) => eprintln!("not evaluated {rel}: {e:#}"),
+        }
+    });
+    Ok(())
 }
 
 /// Mean and 95% t-interval over seeds, the curve on the iterations every seed evaluated (at
@@ -157,6 +210,148 @@ fn to_curve(g: &Group) -> Curve {
     }
 }
 
+/// Per (task, method): each seed's final model on 1000 goals (Table I's measure).
+#[derive(serde::Serialize)]
+struct Final {
+    task: String,
+    method: String,
+    /// Goals per evaluation (the least and the largest over the seeds; both 1000 in a grid
+    /// at the paper's setting).
+    goals: (usize, usize),
+    /// (seed, success) in the seeds' order, fractions.
+    seeds: Vec<(String, f64)>,
+    mean: f64,
+    ci95: f64,
+    /// The lowest seed's success and that seed.
+    worst: f64,
+    worst_seed: String,
+    /// Finished seeds without a 1000-goal evaluation (left out of the statistics).
+    unevaluated: Vec<String>,
+}
+
+fn final_group(task: &str, method: &str, runs: &[&CellCurve]) -> Option<Final> {
+    let evaluated: Vec<(&CellCurve, super::final_eval::Cached)> = runs
+        .iter()
+        .filter_map(|r| Some((*r, r.final_eval?)))
+        .collect();
+    let goals = (
+        evaluated.iter().map(|e| e.1.goals).min()?,
+        evaluated.iter().map(|e| e.1.goals).max()?,
+    );
+    let mut seeds: Vec<(String, f64)> = evaluated
+        .iter()
+        .map(|(r, c)| (r.seed.clone(), c.success))
+        .collect();
+    if seeds.is_empty() {
+        return None;
+    }
+    seeds.sort_by_key(|(s, _)| s.parse::<u64>().unwrap_or(u64::MAX));
+    let xs: Vec<f64> = seeds.iter().map(|s| s.1).collect();
+    let (mean, ci95) = mean_ci(&xs);
+    let (worst_seed, worst) = seeds
+        .iter()
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .cloned()
+        .expect("not empty");
+    Some(Final {
+        task: task.into(),
+        method: method.into(),
+        goals,
+        unevaluated: runs
+            .iter()
+            .filter(|r| r.final_eval.is_none())
+            .map(|r| r.seed.clone())
+            .collect(),
+        seeds,
+        mean,
+        ci95,
+        worst,
+        worst_seed,
+    })
+}
+
+/// The paper's final figure of (task, method) as text, where it gives one.
+fn paper_final(task: &str, method: &str) -> String {
+    if task == CUBE {
+        return match method {
+            "lcs-rl" => "71.4".into(),
+            "vio" => "≈ 30".into(),
+            "ppo" => "≈ 10".into(),
+            "pddm" => "≈ 20".into(),
+            _ => "–".into(),
+        };
+    }
+    let k = match method {
+        "lcs-rl" => 3,
+        "vio" => 2,
+        _ => return "–".into(),
+    };
+    PAPER_TABLE1
+        .iter()
+        .find(|(n, _)| *n == task)
+        .map(|(_, v)| format!("{:.1} ± {:.1}", v[k].0, v[k].1))
+        .unwrap_or("–".into())
+}
+
+/// Table I as the paper measures it: each seed's final model on 1000 goals.
+fn table_final(finals: &[Final]) -> String {
+    if finals.is_empty() {
+        return String::new();
+    }
+    let (lo, hi) = (
+        finals.iter().map(|f| f.goals.0).min().unwrap_or(0),
+        finals.iter().map(|f| f.goals.1).max().unwrap_or(0),
+    );
+    let goals = if lo == hi {
+        lo.to_string()
+    } else {
+        format!("{lo}–{hi}")
+    };
+    let mut md = format!(
+        "## Table I: final models on {goals} goals\n\n\
+         Each seed's final model on {goals} goals of goal set {seed} (`lcsrl eval --model \
+         CELL/model.json --goals {goals} --seed {seed}`, cached as CELL/{file}); mean ± half-width \
+         of the 95% t-interval over seeds, the worst seed, and the paper's final figure (10 \
+         seeds, 1000 goals).\n\n",
+        seed = super::final_eval::GOALS_SEED,
+        file = super::final_eval::FILE
+    );
+    md.push_str("| task | method | seeds | final success per seed (%) | mean ± 95% t | worst seed | paper (final) |\n");
+    md.push_str("|---|---|---|---|---|---|---|\n");
+    for f in finals {
+        let per: Vec<String> = f
+            .seeds
+            .iter()
+            .map(|s| format!("{:.1}", 100.0 * s.1))
+            .collect();
+        let ids: Vec<u64> = f.seeds.iter().filter_map(|s| s.0.parse().ok()).collect();
+        md.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {:.1} (seed {}) | {} |\n",
+            f.task.replace('-', " "),
+            method_name(&f.method),
+            crate::cmd::experiment::seed_list(&ids),
+            per.join(" "),
+            pct(f.mean, f.ci95, f.seeds.len()),
+            100.0 * f.worst,
+            f.worst_seed,
+            paper_final(&f.task, &f.method)
+        ));
+    }
+    let missing: Vec<String> = finals
+        .iter()
+        .filter(|f| !f.unevaluated.is_empty())
+        .map(|f| format!("{}/{} seeds {}", f.task, f.method, f.unevaluated.join(",")))
+        .collect();
+    if !missing.is_empty() {
+        md.push_str(&format!(
+            "\nNot evaluated on 1000 goals: {}\n",
+            missing.join("; ")
+        ));
+    }
+    md.push('\n');
+    md
+}
+
 /// Table I of the paper (docs/reference.md §7): peak vio, peak LCS-RL, final vio, final LCS-RL (mean ±
 /// 95%, percent, 10 seeds, 1000 goals).
 const PAPER_TABLE1: [(&str, [(f64, f64); 4]); 6] = [
@@ -222,8 +417,10 @@ pub struct Report {
     pub pictures: Vec<PathBuf>,
 }
 
-/// Curves, table1.md and summary.json of DIR from its finished cells.
+/// Curves, table1.md and summary.json of DIR from its finished cells (after evaluating on
+/// 1000 goals those that lack it).
 pub fn report(dir: &Path) -> Result<Report> {
+    evaluate_finished(dir)?;
     let (cells, unfinished) = scan(dir)?;
     if cells.is_empty() {
         bail!("{}: no finished cells to report on", dir.display());
@@ -239,6 +436,11 @@ pub fn report(dir: &Path) -> Result<Report> {
         .map(|((t, m), runs)| aggregate(t, m, runs))
         .collect();
     groups.sort_by_key(|g| (task_rank(&g.task), method_rank(&g.method)));
+    let mut finals: Vec<Final> = by
+        .iter()
+        .filter_map(|((t, m), runs)| final_group(t, m, runs))
+        .collect();
+    finals.sort_by_key(|f| (task_rank(&f.task), method_rank(&f.method)));
     let mut tasks: Vec<String> = Vec::new();
     for g in &groups {
         if !tasks.contains(&g.task) {
@@ -247,7 +449,7 @@ pub fn report(dir: &Path) -> Result<Report> {
     }
     let pictures = draw_curves(dir, &tasks, &groups)?;
 
-    let mut md = String::new();
+    let mut md = table_final(&finals);
     let goals = eval_goals(dir);
     md.push_str(&format!(
         "Success rate (%): mean ± half-width of the 95% t-interval over seeds (number of seeds in brackets), \
@@ -274,7 +476,7 @@ pub fn report(dir: &Path) -> Result<Report> {
         full.push_str(&format!("![{f}]({f})\n\n"));
     }
     lcs::io::write_atomic(&dir.join("table1.md"), full.as_bytes())?;
-    let json = &groups;
+    let json = serde_json::json!({ "curves": &groups, "final": &finals });
     lcs::io::write_atomic(
         &dir.join("summary.json"),
         serde_json::to_string_pretty(&json)?.as_bytes(),
