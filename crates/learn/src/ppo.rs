@@ -71,6 +71,13 @@ pub struct PpoSettings {
     /// `lcs-rl`: before the first main-phase iteration, fit V_φ for this many epochs to the
     /// discounted returns-to-go of the warm-up's buffered rollouts (0: V_φ starts untrained).
     pub value_pretrain_epochs: usize,
+    /// `lcs-rl`: at the hand-over to the main phase, fit the violation loss to the warm-up's
+    /// buffer this many more times, each from another initial Θ and for as many epochs as the
+    /// warm-up's fits summed, and start the main phase from whichever of these models and the
+    /// warm-up's own succeeds most often on the fixed goals (`[eval]`) within the main phase's
+    /// bounds (the warm-up's on a tie). No new data: evaluation episodes are not training
+    /// data. 0 (default): the warm-up's model.
+    pub handover_fits: usize,
     /// Main phase: keep the warm-up's final trust-region bounds for the MPC (`lcs-rl`);
     /// `false` (default) uses the robot's bounds. The PPO-only baseline always uses the
     /// robot's. (On `cube`, seed 1, the trust region pinned many MPC actions to its narrow
@@ -219,6 +226,7 @@ impl Default for PpoSettings {
             value_epochs: 20,
             value_minibatch: 50,
             value_pretrain_epochs: 0,
+            handover_fits: 0,
             keep_warmup_bounds: false,
             bounds_widen_iters: 0,
             learn_bounds: false,
@@ -278,6 +286,7 @@ impl PpoSettings {
             0,
             MAX_COUNT,
         )?;
+        check_int("ppo.handover_fits", self.handover_fits, 0, 64)?;
         check_int(
             "ppo.value_minibatch",
             self.value_minibatch,

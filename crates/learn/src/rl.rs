@@ -85,6 +85,10 @@ pub struct RlRun {
     pub cost_adam: Option<Adam>,
     #[serde(skip)]
     params: Option<LcsParams>,
+    /// The hand-over's diagnostics ([`RlRun::handover_model`]), for the first main-phase
+    /// iteration's metrics (a resume before it redoes the hand-over, seeded alike).
+    #[serde(skip)]
+    handover_diag: BTreeMap<String, f64>,
 }
 
 /// A_t of each episode (eq. 5's GAE with V_φ, or `ppo.advantage`'s group estimator), and per
@@ -372,6 +376,7 @@ impl RlRun {
             plan_cost: None,
             cost_adam: None,
             params: None,
+            handover_diag: BTreeMap::new(),
             cfg,
         })
     }
@@ -520,8 +525,10 @@ impl RlRun {
             // The transition to the main phase: Θ_M and the bounds from the warm-up.
             let b = self.bounds(task);
             if let Some(mut v) = self.warmup.take() {
-                self.theta = v.theta.clone();
-                self.params = Some(v.params().clone());
+                let (params, diag) = self.handover_model(task, &mut v, &b)?;
+                self.theta = params.theta();
+                self.params = Some(params);
+                self.handover_diag = diag;
                 let s = &self.cfg.ppo;
                 if s.value_pretrain_epochs > 0 {
                     // V_φ from the warm-up's rollouts: Monte-Carlo returns-to-go R_t.
@@ -545,6 +552,74 @@ impl RlRun {
             self.main_bounds = Some(b);
         }
         self.main_step(task)
+    }
+
+    /// Θ_M, the model the main phase starts from: the warm-up's, or with `ppo.handover_fits`
+    /// = K the best on the fixed goals (within the main phase's `bounds`) of the warm-up's and
+    /// K refits of its buffer from other initial Θ (no new data). Also the diagnostics: each
+    /// candidate's success (`handover_success_k`, k = 0 the warm-up's) and the one chosen.
+    fn handover_model(
+        &self,
+        task: &Task,
+        v: &mut VioRun,
+        bounds: &Bounds,
+    ) -> Result<(LcsParams, BTreeMap<String, f64>), LearnError> {
+        let own = v.params().clone();
+        let k = self.cfg.ppo.handover_fits;
+        let mut diag = BTreeMap::new();
+        if k == 0 {
+            return Ok((own, diag));
+        }
+        let w = &self.cfg.warmup;
+        // As many epochs as the warm-up's fits had in all.
+        let epochs = w.random_epochs + v.iter.saturating_sub(1) * w.epochs_per_iter;
+        let data = lcs::Dataset::new(
+            trifinger::NX,
+            trifinger::NU,
+            &v.buffer.transitions(w.mirrored()),
+        )?;
+        let dims = self.cfg.lcs.dims();
+        let tie = self.cfg.lcs.tie();
+        let mut candidates = vec![own];
+        for j in 1..=k as u64 {
+            let mut p = LcsParams::random(
+                dims,
+                self.cfg.lcs.s,
+                self.cfg.lcs.learn_c,
+                self.cfg.lcs.init_scale,
+                seeds::derive(self.cfg.seed, Purpose::Init, 1, j),
+            );
+            if let Some(m) = &tie {
+                m.symmetrize(&mut p)?;
+            }
+            lcs::train_tied(
+                &mut p,
+                &data,
+                epochs,
+                &self.cfg.vio,
+                seeds::derive(self.cfg.seed, Purpose::Train, v.iter as u64, j),
+                tie.as_ref(),
+            )?;
+            candidates.push(p);
+        }
+        let settings = self.mpc_settings();
+        let (mut best, mut best_s) = (0, f64::NEG_INFINITY);
+        for (j, p) in candidates.iter().enumerate() {
+            let r = crate::eval::evaluate(
+                task,
+                &p.to_lcs(),
+                &settings,
+                bounds,
+                self.cfg.eval.seed,
+                self.cfg.eval.n_goals,
+            )?;
+            diag.insert(format!("handover_success_{j}"), r.success_rate);
+            if r.success_rate > best_s {
+                (best, best_s) = (j, r.success_rate);
+            }
+        }
+        diag.insert("handover_chosen".into(), best as f64);
+        Ok((candidates.swap_remove(best), diag))
     }
 
     /// One main-phase iteration (Algorithm 2): rollouts of π_θk, advantages, the
@@ -673,7 +748,11 @@ impl RlRun {
             approx_kl: Some(tail(&update.kls)),
             value_loss: Some(value_loss),
             sigma: Some(mean(&log_std.iter().map(|l| l.exp()).collect::<Vec<_>>())),
-            diagnostics: diagnostics(&rollouts, &batch, &update, &after),
+            diagnostics: {
+                let mut d = diagnostics(&rollouts, &batch, &update, &after);
+                d.append(&mut self.handover_diag);
+                d
+            },
             ..tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.wall_s)
         };
         self.metrics.push(m.clone());
@@ -1249,7 +1328,9 @@ impl crate::run::Checkpoint for RlRun {
 /// the norm of L_vio's gradient at Θ_k on the iteration's transitions (`grad_norm_vio`).
 /// Optional keys beside these: `bounds_width` (`ppo.learn_bounds`: the mean width of the
 /// bounds after the update, m) and `plan_cost_<key>` for each weight of eq. 13
-/// (`ppo.learn_cost`: the planner's weights after the update).
+/// (`ppo.learn_cost`: the planner's weights after the update); on the first main-phase
+/// iteration with `ppo.handover_fits`, `handover_success_k` (each candidate's success on the
+/// fixed goals, k = 0 the warm-up's model) and `handover_chosen` (the k chosen).
 pub const DIAGNOSTICS: [&str; 23] = [
     "episode_return",
     "ppo_samples",

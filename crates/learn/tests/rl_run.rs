@@ -639,3 +639,67 @@ fn ppo_re_solves_converge_to_their_own_tolerance() {
     let err = RlRun::new(c, &cube()).unwrap_err().to_string();
     assert!(err.contains("ppo.resolve_tol"), "{err}");
 }
+
+/// A tiny LCS-RL run from a learned cube model (so that the hand-over's candidates differ
+/// on the fixed goals: the warm-up's model, fine-tuned from it, against refits of 80 steps
+/// of data from random Θ).
+fn from_learned(cfg: TrainConfig, task: &trifinger::Task) -> RlRun {
+    let m = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../lcsrl/fixtures/bench/cube-lcsrl-seed1.model.json"
+    );
+    let params = lcs::LcsParams::load(std::path::Path::new(m)).unwrap();
+    RlRun::new(cfg, task)
+        .unwrap()
+        .with_initial_model(params)
+        .unwrap()
+}
+
+#[test]
+fn the_handover_starts_the_main_phase_from_the_best_fit_on_the_fixed_goals() {
+    let task = cube();
+    let mut cfg = tiny(Method::LcsRl);
+    cfg.eval.n_goals = 6;
+    let mut plain = from_learned(cfg.clone(), &task);
+    cfg.ppo.handover_fits = 2;
+    let mut a = from_learned(cfg.clone(), &task);
+    for r in [&mut a, &mut plain] {
+        while !r.is_done() {
+            r.step(&task).unwrap();
+        }
+    }
+    let m = &a.metrics[2];
+    assert_eq!(m.iter, 2, "the first main-phase iteration");
+    let succ: Vec<f64> = (0..3)
+        .map(|k| m.diagnostics[&format!("handover_success_{k}")])
+        .collect();
+    let chosen = m.diagnostics["handover_chosen"] as usize;
+    // The chosen one succeeds most often, the earliest of the best on a tie.
+    let best = succ.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(succ[chosen], best, "{succ:?}");
+    assert!(succ[..chosen].iter().all(|&s| s < best), "{succ:?}");
+    // The candidates are different models: not all equally good.
+    assert!(succ.iter().any(|&s| s < best), "{succ:?}");
+    // Only the first main-phase iteration carries them, and the warm-up is the same.
+    assert!(a.metrics[3]
+        .diagnostics
+        .keys()
+        .all(|k| !k.starts_with("handover")));
+    assert_eq!(strip_wall(&plain.metrics[..2]), strip_wall(&a.metrics[..2]));
+    // The warm-up's model chosen: the main phase as without the option.
+    if chosen == 0 {
+        assert_eq!(plain.theta, a.theta);
+    } else {
+        assert_ne!(plain.theta, a.theta);
+    }
+    // Deterministic, and a resume just before the hand-over redoes the same choice.
+    let mut b = from_learned(cfg, &task);
+    b.step(&task).unwrap();
+    b.step(&task).unwrap();
+    let mut b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
+    while !b.is_done() {
+        b.step(&task).unwrap();
+    }
+    assert_eq!(strip_wall(&b.metrics), strip_wall(&a.metrics));
+    assert_eq!(b.theta, a.theta);
+}
