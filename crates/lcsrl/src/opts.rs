@@ -9,6 +9,11 @@ pub fn count(lo: u64, hi: u64) -> RangedU64ValueParser<usize> {
     RangedU64ValueParser::<usize>::new().range(lo..=hi)
 }
 
+/// A run's seed: at most 2⁶³ − 1 (a configuration file writes it as a TOML integer).
+pub fn run_seed() -> clap::builder::RangedU64ValueParser<u64> {
+    clap::builder::RangedU64ValueParser::<u64>::new().range(0..=i64::MAX as u64)
+}
+
 /// Milliseconds of a GIF frame: 1 ms to 10 s.
 pub fn frame_ms() -> RangedU64ValueParser<u32> {
     RangedU64ValueParser::<u32>::new().range(1..=10_000)

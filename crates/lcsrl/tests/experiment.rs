@@ -270,5 +270,16 @@ fn unknown_task_or_method_fails_before_anything_runs() {
     assert!(!o.status.success());
     assert!(text(&o).contains("sac"), "{}", text(&o));
     assert!(!d.join("g/cube").exists());
+    // A --config-dir that is not there is an error, not the built-in configurations.
+    let o = experiment(&d.join("no-such-dir"), &d.join("g"), "cube", "vio")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("no-such-dir: no such folder"),
+        "{}",
+        text(&o)
+    );
+    assert!(!d.join("g/cube").exists());
     let _ = std::fs::remove_dir_all(&d);
 }

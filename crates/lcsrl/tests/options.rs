@@ -109,6 +109,26 @@ fn choices_are_listed_and_checked_and_help_says_what_options_take() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(!out.exists());
+    // Seeds out of range are refused by the command line, before anything is written.
+    for (args, what) in [
+        (
+            &["train", "--seed", "9223372036854775808"][..],
+            "9223372036854775808",
+        ),
+        (&["experiment", "paper", "--seeds", "0"][..], "outside"),
+        (
+            &["experiment", "paper", "--seeds", "5-3"][..],
+            "above its last",
+        ),
+        (&["experiment", "paper", "--seeds", "1-3,2"][..], "twice"),
+    ] {
+        let mut a: Vec<&str> = args.to_vec();
+        a.extend(["--out", out.to_str().unwrap()]);
+        let o = lcsrl(&a);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(stderr(&o).contains(what), "{args:?}: {}", stderr(&o));
+        assert!(!out.exists());
+    }
     for cmd in [
         &["rollout", "-h"][..],
         &["bench", "env", "-h"][..],

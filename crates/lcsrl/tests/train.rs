@@ -165,11 +165,19 @@ fn resume_after_kill_gives_the_uninterrupted_result() {
     let o = train(&cfg, &cut, 5, &[]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
-    let o = Command::new(BIN)
-        .args(["train", "--quiet", "--resume", "--out"])
-        .arg(&cut)
-        .output()
-        .unwrap();
+    // A flag that differs from the run's own is refused; the run's own seed is no change.
+    let resume = |extra: &[&str]| {
+        Command::new(BIN)
+            .args(["train", "--quiet", "--resume", "--out"])
+            .arg(&cut)
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let o = resume(&["--seed", "6"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("differs from the run's own"));
+    let o = resume(&["--seed", "5"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(metrics(&cut), metrics(&full));
     assert_eq!(

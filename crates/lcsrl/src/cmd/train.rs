@@ -28,8 +28,8 @@ pub struct TrainArgs {
     /// Training method [config: method; default: vio].
     #[arg(long, value_enum)]
     pub method: Option<MethodArg>,
-    /// Run seed [config: seed; default: 0].
-    #[arg(long, value_name = "SEED")]
+    /// Run seed, 0 to 2⁶³ − 1 [config: seed; default: 0].
+    #[arg(long, value_name = "SEED", value_parser = crate::opts::run_seed())]
     pub seed: Option<u64>,
     /// Run folder: new, empty, or one of lcsrl train's own runs (see the README's folder
     /// rules); locked while this process writes it.
@@ -80,9 +80,14 @@ fn checkpoint_path(out: &Path) -> PathBuf {
 
 /// The resolved configuration: file (or defaults), then command-line overrides.
 fn resolve_config(args: &TrainArgs) -> Result<TrainConfig> {
+    resolve_config_on(TrainConfig::default(), args)
+}
+
+/// The configuration file if given, else `base`, then the command-line overrides.
+fn resolve_config_on(base: TrainConfig, args: &TrainArgs) -> Result<TrainConfig> {
     let mut cfg = match &args.config {
         Some(p) => TrainConfig::from_file(p)?,
-        None => TrainConfig::default(),
+        None => base,
     };
     if let Some(t) = &args.task {
         cfg.task = t.clone();
@@ -173,7 +178,9 @@ pub fn run_with(
                 || args.method.is_some()
                 || args.seed.is_some()
             {
-                let mut asked = resolve_config(&args)?;
+                // Without --config, the flags given are compared on top of the run's own
+                // configuration (--seed S with the run's seed resumes it).
+                let mut asked = resolve_config_on(run.cfg().clone(), &args)?;
                 asked.resolve_for(&load_task(&asked.task)?);
                 if !asked.same_run(run.cfg()) {
                     bail!(

@@ -202,6 +202,14 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
     if args.seeds.is_empty() {
         bail!("--seeds: no seed");
     }
+    if let Some(d) = &args.config_dir {
+        if !d.is_dir() {
+            bail!(
+                "--config-dir {}: no such folder (without --config-dir the built-in configurations are used)",
+                d.display()
+            );
+        }
+    }
     let tasks: Vec<String> = match &args.tasks {
         Some(t) => t.clone(),
         None => std::iter::once(CUBE)
