@@ -21,6 +21,10 @@ use crate::LearnError;
 pub enum Behaviour<'a> {
     /// Each action uniform in ±action_bound.
     Random,
+    /// Pushes toward a random point of the goal range (`trifinger::policy::PushPolicy`; the
+    /// point drawn at the episode's first step, independent of its goal) plus uniform noise
+    /// in ±action_bound/2 on each component.
+    RandomPush,
     /// The LCS-MPC policy plus N(0, explore_std²) noise per component (0: none).
     Mpc {
         lcs: &'a lcs::Lcs,
@@ -162,6 +166,29 @@ impl Actor for RandomActor {
     }
 }
 
+/// [`Behaviour::RandomPush`].
+struct PushActor {
+    policy: trifinger::policy::PushPolicy,
+    target: Option<Goal>,
+    bound: f64,
+}
+
+impl Actor for PushActor {
+    fn reset(&mut self) {
+        self.policy.reset();
+        self.target = None;
+    }
+    fn act(&mut self, x: &[f64; trifinger::NX], _goal: &Goal, rng: &mut ChaCha8Rng) -> Act {
+        let target = *self.target.get_or_insert_with(|| Goal::sample(rng));
+        let push = self.policy.act(x, &target);
+        let noise = trifinger::policy::random_action(0.5 * self.bound, rng);
+        Act {
+            u: push.iter().zip(noise).map(|(p, n)| p + n).collect(),
+            record: None,
+        }
+    }
+}
+
 /// The LCS-MPC policy plus N(0, explore_std²) noise per component.
 struct MpcActor<'p> {
     policy: &'p mut MpcPolicy,
@@ -223,6 +250,11 @@ pub fn run_episode(
     let bound = env.task().action_bound;
     let mut actor: Box<dyn Actor + '_> = match (behaviour, policy) {
         (Behaviour::Random, _) => Box::new(RandomActor { bound }),
+        (Behaviour::RandomPush, _) => Box::new(PushActor {
+            policy: trifinger::policy::PushPolicy::new(env.task()),
+            target: None,
+            bound,
+        }),
         (Behaviour::Mpc { explore_std, .. }, Some(policy)) => Box::new(MpcActor {
             policy,
             explore_std,
@@ -260,7 +292,7 @@ pub fn collect(
             || -> Result<(Env, Option<MpcPolicy>), LearnError> {
                 let env = Env::new(task)?;
                 let policy = match behaviour {
-                    Behaviour::Random => None,
+                    Behaviour::Random | Behaviour::RandomPush => None,
                     Behaviour::Mpc {
                         lcs,
                         settings,

@@ -146,12 +146,28 @@ impl Default for LcsInit {
     }
 }
 
+/// The random phase's policy ([`Warmup::random_policy`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum RandomPolicy {
+    /// Each action uniform in ±action_bound.
+    #[default]
+    Uniform,
+    /// Pushes toward random points, with uniform noise.
+    Push,
+}
+
 /// Algorithm 1's schedule (docs/reference.md §5: the baseline's).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Warmup {
-    /// Rollouts of the uniform random policy before the first fit.
+    /// Rollouts of the random policy before the first fit.
     pub random_rollouts: usize,
+    /// The random phase's policy: `"uniform"` (each action uniform in ±action_bound, the
+    /// paper's) or `"push"` (a fingertip pushes the object through its centre toward a
+    /// random point of the paper's goal range (±6 cm), independent of the episode's goal, with uniform noise
+    /// of half the bound on every action: contacts in every push direction; issue 38).
+    pub random_policy: RandomPolicy,
     /// Violation-loss epochs of the first fit.
     pub random_epochs: usize,
     /// Iterations of collect-then-fit.
@@ -204,6 +220,7 @@ impl Default for Warmup {
     fn default() -> Self {
         Self {
             random_rollouts: 5,
+            random_policy: RandomPolicy::Uniform,
             random_epochs: 400,
             iterations: 35,
             rollouts_per_iter: 5,

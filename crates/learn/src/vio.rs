@@ -167,7 +167,10 @@ impl VioRun {
             })
             .collect();
         let behaviour = if i == 0 {
-            Behaviour::Random
+            match w.random_policy {
+                crate::config::RandomPolicy::Uniform => Behaviour::Random,
+                crate::config::RandomPolicy::Push => Behaviour::RandomPush,
+            }
         } else {
             Behaviour::Mpc {
                 lcs: &lcs_now,
