@@ -44,7 +44,7 @@ pub const CUBE: &str = "cube";
 pub const OBJECTS: [&str; 6] = ["sugar-box", "fish-can", "mug", "wrench", "clamp", "banana"];
 
 /// The built-in configurations (the paper's schedules: 30 minutes of data).
-const BUILTIN_CONFIGS: [(&str, &str); 4] = [
+const BUILTIN_CONFIGS: [(&str, &str); 5] = [
     ("pddm", include_str!("../../../../configs/pddm-30min.toml")),
     ("vio", include_str!("../../../../configs/paper/vio.toml")),
     (
@@ -52,15 +52,26 @@ const BUILTIN_CONFIGS: [(&str, &str); 4] = [
         include_str!("../../../../configs/paper/lcs-rl.toml"),
     ),
     ("ppo", include_str!("../../../../configs/paper/ppo.toml")),
+    (
+        "lcs-rl-from-cube",
+        include_str!("../../../../configs/paper/lcs-rl-from-cube.toml"),
+    ),
 ];
 
 /// Built-in configurations of one (method, task), before the method's own: the settings a task
 /// needs beyond the method's defaults (docs/results.md says why each one).
-const BUILTIN_TASK_CONFIGS: [(&str, &str, &str); 1] = [(
-    "lcs-rl",
-    "sugar-box",
-    include_str!("../../../../configs/paper/lcs-rl-sugar-box.toml"),
-)];
+const BUILTIN_TASK_CONFIGS: [(&str, &str, &str); 2] = [
+    (
+        "lcs-rl",
+        "sugar-box",
+        include_str!("../../../../configs/paper/lcs-rl-sugar-box.toml"),
+    ),
+    (
+        "lcs-rl-from-cube",
+        "sugar-box",
+        include_str!("../../../../configs/paper/lcs-rl-from-cube-sugar-box.toml"),
+    ),
+];
 
 pub const TRANSFER_SUFFIX: &str = "-from-cube";
 
@@ -153,7 +164,8 @@ fn default_methods(task: &str) -> Vec<GridMethod> {
 }
 
 /// The configuration file of a (method, task): --config-dir's, else the built-in one of the
-/// (method, task), else the method's.
+/// (column, task), the column's, the (method, task)'s, the method's (a transfer column
+/// `lcs-rl-from-cube` is the method `lcs-rl` started from the cube's model).
 fn find_config(
     out: &Path,
     config_dir: Option<&Path>,
@@ -174,16 +186,21 @@ fn find_config(
             }
         }
     }
-    let builtin = BUILTIN_TASK_CONFIGS
-        .iter()
-        .find(|(b, t, _)| *b == m.base && *t == task)
-        .map(|(b, t, text)| (format!("{b}-{t}"), *text))
-        .or_else(|| {
-            BUILTIN_CONFIGS
-                .iter()
-                .find(|(n, _)| *n == m.base)
-                .map(|(n, text)| (n.to_string(), *text))
-        });
+    // The built-in ones in the same order: the column's (transfer columns have their own),
+    // then the base method's; a task's own before the method's.
+    let (label, base) = (m.label(), m.base.clone());
+    let builtin = [label, base].into_iter().find_map(|name| {
+        BUILTIN_TASK_CONFIGS
+            .iter()
+            .find(|(b, t, _)| *b == name && *t == task)
+            .map(|(b, t, text)| (format!("{b}-{t}"), *text))
+            .or_else(|| {
+                BUILTIN_CONFIGS
+                    .iter()
+                    .find(|(n, _)| *n == name)
+                    .map(|(n, text)| (n.to_string(), *text))
+            })
+    });
     match builtin {
         Some((n, text)) => {
             let p = out.join("configs").join(format!("{n}.toml"));
@@ -403,6 +420,11 @@ mod tests {
             .config
             .as_ref()
             .unwrap()
+            .ends_with("configs/lcs-rl-from-cube.toml"));
+        assert!(cells[1]
+            .config
+            .as_ref()
+            .unwrap()
             .ends_with("configs/lcs-rl.toml"));
     }
 
@@ -450,18 +472,31 @@ mod tests {
             let text = std::fs::read_to_string(&p).unwrap();
             (p.file_name().unwrap().to_string_lossy().into_owned(), text)
         };
-        for cell in ["sugar-box/lcs-rl/seed1", "sugar-box/lcs-rl-from-cube/seed1"] {
+        for (cell, want) in [
+            ("sugar-box/lcs-rl/seed1", "lcs-rl-sugar-box.toml"),
+            (
+                "sugar-box/lcs-rl-from-cube/seed1",
+                "lcs-rl-from-cube-sugar-box.toml",
+            ),
+        ] {
             let (file, text) = config(cell);
-            assert_eq!(file, "lcs-rl-sugar-box.toml", "{cell}");
+            assert_eq!(file, want, "{cell}");
             let cfg = learn::config::TrainConfig::from_toml_str(&text).unwrap();
             assert_eq!(cfg.mpc.horizon, 8, "{cell}");
             assert_eq!(cfg.mpc.plan_cost.obj_yaw, Some(3.0), "{cell}");
             assert_eq!(cfg.mpc.plan_cost.final_obj_yaw, Some(15.0), "{cell}");
             assert!(cfg.ppo.keep_warmup_bounds && cfg.ppo.learn_bounds, "{cell}");
+            // The transfer's main phase starts from the cube's model at once.
+            let transfer = cell.contains("from-cube");
+            assert_eq!(cfg.ppo.warmup_minutes == 0.0, transfer, "{cell}");
         }
         for cell in ["mug/lcs-rl/seed1", "cube/lcs-rl/seed1"] {
             assert_eq!(config(cell).0, "lcs-rl.toml", "{cell}");
         }
+        let (file, text) = config("mug/lcs-rl-from-cube/seed1");
+        assert_eq!(file, "lcs-rl-from-cube.toml");
+        let cfg = learn::config::TrainConfig::from_toml_str(&text).unwrap();
+        assert_eq!((cfg.ppo.warmup_minutes, cfg.mpc.horizon), (0.0, 5));
         assert_eq!(config("sugar-box/vio/seed1").0, "vio.toml");
     }
 
