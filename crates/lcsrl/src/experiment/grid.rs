@@ -60,11 +60,16 @@ const BUILTIN_CONFIGS: [(&str, &str); 5] = [
 
 /// Built-in configurations of one (method, task), before the method's own: the settings a task
 /// needs beyond the method's defaults (docs/results.md says why each one).
-const BUILTIN_TASK_CONFIGS: [(&str, &str, &str); 2] = [
+const BUILTIN_TASK_CONFIGS: [(&str, &str, &str); 3] = [
     (
         "lcs-rl",
         "sugar-box",
         include_str!("../../../../configs/paper/lcs-rl-sugar-box.toml"),
+    ),
+    (
+        "lcs-rl",
+        "wrench",
+        include_str!("../../../../configs/paper/lcs-rl-wrench.toml"),
     ),
     (
         "lcs-rl-from-cube",
@@ -493,6 +498,18 @@ mod tests {
         for cell in ["mug/lcs-rl/seed1", "cube/lcs-rl/seed1"] {
             assert_eq!(config(cell).0, "lcs-rl.toml", "{cell}");
         }
+        // The wrench's own, chosen on tuning seeds (issue 38); its transfer is the others'.
+        let cells = build_grid(&args("wrench", Some("lcs-rl,lcs-rl-from-cube"), 1)).unwrap();
+        let c = &cells[find_cell(&cells, "wrench/lcs-rl/seed1").unwrap()];
+        let cfg = learn::config::TrainConfig::from_file(c.config.as_ref().unwrap()).unwrap();
+        assert_eq!(cfg.warmup.random_policy, learn::config::RandomPolicy::Push);
+        assert_eq!(cfg.ppo.warmup_minutes, 3.0);
+        let c = &cells[find_cell(&cells, "wrench/lcs-rl-from-cube/seed1").unwrap()];
+        assert!(c
+            .config
+            .as_ref()
+            .unwrap()
+            .ends_with("lcs-rl-from-cube.toml"));
         let (file, text) = config("mug/lcs-rl-from-cube/seed1");
         assert_eq!(file, "lcs-rl-from-cube.toml");
         let cfg = learn::config::TrainConfig::from_toml_str(&text).unwrap();
