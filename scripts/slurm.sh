@@ -4,7 +4,8 @@
 #
 #   bash scripts/slurm.sh start    install if missing, write slurm.conf, start munged,
 #                                  slurmctld and slurmd; wait until the node takes jobs
-#   bash scripts/slurm.sh stop     stop the daemons this script started
+#   bash scripts/slurm.sh stop     stop the daemons this script started (munged only if
+#                                  `start` started it)
 #   bash scripts/slurm.sh status   the daemons, the node and the queue
 #   bash scripts/slurm.sh env      the line to eval in a shell: export SLURM_CONF=...
 #
@@ -117,8 +118,14 @@ start() {
         mkdir -p /run/munge && chown munge:munge /run/munge
         runuser -u munge -- /usr/sbin/munged 2>"$DIR/log/munged.err" \
             || die "munged did not start: $(cat "$DIR/log/munged.err")"
+        started_munged=1
     fi
     wait_for munge 10 bash -c 'munge -n | unmunge' || die "munge does not authenticate (munge -n | unmunge fails)"
+    if [ -n "${started_munged:-}" ]; then
+        # Started here, so `stop` stops it too (a munged that was running is left alone); its
+        # pid once it has daemonised (its own pid file, else the newest munged).
+        { cat /run/munge/munged.pid 2>/dev/null || pgrep -x -n munged; } >"$DIR/munged.pid" || true
+    fi
     slurmctld -f "$CONF" >"$DIR/log/slurmctld.out" 2>&1 \
         || die "slurmctld did not start: see $DIR/log/slurmctld.log and $DIR/log/slurmctld.out"
     wait_for slurmctld 30 running "$DIR/slurmctld.pid" \
@@ -150,6 +157,15 @@ stop() {
         fi
         rm -f "$pidf"
     done
+    # munged only when `start` started it (its pid recorded in $DIR/munged.pid).
+    if [ -z "$quiet" ] && running "$DIR/munged.pid"; then
+        local pid
+        pid="$(cat "$DIR/munged.pid")"
+        kill "$pid" 2>/dev/null || true
+        for _ in $(seq 1 40); do kill -0 "$pid" 2>/dev/null || break; sleep 0.25; done
+        echo "stopped munged ($pid)"
+    fi
+    [ -z "$quiet" ] && rm -f "$DIR/munged.pid"
     return 0
 }
 

@@ -9,4 +9,5 @@ pub mod cmd;
 pub mod experiment;
 pub mod files;
 pub mod opts;
+pub mod out;
 pub mod plot;

@@ -61,9 +61,9 @@ fn main() -> std::process::ExitCode {
         Err(e) => {
             // The message and its causes, without the stack trace that anyhow adds when
             // RUST_BACKTRACE is set: a user-facing error names the problem, not the code.
-            eprintln!("Error: {e}");
+            lcsrl::errln!("Error: {e}");
             for cause in e.chain().skip(1) {
-                eprintln!("  caused by: {cause}");
+                lcsrl::errln!("  caused by: {cause}");
             }
             std::process::ExitCode::FAILURE
         }

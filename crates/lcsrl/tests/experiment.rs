@@ -281,5 +281,23 @@ fn unknown_task_or_method_fails_before_anything_runs() {
         text(&o)
     );
     assert!(!d.join("g/cube").exists());
+    // A task file's stem names folders and Slurm jobs: a name that would run a command, leave
+    // --out or share a built-in's folders is refused before anything is written.
+    let cube = std::fs::read_to_string("../trifinger/tasks/cube.toml").unwrap();
+    for name in ["$(touch pwned).toml", "...toml", "cube.toml", "a b.toml"] {
+        let f = d.join(name);
+        std::fs::write(&f, &cube).unwrap();
+        let g = d.join("h");
+        let o = experiment(&cfg, &g, f.to_str().unwrap(), "lcs-rl-from-cube")
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "{name}");
+        assert!(text(&o).contains("rename the file"), "{name}: {}", text(&o));
+        let written: Vec<_> = std::fs::read_dir(&g)
+            .map(|r| r.collect())
+            .unwrap_or_default();
+        assert!(written.is_empty(), "{name}: {written:?}");
+        assert!(!d.join("pwned").exists() && !Path::new("pwned").exists());
+    }
     let _ = std::fs::remove_dir_all(&d);
 }

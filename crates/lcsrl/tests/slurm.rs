@@ -30,26 +30,57 @@ fn text(o: &Output) -> String {
     )
 }
 
-/// Starts the cluster (or finds it running) and returns its SLURM_CONF.
-fn start_slurm() -> String {
-    let o = Command::new("bash")
-        .arg(repo().join("scripts/slurm.sh"))
-        .arg("start")
-        .output()
-        .unwrap();
-    assert!(
-        o.status.success(),
-        "scripts/slurm.sh start failed:\n{}",
-        text(&o)
-    );
-    let out = String::from_utf8_lossy(&o.stdout);
-    out.lines()
-        .filter_map(|l| {
-            l.split_once("export SLURM_CONF=")
-                .map(|x| x.1.trim().to_string())
-        })
-        .next_back()
-        .unwrap_or_else(|| panic!("scripts/slurm.sh start printed no SLURM_CONF: {out}"))
+/// The cluster of scripts/slurm.sh for one test: started (or found running) by [`Cluster::up`];
+/// on drop, even after a failed assertion, stopped again if this test started it, so that the
+/// suite leaves no daemons behind (a cluster that was already running is left running).
+struct Cluster {
+    conf: String,
+    started: bool,
+}
+
+impl Cluster {
+    fn up() -> Cluster {
+        let o = Command::new("bash")
+            .arg(repo().join("scripts/slurm.sh"))
+            .arg("start")
+            .output()
+            .unwrap();
+        assert!(
+            o.status.success(),
+            "scripts/slurm.sh start failed:\n{}",
+            text(&o)
+        );
+        let out = String::from_utf8_lossy(&o.stdout);
+        let conf = out
+            .lines()
+            .filter_map(|l| {
+                l.split_once("export SLURM_CONF=")
+                    .map(|x| x.1.trim().to_string())
+            })
+            .next_back()
+            .unwrap_or_else(|| panic!("scripts/slurm.sh start printed no SLURM_CONF: {out}"));
+        let started = out.contains("slurm started");
+        if !started {
+            eprintln!("reusing the running Slurm cluster ({conf}); it is left running");
+        }
+        Cluster { conf, started }
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        if self.started {
+            let o = Command::new("bash")
+                .arg(repo().join("scripts/slurm.sh"))
+                .arg("stop")
+                .output();
+            match o {
+                Ok(o) if o.status.success() => {}
+                Ok(o) => eprintln!("scripts/slurm.sh stop failed: {}", text(&o)),
+                Err(e) => eprintln!("scripts/slurm.sh stop: {e}"),
+            }
+        }
+    }
 }
 
 fn lines(p: &Path) -> usize {
@@ -121,7 +152,8 @@ const CELLS: [&str; 6] = [
 
 #[test]
 fn a_grid_on_slurm_gives_the_local_numbers_and_a_cancelled_cell_resumes() {
-    let conf = start_slurm();
+    let cluster = Cluster::up();
+    let conf = cluster.conf.clone();
     let d = tmpdir("slurm");
     // vio: 2 random rollouts, then 30 iterations of 2 MPC rollouts (a few seconds a cell).
     let cfg = d.join("cfg");

@@ -314,3 +314,52 @@ fn task_check_refuses_tasks_that_make_no_physical_sense() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn a_closed_stdout_or_stderr_is_no_panic_and_the_work_goes_on() {
+    // The reader of each pipe is gone before the command starts, as under `| head` that has
+    // exited or a dead `tee`: every write fails with a broken pipe.
+    let d = tmpdir("closed-stdout");
+    for args in [
+        vec!["task", "show", "cube"],
+        vec!["task", "list"],
+        vec!["eval", "--model", "no/such/model.json"],
+    ] {
+        let (r1, w1) = std::io::pipe().unwrap();
+        let (r2, w2) = std::io::pipe().unwrap();
+        drop((r1, r2));
+        let st = Command::new(BIN)
+            .args(&args)
+            .stdout(w1)
+            .stderr(w2)
+            .status()
+            .unwrap();
+        let want = args[0] == "task";
+        assert_eq!(st.success(), want, "{args:?}: {st:?}");
+        assert_ne!(st.code(), Some(101), "{args:?} panicked");
+    }
+    // A training with both streams closed still writes its run.
+    let out = d.join("run");
+    let (r1, w1) = std::io::pipe().unwrap();
+    let (r2, w2) = std::io::pipe().unwrap();
+    drop((r1, r2));
+    let cfg = d.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        "method = \"vio\"\n[warmup]\nrandom_rollouts = 2\nrandom_epochs = 5\nrollouts_per_iter = 1\n\
+         epochs_per_iter = 2\niterations = 1\n[eval]\nn_goals = 2\n",
+    )
+    .unwrap();
+    let st = Command::new(BIN)
+        .args(["train", "--task", "cube", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .stdout(w1)
+        .stderr(w2)
+        .status()
+        .unwrap();
+    assert!(st.success(), "{st:?}");
+    assert!(out.join("model.json").is_file());
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -1,6 +1,7 @@
 //! `lcsrl bench env`: wall time of one control step of the TriFinger environment (50 OSC
 //! substeps of MuJoCo), single thread, random actions.
 
+use crate::{errln, outln};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -110,7 +111,7 @@ fn scaling(task: &trifinger::Task, a: &EnvArgs) -> anyhow::Result<Scaling> {
             Ok(n)
         })?;
         two.push(n as f64 / t0.elapsed().as_secs_f64());
-        eprintln!(
+        errln!(
             "  round {}: {:.0} steps/s on 1 thread, {:.0} on 2",
             r + 1,
             one[r as usize],
@@ -183,44 +184,47 @@ pub fn run(a: EnvArgs) -> anyhow::Result<()> {
             None
         },
     };
-    println!(
+    outln!(
         "bench env: task {}, policy {}, {} control steps of {} OSC substeps, one thread",
-        b.task, b.policy, b.steps, b.substeps_per_step
+        b.task,
+        b.policy,
+        b.steps,
+        b.substeps_per_step
     );
-    println!("{:<22} {:>10}", "quantity", "value");
-    println!("{:<22} {:>10.3}", "median ms / step", b.median_ms);
-    println!("{:<22} {:>10.3}", "p90 ms / step", b.p90_ms);
-    println!("{:<22} {:>10.3}", "mean ms / step", b.mean_ms);
-    println!("{:<22} {:>10.3}", "min ms / step", b.min_ms);
-    println!("{:<22} {:>10.3}", "max ms / step", b.max_ms);
-    println!("{:<22} {:>10.3}", "median ms / reset", b.reset_median_ms);
-    println!("{:<22} {:>10.0}", "substeps / s", b.substeps_per_s);
+    outln!("{:<22} {:>10}", "quantity", "value");
+    outln!("{:<22} {:>10.3}", "median ms / step", b.median_ms);
+    outln!("{:<22} {:>10.3}", "p90 ms / step", b.p90_ms);
+    outln!("{:<22} {:>10.3}", "mean ms / step", b.mean_ms);
+    outln!("{:<22} {:>10.3}", "min ms / step", b.min_ms);
+    outln!("{:<22} {:>10.3}", "max ms / step", b.max_ms);
+    outln!("{:<22} {:>10.3}", "median ms / reset", b.reset_median_ms);
+    outln!("{:<22} {:>10.0}", "substeps / s", b.substeps_per_s);
     if let Some(sc) = &b.scaling {
         let med = |v: &[f64]| {
             let mut v = v.to_vec();
             v.sort_by(f64::total_cmp);
             percentile(&v, 50.0)
         };
-        println!(
+        outln!(
             "two-core ceiling, {} rounds of {} episodes per thread:",
             sc.steps_per_s_1.len(),
             sc.episodes_per_thread
         );
-        println!(
+        outln!(
             "{:<22} {:>10.0}",
             "steps / s, 1 thread",
             med(&sc.steps_per_s_1)
         );
-        println!(
+        outln!(
             "{:<22} {:>10.0}",
             "steps / s, 2 threads",
             med(&sc.steps_per_s_2)
         );
-        println!("{:<22} {:>9.2}x", "median ratio", sc.median_ratio);
+        outln!("{:<22} {:>9.2}x", "median ratio", sc.median_ratio);
     }
     if let Some(path) = &a.json {
         write_atomic(path, serde_json::to_string_pretty(&b)?.as_bytes())?;
-        println!("wrote {}", path.display());
+        outln!("wrote {}", path.display());
     }
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! `lcsrl bench lcs`: transitions per second of the violation loss (eq. 2) plus its gradient,
 //! on one core by default (nx = 9, nu = 6, nλ = 5, batch 3600).
 
+use crate::outln;
 use std::path::PathBuf;
 
 use clap::Args;
@@ -44,29 +45,43 @@ pub fn run(a: LcsArgs) -> anyhow::Result<()> {
         seed: a.seed,
     };
     let r = lcs::bench::violation_throughput(&cfg)?;
-    println!(
+    outln!(
         "violation loss + gradient: nx = {}, nu = {}, nλ = {}, batch {}, {} thread(s), {} reps",
-        r.nx, r.nu, r.nl, r.batch, r.threads, r.reps
+        r.nx,
+        r.nu,
+        r.nl,
+        r.batch,
+        r.threads,
+        r.reps
     );
-    println!(
+    outln!(
         "{:<20} {:>16} {:>12} {:>12} {:>12}",
-        "model", "transitions/s", "µs/trans.", "median ms", "min ms"
+        "model",
+        "transitions/s",
+        "µs/trans.",
+        "median ms",
+        "min ms"
     );
     for w in &r.rows {
-        println!(
+        outln!(
             "{:<20} {:>16.0} {:>12.3} {:>12.3} {:>12.3}",
-            w.model, w.transitions_per_s, w.us_per_transition, w.batch_ms_median, w.batch_ms_min
+            w.model,
+            w.transitions_per_s,
+            w.us_per_transition,
+            w.batch_ms_median,
+            w.batch_ms_min
         );
     }
-    println!(
+    outln!(
         "one training epoch over the {} transitions (minibatches of 100, Adam): {:.2} ms",
-        r.batch, r.epoch_ms
+        r.batch,
+        r.epoch_ms
     );
     if let Some(path) = &a.json {
         let text = serde_json::to_string_pretty(&r)?;
         lcs::io::write_atomic(path, text.as_bytes())
             .map_err(|e| anyhow::anyhow!("writing {}: {e}", path.display()))?;
-        println!("wrote {}", path.display());
+        outln!("wrote {}", path.display());
     }
     Ok(())
 }

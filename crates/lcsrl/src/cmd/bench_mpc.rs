@@ -3,6 +3,7 @@
 //! own closed-loop states (`learn::mpcbench`; by default the models of `fixtures/bench/`,
 //! real runs' `model.json`), and on a synthetic TriFinger-like LCS (`learn::synthbench`).
 
+use crate::{errln, outln};
 use std::path::PathBuf;
 
 use anyhow::Context;
@@ -256,7 +257,7 @@ pub fn run(a: MpcArgs) -> anyhow::Result<()> {
             reference,
             repeat: a.repeat,
         };
-        let r = learn::mpcbench::run(&cfg, &models, |msg| eprintln!("  {msg}"))
+        let r = learn::mpcbench::run(&cfg, &models, |msg| errln!("  {msg}"))
             .context("MPC benchmark on learned models")?;
         print_learned(&r);
         out.learned = Some(r);
@@ -279,18 +280,18 @@ pub fn run(a: MpcArgs) -> anyhow::Result<()> {
         let text = serde_json::to_string_pretty(&out)?;
         lcs::io::write_atomic(path, text.as_bytes())
             .with_context(|| format!("writing {}", path.display()))?;
-        println!("wrote {}", path.display());
+        outln!("wrote {}", path.display());
     }
     Ok(())
 }
 
 fn print_learned(r: &learn::mpcbench::LoopReport) {
-    println!(
+    outln!(
         "LCS-MPC on learned models, along their closed-loop states ({} episodes each, warm-started \
          as in the loop; success on {} goals, seed {}); times: one thread",
         r.config.episodes, r.config.success_goals, r.config.seed
     );
-    println!(
+    outln!(
         "{:<18} {:<15} {:>9} {:>8} {:>6} {:>6} {:>6} {:>6} {:>9} {:>7} {:>7} {:>8}",
         "model",
         "solver",
@@ -306,7 +307,7 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
         "success"
     );
     for row in &r.rows {
-        println!(
+        outln!(
             "{:<18} {:<15} {:>9.3} {:>8.3} {:>6.1} {:>6.1} {:>6} {:>6} {:>9.1e} {:>6.1}% {:>6.1}% {:>8}",
             row.model,
             row.solver,
@@ -325,12 +326,16 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
         );
     }
     for v in &r.vjp {
-        println!(
+        outln!(
             "VJP wᵀdμ/dΘ on {:<18} median {:.3} ms (p90 {:.3}), {} products, {} failed",
-            v.model, v.median_ms, v.p90_ms, v.count, v.failures
+            v.model,
+            v.median_ms,
+            v.p90_ms,
+            v.count,
+            v.failures
         );
     }
-    println!(
+    outln!(
         "(Δf/f, worse, better: the objective reached against {}'s on the same state; fails: solves \
          that failed (the previous plan's next input acted); restrt: warm starts that failed where a \
          cold restart converged; iterations and counts of the first replay, times of all {})",
@@ -339,29 +344,41 @@ fn print_learned(r: &learn::mpcbench::LoopReport) {
 }
 
 fn print_synthetic(cfg: &learn::synthbench::BenchConfig, r: &learn::synthbench::Report) {
-    println!(
+    outln!(
         "LCS-MPC on a synthetic TriFinger-like LCS: H = {}, nx = 9, nu = 6, nλ = 5, {} closed-loop states ({} episodes x {} steps), one thread",
         cfg.horizon,
         cfg.episodes * cfg.steps,
         cfg.episodes,
         cfg.steps
     );
-    println!(
+    outln!(
         "{:<12} {:>10} {:>10} {:>12} {:>8} {:>9}",
-        "solver", "median ms", "p90 ms", "iterations", "solves", "failures"
+        "solver",
+        "median ms",
+        "p90 ms",
+        "iterations",
+        "solves",
+        "failures"
     );
     for (name, s) in &r.solvers {
-        println!(
+        outln!(
             "{:<12} {:>10.3} {:>10.3} {:>12.1} {:>8} {:>9}",
-            name, s.median_ms, s.p90_ms, s.iterations_median, s.solves, s.failures
+            name,
+            s.median_ms,
+            s.p90_ms,
+            s.iterations_median,
+            s.solves,
+            s.failures
         );
     }
-    println!(
+    outln!(
         "VJP wᵀdu₀/d(A..c): median {:.3} ms (p90 {:.3}); full Jacobian: median {:.3} ms",
-        r.vjp_median_ms, r.vjp_p90_ms, r.jacobian_median_ms
+        r.vjp_median_ms,
+        r.vjp_p90_ms,
+        r.jacobian_median_ms
     );
     if cfg.ipopt {
-        println!(
+        outln!(
             "native vs IPOPT: max |Δu₀| {:.2e}, agree within 1e-6 on {:.1}% of the states",
             r.max_u0_diff,
             100.0 * r.agree_fraction

@@ -7,6 +7,7 @@
 //! (`/proc/self/stat`, 10 ms ticks; run with `RAYON_NUM_THREADS=1` so it is one thread's)
 //! is reported beside them: per fit, and per planning step as the mean over all steps.
 
+use crate::outln;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -180,29 +181,42 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
         fit: fits,
         plan: plans,
     };
-    println!(
+    outln!(
         "== lcsrl bench pddm: {} ({} × MLP {:?}, N = {}, H = {}, RAYON_NUM_THREADS {})",
-        out.task, out.ensemble, out.hidden, out.samples, out.horizon, out.rayon_num_threads
+        out.task,
+        out.ensemble,
+        out.hidden,
+        out.samples,
+        out.horizon,
+        out.rayon_num_threads
     );
-    println!("fit (one iteration, {} epochs, candle):", s.epochs);
-    println!("  minutes  transitions  fit s  fit CPU s  loss");
+    outln!("fit (one iteration, {} epochs, candle):", s.epochs);
+    outln!("  minutes  transitions  fit s  fit CPU s  loss");
     for f in &out.fit {
-        println!(
+        outln!(
             "  {:7.1}  {:11}  {:5.2}  {:9.2}  {:.4}",
-            f.minutes_of_data, f.transitions, f.fit_s, f.fit_cpu_s, f.final_loss
+            f.minutes_of_data,
+            f.transitions,
+            f.fit_s,
+            f.fit_cpu_s,
+            f.final_loss
         );
     }
-    println!("planning step (closed loop):");
-    println!("  forward  steps  median ms  p90 ms  CPU ms (mean)");
+    outln!("planning step (closed loop):");
+    outln!("  forward  steps  median ms  p90 ms  CPU ms (mean)");
     for p in &out.plan {
-        println!(
+        outln!(
             "  {:7}  {:5}  {:9.1}  {:6.1}  {:13.1}",
-            p.forward, p.steps, p.median_ms, p.p90_ms, p.cpu_mean_ms
+            p.forward,
+            p.steps,
+            p.median_ms,
+            p.p90_ms,
+            p.cpu_mean_ms
         );
     }
     if let Some(path) = &a.json {
         lcs::io::write_atomic(path, serde_json::to_string_pretty(&out)?.as_bytes())?;
-        println!("wrote {}", path.display());
+        outln!("wrote {}", path.display());
     }
     Ok(())
 }

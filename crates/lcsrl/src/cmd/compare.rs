@@ -1,6 +1,7 @@
 //! `lcsrl compare DIR...`: learning curves of several runs, grouped by method (mean and 95%
 //! t-interval over seeds), in one PNG, and a table of peak and final success per method.
 
+use crate::{errln, outln};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -355,12 +356,12 @@ fn run_metric(args: &CompareArgs, key: &str) -> Result<()> {
         &curves,
         args.symlog,
     )?;
-    println!("| run | points | first | last | mean |");
-    println!("|---|---|---|---|---|");
+    outln!("| run | points | first | last | mean |");
+    outln!("|---|---|---|---|---|");
     for c in &curves {
         let pts = &c.points;
         let mean = pts.iter().map(|p| p.1).sum::<f64>() / pts.len() as f64;
-        println!(
+        outln!(
             "| {} | {} | {:.4e} | {:.4e} | {:.4e} |",
             c.label,
             pts.len(),
@@ -369,7 +370,7 @@ fn run_metric(args: &CompareArgs, key: &str) -> Result<()> {
             mean
         );
     }
-    println!("picture: {}", args.out.display());
+    outln!("picture: {}", args.out.display());
     Ok(())
 }
 
@@ -392,14 +393,14 @@ pub fn run(args: CompareArgs) -> Result<()> {
         group_runs(runs, |r| r.method.clone())?
     };
     for n in &notes {
-        eprintln!("note: {n}");
+        errln!("note: {n}");
     }
     let mut curves = Vec::new();
     let mut table = Vec::new();
     for g in &groups {
         let (aligned, notes) = g.aligned();
         for n in &notes {
-            eprintln!("note: {n}");
+            errln!("note: {n}");
         }
         if aligned.is_empty() {
             bail!(
@@ -450,10 +451,10 @@ pub fn run(args: CompareArgs) -> Result<()> {
         "success rate: mean and 95% t-interval over seeds",
         &curves,
     )?;
-    println!("| method | task | seeds | peak success (%) | final success (%) | final minutes |");
-    println!("|---|---|---|---|---|---|");
+    outln!("| method | task | seeds | peak success (%) | final success (%) | final minutes |");
+    outln!("|---|---|---|---|---|---|");
     for s in &table {
-        println!(
+        outln!(
             "| {} | {} | {} | {} | {} | {:.1} |",
             s.method,
             s.task,
@@ -463,7 +464,7 @@ pub fn run(args: CompareArgs) -> Result<()> {
             s.final_minutes
         );
     }
-    println!("picture: {}", args.out.display());
+    outln!("picture: {}", args.out.display());
     if let Some(j) = &args.json {
         lcs::io::write_atomic(j, serde_json::to_string_pretty(&table)?.as_bytes())?;
     }

@@ -7,6 +7,7 @@
 //! `RUN/policy.json`. A `--task` other than the run's is refused unless `--other-task` says it
 //! is meant. The output and the JSON say where each setting came from.
 
+use crate::{errln, outln};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -196,8 +197,8 @@ pub fn run(args: EvalArgs) -> Result<()> {
     )?;
     let wall = started.elapsed().as_secs_f64();
     print_result(&args, &prov, &r);
-    println!("MPC failures  {}", r.mpc_failures);
-    println!(
+    outln!("MPC failures  {}", r.mpc_failures);
+    outln!(
         "MPC           {} H={}{} ε={:e}{}",
         settings.solver,
         settings.horizon,
@@ -211,14 +212,20 @@ pub fn run(args: EvalArgs) -> Result<()> {
     );
     if !settings.plan_cost.is_empty() {
         let w = settings.plan_cost.apply(&prov.task.cost);
-        println!(
+        outln!(
             "planner cost  stage {} {} {} {}, final {} {} {} (tip_obj obj_pos obj_yaw u; \
              [mpc.plan_cost] or a learned policy file's; the reward keeps the task's)",
-            w.tip_obj, w.obj_pos, w.obj_yaw, w.u, w.final_tip_obj, w.final_obj_pos, w.final_obj_yaw
+            w.tip_obj,
+            w.obj_pos,
+            w.obj_yaw,
+            w.u,
+            w.final_tip_obj,
+            w.final_obj_pos,
+            w.final_obj_yaw
         );
     }
-    println!("bounds        {bounds_note}");
-    println!("wall          {wall:.1} s");
+    outln!("bounds        {bounds_note}");
+    outln!("wall          {wall:.1} s");
     let record = EvalRecord {
         planner: "lcs-mpc",
         bounds: Some(&bounds),
@@ -305,7 +312,7 @@ fn provenance(args: &EvalArgs) -> Result<Provenance> {
                     // folder, say): only the names can be compared.
                     let same = task_label(&c.task) == task_label(t);
                     if same {
-                        eprintln!(
+                        errln!(
                             "warning: the run's task {:?} cannot be loaded here ({e:#}); taking --task {t} for it (same name)",
                             c.task
                         );
@@ -323,7 +330,7 @@ fn provenance(args: &EvalArgs) -> Result<Provenance> {
                 );
             }
             if !same {
-                eprintln!(
+                errln!(
                     "WARNING: evaluating on {t}, not on the run's task {:?} (--other-task)",
                     c.task
                 );
@@ -447,7 +454,7 @@ fn record<'a>(
 }
 
 fn print_result(args: &EvalArgs, prov: &Provenance, r: &EvalResult) {
-    println!(
+    outln!(
         "== lcsrl eval: {} on {} ({} goals, seed {})",
         args.model.display(),
         prov.task.name,
@@ -465,15 +472,15 @@ fn print_result(args: &EvalArgs, prov: &Provenance, r: &EvalResult) {
         }
         _ => "--task".to_string(),
     };
-    println!("task          {} ({whence})", prov.task_source);
-    println!(
+    outln!("task          {} ({whence})", prov.task_source);
+    outln!(
         "success       {:.1}%  95% CI [{:.1}, {:.1}] (Wilson)",
         100.0 * r.success_rate,
         100.0 * r.ci95[0],
         100.0 * r.ci95[1]
     );
-    println!("mean pos err  {:.4} m", r.mean_pos_err);
-    println!("mean yaw err  {:.4} rad", r.mean_yaw_err);
+    outln!("mean pos err  {:.4} m", r.mean_pos_err);
+    outln!("mean yaw err  {:.4} rad", r.mean_yaw_err);
 }
 
 fn write_outputs(args: &EvalArgs, record: &EvalRecord, eps: &[Episode]) -> Result<()> {
@@ -529,8 +536,8 @@ fn run_pddm(args: &EvalArgs, prov: &Provenance) -> Result<()> {
     let r = summarise(&eps);
     let wall = started.elapsed().as_secs_f64();
     print_result(args, prov, &r);
-    println!("MPPI          {} degenerate weightings", r.mpc_failures);
-    println!(
+    outln!("MPPI          {} degenerate weightings", r.mpc_failures);
+    outln!(
         "planner       MPPI H={} N={} σ={} β={} κ={}, K={} members{}",
         settings.horizon,
         settings.samples,
@@ -540,11 +547,11 @@ fn run_pddm(args: &EvalArgs, prov: &Provenance) -> Result<()> {
         ensemble.members.len(),
         from(&prov.config_path)
     );
-    println!(
+    outln!(
         "planning      {:.1} ms median per step",
         1e3 * learn::pddm::run::median(&mut times)
     );
-    println!("wall          {wall:.1} s");
+    outln!("wall          {wall:.1} s");
     let record = EvalRecord {
         planner: "mppi",
         bounds_from: format!("±{} m (the task's action_bound)", task.action_bound),

@@ -2,6 +2,7 @@
 //! `paper` runs the grid (locally, or submits it to Slurm), `status` tells where each cell
 //! stands, `report` writes the report, `cell` trains one cell (what a Slurm job runs).
 
+use crate::{out, outln};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -112,7 +113,7 @@ pub fn run(c: ExperimentCmd) -> Result<()> {
         ExperimentCmd::Status { dir } => print_status(&dir),
         ExperimentCmd::Report { dir } => {
             let r = report(&dir)?;
-            print!("{}", r.markdown);
+            out!("{}", r.markdown);
             Ok(())
         }
         ExperimentCmd::Cell { dir, name } => cell(&dir, &name),
@@ -206,11 +207,11 @@ fn paper_on_slurm(args: &PaperArgs, cells: &[Cell], opts: &SlurmOptions) -> Resu
     let log = Log::open(&args.out, ProgressBar::hidden())?;
     let s = submit(&args.out, cells, opts, &log)?;
     let n_sub: usize = s.submitted.iter().map(|b| b.cells.len()).sum();
-    println!(
+    outln!(
         "== lcsrl experiment paper --executor slurm: {}",
         args.out.display()
     );
-    println!(
+    outln!(
         "cells           {} total: {} done, {} already queued, {n_sub} submitted now",
         cells.len(),
         s.done.len(),
@@ -219,7 +220,7 @@ fn paper_on_slurm(args: &PaperArgs, cells: &[Cell], opts: &SlurmOptions) -> Resu
     for b in &s.submitted {
         let c = &cells[b.cells[0]];
         let seeds: Vec<String> = b.cells.iter().map(|&i| cells[i].seed.to_string()).collect();
-        println!(
+        outln!(
             "job {:<11} {}/{} seeds {}{}",
             b.job,
             crate::cmd::train::task_label(&c.task),
@@ -232,9 +233,9 @@ fn paper_on_slurm(args: &PaperArgs, cells: &[Cell], opts: &SlurmOptions) -> Resu
         );
     }
     for (i, j) in &s.queued {
-        println!("queued          {} (job {j})", cells[*i].name());
+        outln!("queued          {} (job {j})", cells[*i].name());
     }
-    println!(
+    outln!(
         "next            lcsrl experiment status {0}; once all are done: lcsrl experiment report {0}",
         args.out.display()
     );
@@ -275,31 +276,31 @@ fn print_local_summary(
         })
         .collect();
     let rep = report(&args.out);
-    println!("== lcsrl experiment paper: {}", args.out.display());
-    println!(
+    outln!("== lcsrl experiment paper: {}", args.out.display());
+    outln!(
         "cells           {} total: {ran} trained now, {skipped} already finished, {} failed",
         cells.len(),
         failed.len()
     );
-    println!(
+    outln!(
         "wall            {:.1} min ({jobs} at once, {threads} thread(s) each; {:.1} cell-min trained now)",
         wall.elapsed().as_secs_f64() / 60.0,
         cell_secs / 60.0
     );
     for (n, w) in &failed {
-        println!("FAILED          {n}: {w}");
+        outln!("FAILED          {n}: {w}");
     }
     match rep {
         Ok(r) => {
-            println!(
+            outln!(
                 "report          {} and {} picture(s)",
                 args.out.join("table1.md").display(),
                 r.pictures.len()
             );
-            println!();
-            print!("{}", r.tables);
+            outln!();
+            out!("{}", r.tables);
         }
-        Err(e) => println!("report          not written: {e:#}"),
+        Err(e) => outln!("report          not written: {e:#}"),
     }
     if !failed.is_empty() {
         bail!(
@@ -315,8 +316,8 @@ fn print_local_summary(
 fn print_status(dir: &std::path::Path) -> Result<()> {
     let s = status(dir)?;
     let count = |w: &str| s.standing.iter().filter(|x| x.word() == w).count();
-    println!("== lcsrl experiment status: {}", dir.display());
-    println!(
+    outln!("== lcsrl experiment status: {}", dir.display());
+    outln!(
         "cells           {} total: {} done, {} running, {} pending, {} failed, {} not started",
         s.cells.len(),
         count("done"),
@@ -326,7 +327,7 @@ fn print_status(dir: &std::path::Path) -> Result<()> {
         count("not started")
     );
     if let Some(n) = &s.note {
-        println!("note            {n}");
+        outln!("note            {n}");
     }
     for (c, st) in s.cells.iter().zip(&s.standing) {
         let detail = match st {
@@ -334,7 +335,7 @@ fn print_status(dir: &std::path::Path) -> Result<()> {
             Standing::Running(d) | Standing::Pending(d) | Standing::Failed(d) => d.as_str(),
             Standing::NotStarted => "",
         };
-        println!("{:<12}    {}  {detail}", st.word(), c.name());
+        outln!("{:<12}    {}  {detail}", st.word(), c.name());
     }
     Ok(())
 }

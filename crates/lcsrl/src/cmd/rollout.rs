@@ -14,6 +14,7 @@ use lcs::io::write_atomic;
 
 use super::train::load_task;
 use crate::files::check_writable_dir;
+use crate::outln;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum PolicyKind {
@@ -147,7 +148,7 @@ pub fn run(a: RolloutArgs) -> anyhow::Result<()> {
         .with_context(|| format!("cannot write {}", json.display()))?;
     let gif = a.out.join("rollout.gif");
     write_gif(&gif, &task, &goal, &frames, a.frame_ms).map_err(anyhow::Error::msg)?;
-    println!(
+    outln!(
         "task {} policy {} seed {}: goal ({:.3}, {:.3}, {:.3}), final position error {:.4} m, yaw error {:.3} rad, success {}, return {:.3}",
         traj.task,
         traj.policy,
@@ -160,6 +161,6 @@ pub fn run(a: RolloutArgs) -> anyhow::Result<()> {
         traj.success,
         traj.total_reward
     );
-    println!("wrote {} and {}", json.display(), gif.display());
+    outln!("wrote {} and {}", json.display(), gif.display());
     Ok(())
 }

@@ -1,5 +1,6 @@
 //! `lcsrl task`: list the built-in tasks, print one's TOML (to copy and change), or check a file.
 
+use crate::{out, outln};
 use std::path::PathBuf;
 
 use anyhow::bail;
@@ -24,19 +25,19 @@ pub fn run(c: TaskCmd) -> anyhow::Result<()> {
     match c {
         TaskCmd::List => {
             for n in Task::builtin_names() {
-                println!("{n}");
+                outln!("{n}");
             }
         }
-        TaskCmd::Show { name } => print!("{}", Task::builtin_toml(&name)?),
+        TaskCmd::Show { name } => out!("{}", Task::builtin_toml(&name)?),
         TaskCmd::Check { file } => {
             let task = Task::from_file(&file)?;
             let mut problems = task.sanity_problems();
             if problems.is_empty() {
                 problems = trifinger::simulation_problems(&task)?;
             }
-            println!("checked:");
+            outln!("checked:");
             for c in trifinger::task::SANITY_CHECKS {
-                println!("  - {c}");
+                outln!("  - {c}");
             }
             if !problems.is_empty() {
                 bail!(
@@ -46,7 +47,7 @@ pub fn run(c: TaskCmd) -> anyhow::Result<()> {
                     problems.join("\n  - ")
                 );
             }
-            println!("{}: task '{}' is valid", file.display(), task.name);
+            outln!("{}: task '{}' is valid", file.display(), task.name);
         }
     }
     Ok(())

@@ -6,6 +6,7 @@
 //! `pddm` run writes `ensemble.safetensors` instead of the LCS files. Every
 //! file is written atomically; `--resume` continues from the checkpoint.
 
+use crate::{errln, outln};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -105,22 +106,60 @@ fn resolve_config_on(base: TrainConfig, args: &TrainArgs) -> Result<TrainConfig>
 /// `--task NAME|FILE`: a task file if the value ends in `.toml` or has a `/`, else a built-in
 /// task's name, else (no such name) an existing file of that name.
 pub fn load_task(name: &str) -> Result<trifinger::Task> {
-    let p = Path::new(name);
-    let builtin = trifinger::Task::builtin_names().contains(&name);
-    if name.ends_with(".toml") || name.contains('/') || (!builtin && p.is_file()) {
-        Ok(trifinger::Task::from_file(p)?)
+    if is_task_file(name) {
+        Ok(trifinger::Task::from_file(Path::new(name))?)
     } else {
         Ok(trifinger::Task::builtin(name)?)
     }
 }
 
+/// Whether `--task` names a task file rather than a built-in task ([`load_task`]'s rule).
+pub fn is_task_file(name: &str) -> bool {
+    let builtin = trifinger::Task::builtin_names().contains(&name);
+    name.ends_with(".toml")
+        || name.contains('/')
+        || name.contains(std::path::MAIN_SEPARATOR)
+        || (!builtin && Path::new(name).is_file())
+}
+
 /// A task's name in run folders, pictures and tables: a built-in task's name, or a task file's
 /// stem (`--task my/cube-heavy.toml` is `cube-heavy`; the grid runs it in DIR/cube-heavy/).
+/// [`check_task_label`] says whether it can name a folder.
 pub fn task_label(task: &str) -> &str {
+    if !is_task_file(task) {
+        return task;
+    }
     match Path::new(task).file_stem().and_then(|s| s.to_str()) {
-        Some(stem) if task.ends_with(".toml") => stem,
+        Some(stem) if !stem.is_empty() => stem,
         _ => task,
     }
+}
+
+/// A task's label names folders under the experiment's root and reaches the Slurm job
+/// scripts, so it must be a plain name: ASCII letters, digits, `-`, `_` and `.`, not starting
+/// with `.` or `-`; and a task file may not take a built-in task's name (its cells would share
+/// the built-in's folders, e.g. with the cube cells of transfer).
+pub fn check_task_label(task: &str) -> Result<&str> {
+    let label = task_label(task);
+    let plain = !label.is_empty()
+        && !label.starts_with(['.', '-'])
+        && label
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if !plain {
+        bail!(
+            "task {task:?}: its name {label:?} would name the cells' folders and Slurm jobs; a task's \
+             name (a task file's stem) must be ASCII letters, digits, '-', '_' or '.', not starting \
+             with '.' or '-': rename the file"
+        );
+    }
+    if is_task_file(task) && trifinger::Task::builtin_names().contains(&label) {
+        bail!(
+            "task file {task:?} has the name of the built-in task {label:?}: its cells would share \
+             the built-in's folders; rename the file (e.g. {label}-mine.toml)"
+        );
+    }
+    Ok(label)
 }
 
 pub fn run(args: TrainArgs) -> Result<()> {
@@ -284,7 +323,7 @@ fn save_iteration(
     }
     write_atomic(&out.join("metrics.jsonl"), lines.as_bytes())?;
     if let Err(e) = draw_curve(out, state) {
-        eprintln!("warning: curve.png not drawn: {e:#}");
+        errln!("warning: curve.png not drawn: {e:#}");
     }
     write_atomic(&checkpoint_path(out), state.to_checkpoint().as_bytes())?;
     Ok(())
@@ -331,24 +370,25 @@ fn print_summary(out: &Path, state: &Run) {
         .filter(|m| m.success_rate.is_some())
         .collect();
     let last = state.metrics().last();
-    println!(
+    outln!(
         "== lcsrl train: {} on {} (seed {})",
         state.cfg().method,
         state.cfg().task,
         state.cfg().seed
     );
-    println!("iterations      {}", state.iter());
+    outln!("iterations      {}", state.iter());
     if let Some(l) = last {
-        println!(
+        outln!(
             "data            {} steps = {:.1} min",
-            l.env_steps, l.minutes_of_data
+            l.env_steps,
+            l.minutes_of_data
         );
-        println!("wall            {:.1} s", l.wall_s);
-        println!("train loss      {:.4e}", l.train_loss);
+        outln!("wall            {:.1} s", l.wall_s);
+        outln!("train loss      {:.4e}", l.train_loss);
     }
     if let Some(f) = evald.last() {
         let [lo, hi] = f.ci95.unwrap();
-        println!(
+        outln!(
             "final success   {:.1}% [{:.1}, {:.1}] on {} goals, pos err {:.4} m, yaw err {:.3} rad",
             100.0 * f.success_rate.unwrap(),
             100.0 * lo,
@@ -362,21 +402,21 @@ fn print_summary(out: &Path, state: &Run) {
         .iter()
         .max_by(|a, b| a.success_rate.partial_cmp(&b.success_rate).unwrap())
     {
-        println!(
+        outln!(
             "peak success    {:.1}% at {:.1} min",
             100.0 * p.success_rate.unwrap(),
             p.minutes_of_data
         );
     }
     let fails: usize = state.metrics().iter().map(|m| m.mpc_failures).sum();
-    println!("MPC failures    {fails}");
-    println!("curve           {}", out.join("curve.png").display());
+    outln!("MPC failures    {fails}");
+    outln!("curve           {}", out.join("curve.png").display());
     let model = if state.pddm().is_some() {
         "ensemble.safetensors"
     } else {
         "model.json"
     };
-    println!("model           {}", out.join(model).display());
+    outln!("model           {}", out.join(model).display());
 }
 
 #[cfg(test)]
@@ -400,6 +440,29 @@ mod tests {
         let e = load_task("no/such/task").unwrap_err().to_string();
         assert!(e.contains("no/such/task"), "{e}");
         assert_eq!(task_label("a/b/cube-heavy.toml"), "cube-heavy");
+        assert_eq!(task_label("a/b/cube-heavy"), "cube-heavy");
         assert_eq!(task_label("mug"), "mug");
+    }
+
+    #[test]
+    fn a_task_label_must_be_a_plain_name_and_not_a_builtins() {
+        assert_eq!(check_task_label("mug").unwrap(), "mug");
+        assert_eq!(
+            check_task_label("x/cube_heavy.v2.toml").unwrap(),
+            "cube_heavy.v2"
+        );
+        for bad in [
+            "x/$(touch pwned).toml",
+            "x/...toml",
+            "x/..",
+            "x/-a.toml",
+            "x/a b.toml",
+            "x/.toml",
+        ] {
+            let e = check_task_label(bad).unwrap_err().to_string();
+            assert!(e.contains("rename the file"), "{bad}: {e}");
+        }
+        let e = check_task_label("my/cube.toml").unwrap_err().to_string();
+        assert!(e.contains("built-in task \"cube\""), "{e}");
     }
 }

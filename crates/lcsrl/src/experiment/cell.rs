@@ -5,6 +5,7 @@
 //! experiment cell`) both run a cell through [`run_cell`], so a cell is the same whichever
 //! executor runs it.
 
+use crate::outln;
 use std::io::Write;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -109,7 +110,7 @@ impl Log {
         if let Ok(mut f) = self.file.lock() {
             let _ = writeln!(f, "{} {msg}", utc_now());
         }
-        self.bar.suspend(|| println!("{msg}"));
+        self.bar.suspend(|| outln!("{msg}"));
     }
 }
 

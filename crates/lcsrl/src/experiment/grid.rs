@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use learn::config::Method;
 
-use crate::cmd::train::task_label;
+use crate::cmd::train::{check_task_label, task_label};
 
 /// What `lcsrl experiment paper` was asked for.
 #[derive(Clone, Debug)]
@@ -240,6 +240,7 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
             .collect(),
     };
     for (i, a) in tasks.iter().enumerate() {
+        check_task_label(a)?;
         if let Some(b) = tasks[..i].iter().find(|b| task_label(b) == task_label(a)) {
             bail!(
                 "tasks {b:?} and {a:?} would share the folder {:?}",
@@ -442,8 +443,13 @@ mod tests {
         assert!(cells[0]
             .dir(Path::new("/g"))
             .ends_with("cube-real-kp3000/vio/seed1"));
-        let clash = build_grid(&args("a/mug.toml,mug", Some("vio"), 1)).unwrap_err();
+        let clash = build_grid(&args("a/heavy.toml,b/heavy.toml", Some("vio"), 1)).unwrap_err();
         assert!(clash.to_string().contains("share the folder"), "{clash}");
+        let clash = build_grid(&args("a/mug.toml,cube", Some("vio"), 1)).unwrap_err();
+        assert!(
+            clash.to_string().contains("built-in task \"mug\""),
+            "{clash}"
+        );
     }
 
     #[test]

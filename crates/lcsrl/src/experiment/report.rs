@@ -2,6 +2,7 @@
 //! per task (mean and 95% t-interval over seeds), Table I, the cube's Fig. 3 and the transfer
 //! of Fig. 4 beside the paper's figures (DIR/table1.md, DIR/summary.json, DIR/*.png).
 
+use crate::errln;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -120,7 +121,7 @@ pub fn evaluate_finished(dir: &Path) -> Result<()> {
     }
     let exe = std::env::current_exe()?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    eprintln!(
+    errln!(
         "evaluating {} finished cell(s) on their final models, {} at once",
         todo.len(),
         cores.min(todo.len())
@@ -133,8 +134,8 @@ pub fn evaluate_finished(dir: &Path) -> Result<()> {
     super::final_eval::evaluate_all(&todo, goals, cores, 1, &exe, |d, r| {
         let rel = d.strip_prefix(dir).unwrap_or(d).display().to_string();
         match r {
-            Ok(s) => eprintln!("evaluated {rel}: {:.1}%", 100.0 * s),
-            Err(e) => eprintln!("not evaluated {rel}: {e:#}"),
+            Ok(s) => errln!("evaluated {rel}: {:.1}%", 100.0 * s),
+            Err(e) => errln!("not evaluated {rel}: {e:#}"),
         }
     });
     Ok(())

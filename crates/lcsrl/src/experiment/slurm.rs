@@ -330,9 +330,10 @@ fn job_script(root: &Path, task: &str, method: &str, opts: &SlurmOptions) -> Res
          # Written by `lcsrl experiment paper --executor slurm`: the cells {task}/{method}/seed<k>\n\
          # of this experiment, k = the array index; each trains as a local cell does.\n\
          export RAYON_NUM_THREADS=\"${{SLURM_CPUS_PER_TASK:-1}}\"\n\
-         exec {} experiment cell {} \"{task}/{method}/seed${{SLURM_ARRAY_TASK_ID}}\"\n",
+         exec {} experiment cell {} {}\"${{SLURM_ARRAY_TASK_ID}}\"\n",
         shell_quote(&opts.exe.to_string_lossy()),
         shell_quote(&root.to_string_lossy()),
+        shell_quote(&format!("{task}/{method}/seed")),
     );
     lcs::io::write_atomic(&script, text.as_bytes())?;
     Ok(script)
