@@ -217,6 +217,70 @@ pub fn check_writable_file(path: &Path, option: &str) -> Result<()> {
     Ok(())
 }
 
+/// The files `lcsrl train` keeps in a run folder: a command's output may not land on one.
+pub const RUN_FILES: [&str; 8] = [
+    "checkpoint.json",
+    "config.toml",
+    "model.json",
+    "metrics.jsonl",
+    "policy.json",
+    "task.toml",
+    LOCK_FILE,
+    "train.log",
+];
+
+/// Refuses, before the work, outputs that would overwrite one of the command's inputs, another
+/// of its outputs, or a run's own files (those of [`RUN_FILES`] in a run folder, anything in
+/// its `models/`). Each is `(option, path)`; paths are compared as the files they name
+/// (`a/../b.json` is `b.json`, a link is its target).
+pub fn check_outputs(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<()> {
+    let id = |p: &Path| -> std::path::PathBuf {
+        if let Ok(c) = p.canonicalize() {
+            return c;
+        }
+        let parent = p.parent().filter(|q| !q.as_os_str().is_empty());
+        let dir = parent.unwrap_or(Path::new("."));
+        match (dir.canonicalize(), p.file_name()) {
+            (Ok(d), Some(f)) => d.join(f),
+            _ => std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf()),
+        }
+    };
+    for (i, (o, op)) in outputs.iter().enumerate() {
+        let oid = id(op);
+        for (inp, ip) in inputs {
+            if id(ip) == oid {
+                bail!(
+                    "{o} {}: is the {inp} file this command reads; write to another file",
+                    op.display()
+                );
+            }
+        }
+        for (o2, p2) in &outputs[..i] {
+            if id(p2) == oid {
+                bail!(
+                    "{o} {} and {o2} {}: the same file; give each its own",
+                    op.display(),
+                    p2.display()
+                );
+            }
+        }
+        let dir = oid.parent().unwrap_or(Path::new("/"));
+        let name = oid.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        let in_models = dir.file_name().is_some_and(|n| n == "models")
+            && dir
+                .parent()
+                .is_some_and(|r| is_our_config(&r.join("config.toml")));
+        if in_models || (RUN_FILES.contains(&name) && is_our_config(&dir.join("config.toml"))) {
+            bail!(
+                "{o} {}: is a file of the run in {}, which this would overwrite; write to another file",
+                op.display(),
+                if in_models { dir.parent().unwrap_or(dir) } else { dir }.display()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Checks that files can be written into folder `dir` (created if missing).
 pub fn check_writable_dir(dir: &Path, option: &str) -> Result<()> {
     let shown = dir.display();

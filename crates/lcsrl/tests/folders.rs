@@ -222,3 +222,142 @@ fn every_output_is_checked_writable_before_the_work() {
     assert!(!d.join("c.png").exists());
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn a_run_keeps_its_task_file_and_evaluates_with_it_after_the_file_changed_or_went() {
+    let d = tmpdir("task-copy");
+    let task = d.join("light.toml");
+    let cube = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../trifinger/tasks/cube.toml"
+    ))
+    .unwrap();
+    std::fs::write(&task, &cube).unwrap();
+    let out = d.join("run");
+    let o = train(
+        &short_config(&d, 1),
+        &out,
+        &["--task", task.to_str().unwrap()],
+    )
+    .output()
+    .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        std::fs::read_to_string(out.join("task.toml")).unwrap(),
+        cube
+    );
+    // The same 6 goals evaluated from another working directory (the run's task given by the
+    // absolute path it was started with): as begun, after an edit, after the file went.
+    let eval = |json: &str| {
+        let o = Command::new(BIN)
+            .current_dir(std::env::temp_dir())
+            .args(["eval", "--goals", "6", "--seed", "3", "--model"])
+            .arg(out.join("model.json"))
+            .arg("--json")
+            .arg(d.join(json))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join(json)).unwrap()).unwrap();
+        (
+            v["success_rate"].clone(),
+            v["mean_pos_err"].clone(),
+            stderr(&o),
+        )
+    };
+    let (s0, e0, t0) = eval("e0.json");
+    assert!(!t0.contains("note:"), "{t0}");
+    // A task that is far easier to succeed at: the edit would show in the figures.
+    std::fs::write(
+        &task,
+        cube.replace("success_pos = 0.02", "success_pos = 0.2"),
+    )
+    .unwrap();
+    let (s1, e1, t1) = eval("e1.json");
+    assert!(t1.contains("has changed since the run began"), "{t1}");
+    assert_eq!((s1, e1), (s0.clone(), e0.clone()));
+    std::fs::remove_file(&task).unwrap();
+    let (s2, e2, t2) = eval("e2.json");
+    assert!(t2.contains("is not found from here"), "{t2}");
+    assert_eq!((s2, e2), (s0, e0));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn an_output_onto_an_input_another_output_or_a_runs_file_is_refused_and_nothing_changes() {
+    let d = tmpdir("outputs-onto-inputs");
+    let out = d.join("run");
+    let o = train(&short_config(&d, 1), &out, &[]).output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let snapshot = |p: &Path| std::fs::read(p).unwrap();
+    let files = [
+        "model.json",
+        "checkpoint.json",
+        "config.toml",
+        "metrics.jsonl",
+    ];
+    let before: Vec<Vec<u8>> = files.iter().map(|f| snapshot(&out.join(f))).collect();
+    let model = out.join("model.json");
+    let m = model.to_str().unwrap();
+    let dotted = format!("{}/../run/model.json", out.display());
+    let json = d.join("e.json");
+    let j = json.to_str().unwrap();
+    let ckpt = out.join("checkpoint.json");
+    let iter0 = out.join("models/iter_000.json");
+    let cases: Vec<(Vec<&str>, &str)> = vec![
+        (
+            vec!["eval", "--model", m, "--json", m],
+            "is the --model file",
+        ),
+        (
+            vec!["eval", "--model", m, "--json", &dotted],
+            "is the --model file",
+        ),
+        (
+            vec!["eval", "--model", m, "--episodes", m],
+            "is the --model file",
+        ),
+        (
+            vec!["eval", "--model", m, "--json", j, "--episodes", j],
+            "the same file",
+        ),
+        (
+            vec!["eval", "--model", m, "--json", ckpt.to_str().unwrap()],
+            "is a file of the run",
+        ),
+        (
+            vec!["eval", "--model", m, "--json", iter0.to_str().unwrap()],
+            "is a file of the run",
+        ),
+        (
+            vec![
+                "compare",
+                out.to_str().unwrap(),
+                "--out",
+                ckpt.to_str().unwrap(),
+            ],
+            "is a file of the run",
+        ),
+        (
+            vec!["compare", out.to_str().unwrap(), "--out", j, "--json", j],
+            "the same file",
+        ),
+    ];
+    for (args, want) in cases {
+        let o = Command::new(BIN).args(&args).output().unwrap();
+        assert!(!o.status.success(), "{args:?}");
+        assert!(stderr(&o).contains(want), "{args:?}: {}", stderr(&o));
+    }
+    let after: Vec<Vec<u8>> = files.iter().map(|f| snapshot(&out.join(f))).collect();
+    assert!(before == after, "a run file changed");
+    assert!(!json.exists());
+    // Into the run folder under a name of its own is fine (as the grid's final_eval.json).
+    let o = Command::new(BIN)
+        .args(["eval", "--goals", "2", "--model", m, "--json"])
+        .arg(out.join("eval2.json"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -94,6 +94,18 @@ impl VioRun {
                 self.cfg.lcs.n_lambda
             )));
         }
+        // A run keeps Θ and rebuilds its model from it with the configuration's s and learn_c
+        // (a checkpoint holds Θ only): a model of another s or learn_c would change at the
+        // first resume.
+        let (s, learn_c) = (self.cfg.lcs.s, self.cfg.lcs.learn_c);
+        if (params.s - s).abs() > 1e-12 * s.abs().max(1.0) || params.learn_c != learn_c {
+            return Err(LearnError::Config(format!(
+                "initial model has s = {} and learn_c = {}, the configuration lcs.s = {s} and \
+                 lcs.learn_c = {learn_c}; a run rebuilds its model from Θ with the \
+                 configuration's, so set [lcs] s = {} and learn_c = {} in the configuration",
+                params.s, params.learn_c, params.s, params.learn_c
+            )));
+        }
         if let Some(m) = self.cfg.lcs.tie() {
             m.symmetrize(&mut params)?; // the nearest tied model
         }

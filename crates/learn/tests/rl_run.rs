@@ -703,3 +703,35 @@ fn the_handover_starts_the_main_phase_from_the_best_fit_on_the_fixed_goals() {
     assert_eq!(strip_wall(&b.metrics), strip_wall(&a.metrics));
     assert_eq!(b.theta, a.theta);
 }
+
+#[test]
+fn an_initial_model_of_another_s_or_learn_c_is_refused_naming_the_setting() {
+    // A run rebuilds its model from Θ with the configuration's s and learn_c; a model that
+    // differs in either would change at the first resume.
+    let m = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../lcsrl/fixtures/bench/cube-lcsrl-seed1.model.json"
+    );
+    let params = lcs::LcsParams::load(std::path::Path::new(m)).unwrap();
+    let cfg = tiny(Method::LcsRl);
+    assert!(RlRun::new(cfg.clone(), &cube())
+        .unwrap()
+        .with_initial_model(params.clone())
+        .is_ok());
+    let mut other_s = params.clone();
+    other_s.s *= 2.0;
+    let e = RlRun::new(cfg.clone(), &cube())
+        .unwrap()
+        .with_initial_model(other_s)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("lcs.s") && e.contains("set [lcs] s ="), "{e}");
+    let mut other_c = cfg;
+    other_c.lcs.learn_c = !params.learn_c;
+    let e = RlRun::new(other_c, &cube())
+        .unwrap()
+        .with_initial_model(params)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("learn_c"), "{e}");
+}

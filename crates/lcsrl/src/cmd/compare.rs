@@ -9,7 +9,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 
 use crate::cmd::train::task_label;
-use crate::files::check_writable_file;
+use crate::files::{check_outputs, check_writable_file};
 use crate::plot::{metric_curves, success_curves, Curve};
 
 #[derive(Args, Debug)]
@@ -376,9 +376,12 @@ fn run_metric(args: &CompareArgs, key: &str) -> Result<()> {
 
 pub fn run(args: CompareArgs) -> Result<()> {
     check_writable_file(&args.out, "--out")?;
+    let mut outputs: Vec<(&str, &Path)> = vec![("--out", &args.out)];
     if let Some(j) = &args.json {
         check_writable_file(j, "--json")?;
+        outputs.push(("--json", j));
     }
+    check_outputs(&outputs, &[])?;
     if let Some(key) = &args.metric {
         return run_metric(&args, key);
     }

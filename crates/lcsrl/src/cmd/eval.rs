@@ -22,8 +22,8 @@ use learn::pddm::{collect_mppi, Ensemble, PddmSettings};
 use learn::policy::Bounds;
 use trifinger::Task;
 
-use super::train::{load_task, task_label};
-use crate::files::check_writable_file;
+use super::train::{is_task_file, load_task, run_task, task_label};
+use crate::files::{check_outputs, check_writable_file};
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -142,6 +142,15 @@ struct Provenance {
     other_task: bool,
 }
 
+/// The run folder of a run's config.toml (where its copy of a task file lies).
+fn run_dir(config: &Option<PathBuf>) -> PathBuf {
+    config
+        .as_deref()
+        .and_then(Path::parent)
+        .map(Path::to_path_buf)
+        .unwrap_or_default()
+}
+
 pub fn run(args: EvalArgs) -> Result<()> {
     anyhow::ensure!(args.goals >= 1, "--goals must be at least 1");
     if let Some(h) = args.horizon {
@@ -153,11 +162,23 @@ pub fn run(args: EvalArgs) -> Result<()> {
         args.model.display()
     );
     let prov = provenance(&args)?;
+    let mut outputs: Vec<(&str, &Path)> = Vec::new();
     for (p, option) in [(&args.json, "--json"), (&args.episodes, "--episodes")] {
         if let Some(p) = p {
             check_writable_file(p, option)?;
+            outputs.push((option, p));
         }
     }
+    let mut inputs: Vec<(&str, &Path)> = vec![("--model", &args.model)];
+    for (p, option) in [(&args.bounds, "--bounds"), (&args.config, "--config")] {
+        if let Some(p) = p {
+            inputs.push((option, p));
+        }
+    }
+    if let Some(t) = args.task.as_deref().filter(|t| is_task_file(t)) {
+        inputs.push(("--task", Path::new(t)));
+    }
+    check_outputs(&outputs, &inputs)?;
     if args.model.extension().is_some_and(|e| e == "safetensors") {
         anyhow::ensure!(
             !args.shrink_horizon,
@@ -294,7 +315,7 @@ fn provenance(args: &EvalArgs) -> Result<Provenance> {
         ),
         (None, Some(t)) => (load_task(t)?, t.clone(), "--task", false),
         (Some(c), None) => {
-            let task = load_task(&c.task).with_context(|| {
+            let task = run_task(&run_dir(&config_path), &c.task).with_context(|| {
                 format!(
                     "the run's task {:?} ({}) cannot be loaded here; name the same task with --task",
                     c.task,
@@ -305,7 +326,7 @@ fn provenance(args: &EvalArgs) -> Result<Provenance> {
         }
         (Some(c), Some(t)) => {
             let given = load_task(t)?;
-            let same = match load_task(&c.task) {
+            let same = match run_task(&run_dir(&config_path), &c.task) {
                 Ok(trained) => trained == given,
                 Err(e) => {
                     // The run's task file is not where it was (a relative path from another

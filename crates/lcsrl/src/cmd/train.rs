@@ -113,6 +113,36 @@ pub fn load_task(name: &str) -> Result<trifinger::Task> {
     }
 }
 
+/// RUN/task.toml: a copy of the task file a run was started with (a built-in task needs none).
+pub const TASK_COPY: &str = "task.toml";
+
+/// The task of the run in `out`, whose configuration names `spec`: a built-in task, or the
+/// run's own copy of its task file (RUN/task.toml), so that a resume or an evaluation after the
+/// file was edited, moved, or from another working directory uses the task the run began
+/// with, and says so when the file given no longer matches. A run from before the copies were
+/// kept reads the file itself.
+pub fn run_task(out: &Path, spec: &str) -> Result<trifinger::Task> {
+    let copy = out.join(TASK_COPY);
+    if !is_task_file(spec) || !copy.is_file() {
+        return load_task(spec);
+    }
+    let kept =
+        std::fs::read_to_string(&copy).with_context(|| format!("reading {}", copy.display()))?;
+    match std::fs::read_to_string(spec) {
+        Ok(now) if now == kept => {}
+        Ok(_) => errln!(
+            "note: the task file {spec} has changed since the run began; the run's own copy {} is used",
+            copy.display()
+        ),
+        Err(_) => errln!(
+            "note: the task file {spec} is not found from here; the run's own copy {} is used",
+            copy.display()
+        ),
+    }
+    trifinger::Task::from_toml_str(&kept)
+        .with_context(|| format!("the run's copy of its task, {}", copy.display()))
+}
+
 /// Whether `--task` names a task file rather than a built-in task ([`load_task`]'s rule).
 pub fn is_task_file(name: &str) -> bool {
     let builtin = trifinger::Task::builtin_names().contains(&name);
@@ -243,10 +273,16 @@ pub fn run_with(
                 &out.join("config.toml"),
                 state_config_toml(run.cfg()).as_bytes(),
             )?;
+            let spec = &run.cfg().task;
+            if is_task_file(spec) {
+                let text = std::fs::read_to_string(spec)
+                    .with_context(|| format!("reading the task file {spec}"))?;
+                write_atomic(&out.join(TASK_COPY), text.as_bytes())?;
+            }
             run
         }
     };
-    let task = load_task(&state.cfg().task)?;
+    let task = run_task(out, &state.cfg().task)?;
 
     let total = state.total_iterations() as u64;
     let bar = if args.quiet {
