@@ -21,6 +21,9 @@ use serde::{Deserialize, Serialize};
 /// The lock file of a run folder.
 pub const LOCK_FILE: &str = "train.lock";
 
+/// The lock file of an experiment folder.
+pub const EXPERIMENT_LOCK: &str = "experiment.lock";
+
 /// The first line of every `config.toml` that `lcsrl train` writes: what marks a run folder.
 pub const CONFIG_HEADER: &str = "# lcsrl train: the fully resolved configuration of this run.";
 
@@ -137,40 +140,73 @@ pub struct RunLock {
 }
 
 impl RunLock {
-    /// Creates `dir` if needed and locks `dir/train.lock`; refused, naming the holder, when
-    /// another process holds it.
+    /// The run folder's lock (`lcsrl train --out DIR`).
     pub fn acquire(dir: &Path) -> Result<RunLock> {
+        Self::acquire_file(
+            dir,
+            LOCK_FILE,
+            "--out",
+            "lcsrl train",
+            "a second writer would mix two runs in one folder: wait for it to end, or end it and then --resume",
+        )
+    }
+
+    /// An experiment folder's lock (`lcsrl experiment paper --out DIR`), held while its cells
+    /// run here or are submitted: two experiments on one folder would run the same cells twice.
+    pub fn acquire_experiment(dir: &Path) -> Result<RunLock> {
+        Self::acquire_file(
+            dir,
+            EXPERIMENT_LOCK,
+            "--out",
+            "lcsrl experiment",
+            "a second experiment into the same folder would run the same cells twice: wait for it to \
+             end (`lcsrl experiment status DIR`), or give another --out",
+        )
+    }
+
+    fn acquire_file(
+        dir: &Path,
+        name: &str,
+        option: &str,
+        holder: &str,
+        advice: &str,
+    ) -> Result<RunLock> {
         std::fs::create_dir_all(dir)
-            .with_context(|| format!("--out {}: cannot create the folder", dir.display()))?;
-        let path = dir.join(LOCK_FILE);
+            .with_context(|| format!("{option} {}: cannot create the folder", dir.display()))?;
+        let path = dir.join(name);
         let mut file = OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(false)
             .open(&path)
-            .with_context(|| format!("--out {}: cannot write {}", dir.display(), path.display()))?;
+            .with_context(|| {
+                format!(
+                    "{option} {}: cannot write {}",
+                    dir.display(),
+                    path.display()
+                )
+            })?;
         match file.try_lock() {
             Ok(()) => {}
             Err(std::fs::TryLockError::WouldBlock) => {
                 let text = std::fs::read_to_string(&path).unwrap_or_default();
                 let who = match serde_json::from_str::<Holder>(&text) {
                     Ok(h) => format!(
-                        "lcsrl train (pid {} on {}, since {}: {})",
+                        "{holder} (pid {} on {}, since {}: {})",
                         h.pid, h.host, h.started, h.command
                     ),
                     Err(_) => "another process (it recorded no details)".to_string(),
                 };
                 bail!(
-                    "--out {} is in use: {who} holds its lock {}; a second writer would mix two \
-                     runs in one folder: wait for it to end, or end it and then --resume",
+                    "{option} {} is in use: {who} holds its lock {}; {advice}",
                     dir.display(),
                     path.display()
                 );
             }
             Err(std::fs::TryLockError::Error(e)) => {
                 bail!(
-                    "--out {}: cannot lock {}: {e}",
+                    "{option} {}: cannot lock {}: {e}",
                     dir.display(),
                     path.display()
                 )

@@ -43,12 +43,16 @@ fn tiny_configs(d: &Path) -> PathBuf {
 }
 
 fn experiment(cfg: &Path, out: &Path, tasks: &str, methods: &str) -> Command {
+    experiment_seeds(cfg, out, tasks, methods, "1")
+}
+
+fn experiment_seeds(cfg: &Path, out: &Path, tasks: &str, methods: &str, seeds: &str) -> Command {
     let mut c = Command::new(BIN);
     c.args([
         "experiment",
         "paper",
         "--seeds",
-        "1",
+        seeds,
         "--jobs",
         "2",
         "--final-goals",
@@ -299,5 +303,55 @@ fn unknown_task_or_method_fails_before_anything_runs() {
         assert!(written.is_empty(), "{name}: {written:?}");
         assert!(!d.join("pwned").exists() && !Path::new("pwned").exists());
     }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_second_experiment_into_a_folder_extends_its_grid_and_one_running_refuses_another() {
+    let d = tmpdir("experiment-two");
+    let cfg = tiny_configs(&d);
+    let out = d.join("g");
+    let o = experiment(&cfg, &out, "cube", "vio").output().unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    // Seed 2 of the same cell into the same folder: grid.json keeps seed 1 beside it.
+    let o = experiment_seeds(&cfg, &out, "cube", "vio", "2")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let grid: Vec<serde_json::Value> =
+        serde_json::from_str(&std::fs::read_to_string(out.join("grid.json")).unwrap()).unwrap();
+    let seeds: Vec<u64> = grid.iter().map(|c| c["seed"].as_u64().unwrap()).collect();
+    assert_eq!(seeds, [1, 2]);
+    let o = Command::new(BIN)
+        .args(["experiment", "status"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let t = text(&o);
+    assert!(t.contains("2 total: 2 done"), "{t}");
+    // The same cell with another configuration is refused, naming both.
+    let other = d.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    std::fs::copy(cfg.join("vio.toml"), other.join("vio.toml")).unwrap();
+    let o = experiment(&other, &out, "cube", "vio").output().unwrap();
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("cell cube/vio/seed1 is already in this experiment"),
+        "{}",
+        text(&o)
+    );
+    // While another experiment holds the folder, a second one is refused before it runs.
+    let lock = std::fs::OpenOptions::new()
+        .write(true)
+        .open(out.join("experiment.lock"))
+        .unwrap();
+    lock.try_lock().unwrap();
+    let o = experiment_seeds(&cfg, &out, "cube", "vio", "3")
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(text(&o).contains("is in use"), "{}", text(&o));
+    assert!(!out.join("cube/vio/seed3").exists());
+    drop(lock);
     let _ = std::fs::remove_dir_all(&d);
 }

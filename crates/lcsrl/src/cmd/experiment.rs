@@ -12,7 +12,7 @@ use indicatif::ProgressBar;
 
 use crate::experiment::cell::{run_cell, Log, Status};
 use crate::experiment::grid::{
-    build_grid, find_cell, load_grid, save_grid, Cell, GridSpec, GRID_METHODS,
+    build_grid, find_cell, load_grid, merge_grid, save_grid, Cell, GridSpec, GRID_METHODS,
 };
 use crate::experiment::local::{progress_bar, run_local};
 use crate::experiment::report::report;
@@ -145,7 +145,10 @@ fn paper(args: PaperArgs) -> Result<()> {
     for t in &tasks {
         crate::cmd::train::load_task(t).with_context(|| format!("task {t:?}"))?;
     }
-    save_grid(&args.out, &cells)?;
+    // One experiment at a time into a folder (while it runs here or submits); the grid.json
+    // of earlier ones is extended, not replaced.
+    let _lock = crate::files::RunLock::acquire_experiment(&args.out)?;
+    save_grid(&args.out, &merge_grid(&args.out, &cells)?)?;
 
     if let Some(opts) = slurm {
         return paper_on_slurm(&args, &cells, &opts);

@@ -328,7 +328,66 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
     Ok(cells)
 }
 
-/// DIR/grid.json: the cells of the last `experiment paper` into DIR.
+/// The grid of DIR with `new`'s cells added: the cells of earlier `experiment paper` runs into
+/// DIR stay (their Slurm jobs and `experiment status` find them), a cell already there must be
+/// the same run (task, method, seed, configuration, final goals), and the parents are those of
+/// the merged list. DIR without a grid.json gives `new`.
+pub fn merge_grid(root: &Path, new: &[Cell]) -> Result<Vec<Cell>> {
+    if !grid_file(root).exists() {
+        return Ok(new.to_vec());
+    }
+    let mut all = load_grid(root)?;
+    let names: Vec<String> = new.iter().map(Cell::name).collect();
+    for c in new {
+        let name = c.name();
+        if let Some(old) = all.iter().find(|o| o.name() == name) {
+            let same = old.task == c.task
+                && old.method == c.method
+                && old.seed == c.seed
+                && old.config == c.config
+                && old.final_goals == c.final_goals;
+            if !same {
+                bail!(
+                    "{}: cell {name} is already in this experiment with {} (final goals {}); \
+                     this one has {} (final goals {}): give another --out",
+                    root.display(),
+                    old.config
+                        .as_deref()
+                        .map(|p| p.display().to_string())
+                        .unwrap_or("the defaults".into()),
+                    old.final_goals,
+                    c.config
+                        .as_deref()
+                        .map(|p| p.display().to_string())
+                        .unwrap_or("the defaults".into()),
+                    c.final_goals
+                );
+            }
+        } else {
+            let mut c = c.clone();
+            c.parent = None;
+            all.push(c);
+        }
+    }
+    // The parents, by name, in the merged list.
+    for c in new {
+        if let Some(p) = c.parent {
+            let parent = names[p].clone();
+            let pi = all
+                .iter()
+                .position(|o| o.name() == parent)
+                .expect("added above");
+            let ci = all
+                .iter()
+                .position(|o| o.name() == c.name())
+                .expect("added above");
+            all[ci].parent = Some(pi);
+        }
+    }
+    Ok(all)
+}
+
+/// DIR/grid.json: the cells of every `experiment paper` into DIR.
 pub fn grid_file(root: &Path) -> PathBuf {
     root.join("grid.json")
 }

@@ -21,7 +21,8 @@
 //!                                checkpoint.json), train.log, and final_eval.json with
 //!                                eval.log (the final model on 1000 goals); <method> is vio, lcs-rl,
 //!                                ppo, pddm, or lcs-rl-from-cube / vio-from-cube (transfer)
-//! DIR/grid.json                  the cells of the last `experiment paper`
+//! DIR/grid.json                  the cells of every `experiment paper` into DIR (each adds its own)
+//! DIR/experiment.lock            held by the `experiment paper` running or submitting (one at a time)
 //! DIR/configs/<method>.toml      the built-in configurations (when --config-dir has none)
 //! DIR/experiment.log             one line per cell event: start, resume, skip, done, FAILED,
 //!                                submitted
