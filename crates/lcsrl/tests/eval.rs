@@ -181,3 +181,47 @@ fn eval_uses_the_runs_task_and_refuses_another() {
     );
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn evaluation_goals_come_from_the_tasks_goal_range() {
+    // A task file whose [goal] is a tenth of the paper's: every evaluation goal lies in it.
+    let d = tmpdir("eval-goal-range");
+    let cube = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../trifinger/tasks/cube.toml"
+    ))
+    .unwrap();
+    let near = cube
+        .replace("pos = 0.06", "pos = 0.01")
+        .replace("yaw = 0.5", "yaw = 0.05");
+    assert_ne!(near, cube);
+    let task = d.join("cube-near.toml");
+    std::fs::write(&task, near).unwrap();
+    let model = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/fixtures/bench/cube-lcsrl-seed1.model.json"
+    ));
+    let eps = d.join("eps.jsonl");
+    let o = Command::new(BIN)
+        .args(["eval", "--goals", "40", "--seed", "3", "--model"])
+        .arg(model)
+        .args(["--task", task.to_str().unwrap(), "--episodes"])
+        .arg(&eps)
+        .output()
+        .unwrap();
+    ok(&o);
+    let goals: Vec<Vec<f64>> = std::fs::read_to_string(&eps)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str::<Value>(l).unwrap()["goal"].clone())
+        .map(|g| serde_json::from_value(g).unwrap())
+        .collect();
+    assert_eq!(goals.len(), 40);
+    for g in &goals {
+        assert!(
+            g[0].abs() <= 0.01 && g[1].abs() <= 0.01 && g[2].abs() <= 0.05,
+            "{g:?}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

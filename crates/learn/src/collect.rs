@@ -170,6 +170,8 @@ impl Actor for RandomActor {
 struct PushActor {
     policy: trifinger::policy::PushPolicy,
     target: Option<Goal>,
+    /// The task's goal range (the targets are drawn from it).
+    range: trifinger::GoalRange,
     bound: f64,
 }
 
@@ -179,7 +181,10 @@ impl Actor for PushActor {
         self.target = None;
     }
     fn act(&mut self, x: &[f64; trifinger::NX], _goal: &Goal, rng: &mut ChaCha8Rng) -> Act {
-        let target = *self.target.get_or_insert_with(|| Goal::sample(rng));
+        let range = &self.range;
+        let target = *self
+            .target
+            .get_or_insert_with(|| Goal::sample_in(range, rng));
         let push = self.policy.act(x, &target);
         let noise = trifinger::policy::random_action(0.5 * self.bound, rng);
         Act {
@@ -253,6 +258,7 @@ pub fn run_episode(
         (Behaviour::RandomPush, _) => Box::new(PushActor {
             policy: trifinger::policy::PushPolicy::new(env.task()),
             target: None,
+            range: env.task().goal.clone(),
             bound,
         }),
         (Behaviour::Mpc { explore_std, .. }, Some(policy)) => Box::new(MpcActor {

@@ -32,13 +32,15 @@ fn is_zero(n: &usize) -> bool {
     *n == 0
 }
 
-/// The evaluation set: `n` goals and episode seeds, a function of `seed` alone.
-pub fn eval_specs(seed: u64, n: usize) -> Vec<EpisodeSpec> {
+/// The evaluation set: `n` goals from the task's goal range (eq. 11; `[goal]` of the task file,
+/// the range its rollouts draw from) and episode seeds, a function of `seed` and the range
+/// alone (the paper's range gives the goals of [`Goal::sample`]).
+pub fn eval_specs(seed: u64, n: usize, range: &trifinger::GoalRange) -> Vec<EpisodeSpec> {
     let mut rng = seeds::rng(seed, Purpose::EvalGoals, 0, 0);
     (0..n)
         .map(|i| EpisodeSpec {
             seed: seeds::derive(seed, Purpose::EvalEpisode, 0, i as u64),
-            goal: Some(Goal::sample(&mut rng)),
+            goal: Some(Goal::sample_in(range, &mut rng)),
             noise_seed: None,
         })
         .collect()
@@ -65,7 +67,7 @@ pub fn evaluate_episodes(
     seed: u64,
     n_goals: usize,
 ) -> Result<(EvalResult, Vec<crate::buffer::Episode>), LearnError> {
-    let specs = eval_specs(seed, n_goals);
+    let specs = eval_specs(seed, n_goals, &task.goal);
     let eps = collect(
         task,
         Behaviour::Mpc {
@@ -127,9 +129,13 @@ mod tests {
 
     #[test]
     fn eval_set_is_a_function_of_the_seed() {
-        let a = eval_specs(7, 20);
-        let b = eval_specs(7, 20);
-        let c = eval_specs(8, 20);
+        let paper = trifinger::GoalRange {
+            pos: 0.06,
+            yaw: 0.5,
+        };
+        let a = eval_specs(7, 20, &paper);
+        let b = eval_specs(7, 20, &paper);
+        let c = eval_specs(8, 20, &paper);
         let key = |v: &[EpisodeSpec]| {
             v.iter()
                 .map(|s| (s.seed, s.goal.unwrap().pos[0].to_bits()))
@@ -137,5 +143,29 @@ mod tests {
         };
         assert_eq!(key(&a), key(&b));
         assert_ne!(key(&a), key(&c));
+    }
+
+    #[test]
+    fn eval_goals_come_from_the_tasks_range_and_the_papers_range_gives_the_papers_goals() {
+        let paper = trifinger::GoalRange {
+            pos: 0.06,
+            yaw: 0.5,
+        };
+        let mut rng = seeds::rng(7, Purpose::EvalGoals, 0, 0);
+        let drawn: Vec<Goal> = (0..50).map(|_| Goal::sample(&mut rng)).collect();
+        let specs = eval_specs(7, 50, &paper);
+        for (s, g) in specs.iter().zip(&drawn) {
+            assert_eq!(s.goal.unwrap(), *g); // the goal sets of every earlier run
+        }
+        let near = trifinger::GoalRange {
+            pos: 0.01,
+            yaw: 0.05,
+        };
+        let specs = eval_specs(7, 200, &near);
+        for s in &specs {
+            let g = s.goal.unwrap();
+            assert!(g.pos[0].abs() <= 0.01 && g.pos[1].abs() <= 0.01 && g.yaw.abs() <= 0.05);
+        }
+        assert!(specs.iter().any(|s| s.goal.unwrap().pos[0].abs() > 0.008));
     }
 }

@@ -28,7 +28,7 @@ pub mod ycb;
 
 pub use cost::{final_cost, stage_cost, Goal};
 pub use env::{simulation_problems, Env, StepInfo, StepResult};
-pub use task::{CostWeights, Shape, Task};
+pub use task::{CostWeights, GoalRange, Shape, Task};
 
 pub use mujoco_rs;
 

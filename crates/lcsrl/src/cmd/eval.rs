@@ -552,7 +552,7 @@ fn run_pddm(args: &EvalArgs, prov: &Provenance) -> Result<()> {
         task,
         &ensemble,
         &settings,
-        &eval_specs(args.seed, args.goals),
+        &eval_specs(args.seed, args.goals, &task.goal),
     )?;
     let r = summarise(&eps);
     let wall = started.elapsed().as_secs_f64();

@@ -153,7 +153,7 @@ pub fn evaluate_pddm(
     seed: u64,
     n_goals: usize,
 ) -> Result<EvalResult, LearnError> {
-    let (eps, _) = collect_mppi(task, ensemble, s, &eval_specs(seed, n_goals))?;
+    let (eps, _) = collect_mppi(task, ensemble, s, &eval_specs(seed, n_goals, &task.goal))?;
     Ok(summarise(&eps))
 }
 
