@@ -361,3 +361,81 @@ fn an_output_onto_an_input_another_output_or_a_runs_file_is_refused_and_nothing_
     assert!(o.status.success(), "{}", stderr(&o));
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn smaller_cases_a_flat_box_a_lost_config_and_a_model_copied_beside_the_run() {
+    let d = tmpdir("smaller");
+    let out = d.join("run");
+    let cfg = short_config(&d, 2);
+    // Stopped after its first iteration (the checkpoint of iteration 1 is there).
+    let mut child = train(&cfg, &out, &[]).spawn().unwrap();
+    wait_for("the first checkpoint", || {
+        std::fs::read_to_string(out.join("metrics.jsonl"))
+            .map(|t| t.lines().count() >= 1)
+            .unwrap_or(false)
+            && out.join("checkpoint.json").is_file()
+    });
+    let _ = child.kill();
+    let _ = child.wait();
+    // A resume after config.toml was deleted: written again from the checkpoint, and said so.
+    let config = std::fs::read_to_string(out.join("config.toml")).unwrap();
+    std::fs::remove_file(out.join("config.toml")).unwrap();
+    let o = Command::new(BIN)
+        .args(["train", "--quiet", "--resume", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("written again from checkpoint.json"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("config.toml")).unwrap(),
+        config
+    );
+    // A bounds file with lo = hi is refused up front.
+    let flat = d.join("flat.json");
+    std::fs::write(&flat, r#"{"lo": [0,0,0,0,0,0], "hi": [0,0,0,0,0,0.01]}"#).unwrap();
+    let o = Command::new(BIN)
+        .args(["eval", "--goals", "2", "--model"])
+        .arg(out.join("model.json"))
+        .arg("--bounds")
+        .arg(&flat)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("lo < hi"), "{}", stderr(&o));
+    // An older iteration copied beside config.toml is not the latest: policy.json's bounds
+    // are not taken for it; a byte-for-byte copy of model.json is the latest.
+    let bounds_of = |model: &Path| {
+        let j = d.join("e.json");
+        let o = Command::new(BIN)
+            .args(["eval", "--goals", "2", "--model"])
+            .arg(model)
+            .arg("--json")
+            .arg(&j)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&j).unwrap()).unwrap();
+        v["bounds_from"].as_str().unwrap().to_string()
+    };
+    let old = out.join("old.json");
+    std::fs::copy(out.join("models/iter_000.json"), &old).unwrap();
+    let same = out.join("same.json");
+    std::fs::copy(out.join("model.json"), &same).unwrap();
+    assert!(
+        bounds_of(&old).contains("not this model's"),
+        "{}",
+        bounds_of(&old)
+    );
+    assert!(
+        bounds_of(&same).ends_with("policy.json"),
+        "{}",
+        bounds_of(&same)
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}

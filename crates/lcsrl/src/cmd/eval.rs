@@ -265,16 +265,20 @@ fn from(p: &Option<PathBuf>) -> String {
         .unwrap_or_default()
 }
 
-/// The run folder a model lies in, and whether the model is the run's latest (it lies in
-/// the run folder itself, not in its `models/`): its folder if that holds config.toml, or
-/// the run above `models/` (models/iter_NNN.json).
+/// The run folder a model lies in, and whether the model is the run's latest (RUN/model.json or
+/// a byte-for-byte copy beside it, not a file of its `models/`): its folder if that holds
+/// config.toml, or the run above `models/` (models/iter_NNN.json).
 fn run_folder_of(model: &Path) -> Option<(PathBuf, bool)> {
     let dir = model
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     if dir.join("config.toml").is_file() {
-        return Some((dir.to_path_buf(), true));
+        // The latest model is RUN/model.json, or a file beside it with the same bytes (another
+        // file there, a copy of an older iteration say, is not what policy.json's bounds are for).
+        let latest = model.file_name().is_some_and(|n| n == "model.json")
+            || std::fs::read(model).ok() == std::fs::read(dir.join("model.json")).ok();
+        return Some((dir.to_path_buf(), latest));
     }
     let up = dir
         .parent()
@@ -425,7 +429,7 @@ fn read_plan_cost(p: &Path) -> Result<Option<trifinger::CostWeights>> {
     Ok(Some(w))
 }
 
-/// A bounds file: lo and hi of the task's action size, finite, lo ≤ hi.
+/// A bounds file: lo and hi of the task's action size, finite, lo < hi.
 fn read_bounds(p: &Path) -> Result<Bounds> {
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
     parse_bounds(&text, &format!("bounds file {}", p.display()))
@@ -439,9 +443,9 @@ pub fn parse_bounds(text: &str, what: &str) -> Result<Bounds> {
         bail!("{what}: lo and hi need {} entries each", trifinger::NU);
     }
     if b.lo.iter().chain(&b.hi).any(|v| !v.is_finite())
-        || b.lo.iter().zip(&b.hi).any(|(l, h)| l > h)
+        || b.lo.iter().zip(&b.hi).any(|(l, h)| l >= h)
     {
-        bail!("{what}: lo and hi must be finite numbers with lo ≤ hi");
+        bail!("{what}: lo and hi must be finite numbers with lo < hi (a box of no width leaves the planner nothing to choose)");
     }
     Ok(b)
 }

@@ -219,6 +219,9 @@ pub fn run_with(
         }
         Some(run)
     };
+    if args.resume {
+        restore_config(out)?;
+    }
     match inspect_run_folder(out)? {
         Folder::Foreign(found) => return Err(foreign_folder_error(out, &found)),
         Folder::Missing | Folder::Empty if args.resume => bail!(
@@ -318,6 +321,30 @@ pub fn run_with(
     }
     bar.finish_and_clear();
     print_summary(out, &state);
+    Ok(())
+}
+
+/// `--resume` of a folder whose config.toml is gone but whose checkpoint.json is a run's:
+/// config.toml is written again from the checkpoint's configuration (it is what the checkpoint
+/// resumes with anyway), and said so.
+fn restore_config(out: &Path) -> Result<()> {
+    let (config, ckpt) = (out.join("config.toml"), checkpoint_path(out));
+    if config.exists() || !ckpt.is_file() {
+        return Ok(());
+    }
+    let text =
+        std::fs::read_to_string(&ckpt).with_context(|| format!("reading {}", ckpt.display()))?;
+    let run = Run::from_checkpoint(&text).with_context(|| {
+        format!(
+            "--resume: {} has no config.toml, and its checkpoint.json is not a run's",
+            out.display()
+        )
+    })?;
+    write_atomic(&config, state_config_toml(run.cfg()).as_bytes())?;
+    errln!(
+        "note: {} was missing; written again from checkpoint.json's configuration",
+        config.display()
+    );
     Ok(())
 }
 
