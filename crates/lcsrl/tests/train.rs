@@ -250,3 +250,90 @@ fn a_pddm_run_trains_and_its_ensemble_evaluates_to_the_runs_own_figures() {
     );
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// Kills `lcsrl train` (SIGKILL) at `cuts` moments of its run and resumes it each time until
+/// it is done; returns the number of kills that hit a live process.
+fn train_with_kills(cfg: &Path, out: &Path, seed: u64, cuts: &[Duration]) -> usize {
+    let mut hits = 0;
+    let mut first = true;
+    for &at in cuts {
+        let mut c = Command::new(BIN);
+        c.args(["train", "--seed", &seed.to_string(), "--quiet", "--config"])
+            .arg(cfg)
+            .arg("--out")
+            .arg(out);
+        if !first {
+            c.arg("--resume");
+        }
+        let mut child = c
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(at);
+        if let Ok(None) = child.try_wait() {
+            let _ = child.kill();
+            hits += 1;
+        }
+        let _ = child.wait();
+        // A kill before the first checkpoint leaves nothing to resume: start again.
+        first = !out.join("checkpoint.json").is_file();
+    }
+    let mut extra = vec![];
+    if !first {
+        extra.push("--resume");
+    }
+    let o = train(cfg, out, seed, &extra);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    hits
+}
+
+#[test]
+fn kills_at_random_moments_resume_to_the_uninterrupted_numbers() {
+    // vio and lcs-rl (warm-up, hand-over, PPO), each killed at moments drawn from a seeded
+    // generator over its uninterrupted wall time: mid-fit, mid-rollout, mid-write.
+    let d = tmpdir("random-kills");
+    let vio = short_config(&d.join("vio"), 4);
+    let rl = d.join("rl.toml");
+    std::fs::write(
+        &rl,
+        format!(
+            "task = \"cube\"\nmethod = \"lcs-rl\"\n[warmup]\nrandom_rollouts = 2\nrandom_epochs = 20\n\
+             rollouts_per_iter = 2\nepochs_per_iter = 5\niterations = 2\n[ppo]\nrollouts_per_iter = 2\n\
+             epochs = 2\nminibatch = 20\nvalue_epochs = 3\nwarmup_minutes = {}\ntotal_minutes = {}\n\
+             [eval]\nn_goals = 3\n",
+            80.0 / 600.0,
+            200.0 / 600.0
+        ),
+    )
+    .unwrap();
+    let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut uniform = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    for (name, cfg) in [("vio", &vio), ("lcs-rl", &rl)] {
+        let full = d.join(format!("{name}-full"));
+        let t = Instant::now();
+        let o = train(cfg, &full, 4, &[]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let wall = t.elapsed();
+        let cuts: Vec<Duration> = (0..4)
+            .map(|_| wall.mul_f64(0.1 + 0.8 * uniform()))
+            .collect();
+        let cut = d.join(format!("{name}-cut"));
+        let hits = train_with_kills(cfg, &cut, 4, &cuts);
+        assert!(hits >= 1, "{name}: no kill hit a live run ({cuts:?})");
+        assert_eq!(metrics(&cut), metrics(&full), "{name}");
+        for f in ["model.json", "policy.json"] {
+            assert_eq!(
+                std::fs::read(cut.join(f)).ok(),
+                std::fs::read(full.join(f)).ok(),
+                "{name}: {f}"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

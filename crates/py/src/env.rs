@@ -412,6 +412,10 @@ struct VecInner {
 /// released). Autoreset is Gymnasium's next-step mode: the step after an episode's last one
 /// resets that environment (seed: its previous episode's seed + N) and returns x₀ with
 /// reward 0.
+/// The most environments a vector environment holds (more would abort the interpreter on
+/// allocation rather than raise).
+pub const MAX_ENVS: usize = 4096;
+
 #[pyclass(name = "RawVecEnv", module = "lcsrl")]
 pub struct PyVecEnv {
     inner: Mutex<VecInner>,
@@ -524,6 +528,11 @@ impl PyVecEnv {
         if num_envs == 0 {
             return Err(value_err("num_envs must be at least 1"));
         }
+        if num_envs > MAX_ENVS {
+            return Err(value_err(format!(
+                "num_envs = {num_envs}: at most {MAX_ENVS} (each environment holds its own MuJoCo data)"
+            )));
+        }
         let workers = workers.unwrap_or_else(|| {
             std::thread::available_parallelism()
                 .map(|n| n.get())
@@ -532,6 +541,11 @@ impl PyVecEnv {
         });
         if workers == 0 {
             return Err(value_err("workers must be at least 1"));
+        }
+        if workers > num_envs {
+            return Err(value_err(format!(
+                "workers = {workers}: at most num_envs ({num_envs}); a worker steps whole environments"
+            )));
         }
         let task = task_or_cube(task)?;
         let first = py.detach(|| Env::new(&task.task)).map_err(task_err)?;

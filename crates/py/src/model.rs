@@ -78,6 +78,10 @@ impl PyLcs {
     }
 }
 
+/// The largest nx, nu or nλ `Lcs.random` makes (a bigger one would abort the interpreter on
+/// allocation rather than raise).
+const MAX_DIM: usize = 1000;
+
 #[pymethods]
 impl PyLcs {
     /// Parameters of the given dimensions, every entry of Θ uniform in ±`scale` (the
@@ -98,9 +102,20 @@ impl PyLcs {
                 "dimensions must be positive: nx={nx}, nu={nu}, nl={nl}"
             )));
         }
-        if !(s.is_finite() && s >= 0.0 && scale.is_finite() && scale >= 0.0) {
+        for (name, n) in [("nx", nx), ("nu", nu), ("nl", nl)] {
+            if n > MAX_DIM {
+                return Err(value_err(format!(
+                    "{name} = {n}: at most {MAX_DIM} (the model's matrices grow with its square)"
+                )));
+            }
+        }
+        // s > 0 as a model file needs (F = G Gᵀ + s·I + H − Hᵀ must stay positive definite).
+        if !(s.is_finite() && s > 0.0) {
+            return Err(value_err(format!("s = {s}: must be positive and finite")));
+        }
+        if !(scale.is_finite() && scale >= 0.0) {
             return Err(value_err(format!(
-                "s = {s} and scale = {scale} must be finite and non-negative"
+                "scale = {scale}: must be finite and non-negative"
             )));
         }
         let dims = LcsDims { nx, nu, nl };
@@ -128,8 +143,16 @@ impl PyLcs {
         })
     }
 
-    /// Writes the model as `model.json` (atomically).
+    /// Writes the model as `model.json` (atomically) into an existing folder.
     fn save(&self, path: PathBuf) -> PyResult<()> {
+        let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
+        if let Some(d) = dir.filter(|d| !d.is_dir()) {
+            return Err(pyo3::exceptions::PyFileNotFoundError::new_err(format!(
+                "Lcs.save({}): no folder {} (create it first)",
+                path.display(),
+                d.display()
+            )));
+        }
         self.params.save(&path).map_err(lcs_err)
     }
 

@@ -237,17 +237,24 @@ impl PyMpc {
 }
 
 /// Input bounds from None (the task's ±action_bound), a (lo, hi) pair, a dict with `lo` and
-/// `hi`, or a JSON file such as a run's `policy.json`.
-fn bounds_arg(obj: Option<&Bound<'_, PyAny>>, action_bound: f64) -> PyResult<Bounds> {
+/// `hi`, or a JSON file such as a run's `policy.json`; with the planner's cost weights that
+/// such a file holds beside its bounds (`plan_cost` of a run with `ppo.learn_cost`, what
+/// `lcsrl eval` plans with), if any.
+fn bounds_arg(
+    obj: Option<&Bound<'_, PyAny>>,
+    action_bound: f64,
+) -> PyResult<(Bounds, Option<trifinger::CostWeights>)> {
     let Some(obj) = obj else {
-        return Ok(Bounds::symmetric(NU, action_bound));
+        return Ok((Bounds::symmetric(NU, action_bound), None));
     };
+    let mut plan_cost = None;
     let (lo, hi) = if let Ok(p) = obj.extract::<std::path::PathBuf>() {
         let text = std::fs::read_to_string(&p).map_err(|e| {
             pyo3::exceptions::PyOSError::new_err(format!("bounds: reading {}: {e}", p.display()))
         })?;
         let b = lcsrl::cmd::eval::parse_bounds(&text, &p.display().to_string())
             .map_err(crate::errors::anyhow_err)?;
+        plan_cost = lcsrl::cmd::eval::read_plan_cost(&p).map_err(crate::errors::anyhow_err)?;
         (b.lo, b.hi)
     } else if let Ok(d) = obj.cast::<PyDict>() {
         let get = |k: &str| -> PyResult<Vec<f64>> {
@@ -269,14 +276,15 @@ fn bounds_arg(obj: Option<&Bound<'_, PyAny>>, action_bound: f64) -> PyResult<Bou
             lo[i], hi[i]
         )));
     }
-    Ok(Bounds { lo, hi })
+    Ok((Bounds { lo, hi }, plan_cost))
 }
 
 #[pymethods]
 impl PyMpc {
     /// The LCS-MPC of `model` on `task` (its cost weights, eq. 13). Settings default to
     /// `[mpc]` of a run configuration (`horizon` 5, `epsilon` 1e-5, `solver` "native");
-    /// `bounds` to the task's ±action_bound (a run's `policy.json` gives its trust region).
+    /// `bounds` to the task's ±action_bound (a run's `policy.json` gives its trust region, and
+    /// the cost weights it learned, `plan_cost`, when it holds them, as `lcsrl eval` plans).
     #[new]
     #[pyo3(signature = (model, task=None, *, horizon=None, epsilon=None, solver=None, bounds=None, native_mu_warm=None, native_warm=None))]
     #[allow(clippy::too_many_arguments)]
@@ -325,8 +333,8 @@ impl PyMpc {
                 }
             };
         }
-        let bounds = bounds_arg(bounds, task.task.action_bound)?;
-        let weights = task.task.cost.clone();
+        let (bounds, plan_cost) = bounds_arg(bounds, task.task.action_bound)?;
+        let weights = plan_cost.unwrap_or_else(|| task.task.cost.clone());
         let policy = MpcPolicy::new(model.params.to_lcs(), &weights, &settings, &bounds)
             .map_err(learn_err)?;
         Ok(Self {

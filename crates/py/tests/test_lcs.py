@@ -103,3 +103,22 @@ def test_bad_inputs_raise_clear_errors(model_path, tmp_path):
     bad.write_text('{"format": "lcsrl-lcs-v1"}')
     with pytest.raises(ValueError, match="malformed model file"):
         lcsrl.Lcs.load(bad)
+
+
+def test_absurd_sizes_and_unloadable_models_are_refused_before_they_are_made(tmp_path):
+    # Each would abort the interpreter on allocation, or save a file Lcs.load refuses.
+    with pytest.raises(ValueError, match="nx = 100000: at most 1000"):
+        lcsrl.Lcs.random(nx=100000)
+    with pytest.raises(ValueError, match="s = 0: must be positive"):
+        lcsrl.Lcs.random(s=0.0)
+    with pytest.raises(ValueError, match="num_envs = 1000000000: at most 4096"):
+        lcsrl.RawVecEnv("cube", 10**9)
+    with pytest.raises(ValueError, match="workers = 8: at most num_envs"):
+        lcsrl.RawVecEnv("cube", 2, workers=8)
+    # save writes into an existing folder; a missing one is named, not made.
+    m = lcsrl.Lcs.random(seed=1)
+    with pytest.raises(FileNotFoundError, match="no folder .*nowhere"):
+        m.save(tmp_path / "nowhere" / "model.json")
+    assert not (tmp_path / "nowhere").exists()
+    m.save(tmp_path / "model.json")
+    assert lcsrl.Lcs.load(tmp_path / "model.json") == m

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -88,3 +90,24 @@ def test_a_failed_solve_raises_solve_error(model_path):
     with pytest.raises(lcsrl.SolveError):
         for seed in range(20):
             mpc.solve(np.full(9, 0.01 * seed), np.array([0.05, 0.05, 0.5]), warm=False)
+
+
+def test_a_policy_file_with_learned_cost_weights_plans_with_them(model_path, tmp_path):
+    # A run with ppo.learn_cost keeps the planner's weights beside its bounds (plan_cost of
+    # policy.json), which `lcsrl eval` plans with; so does Mpc(bounds=policy.json).
+    model = lcsrl.Lcs.load(model_path)
+    box = {"lo": [-0.015] * 6, "hi": [0.015] * 6}
+    plain = tmp_path / "plain.json"
+    plain.write_text(json.dumps(box))
+    costly = dict(box)
+    costly["plan_cost"] = {
+        "tip_obj": 10.0, "obj_pos": 200.0, "obj_yaw": 0.3, "u": 2.0e6,
+        "final_tip_obj": 6.0, "final_obj_pos": 200.0, "final_obj_yaw": 1.5,
+    }
+    learned = tmp_path / "policy.json"
+    learned.write_text(json.dumps(costly))
+    x, g = np.zeros(9), np.array([0.05, 0.0, 0.3])
+    u_plain = lcsrl.Mpc(model, "cube", bounds=plain).solve(x, g).u0
+    u_learned = lcsrl.Mpc(model, "cube", bounds=learned).solve(x, g).u0
+    # 10 000 times the task's weight on u: the plan barely moves.
+    assert np.linalg.norm(u_learned) < 0.1 * np.linalg.norm(u_plain)

@@ -411,7 +411,7 @@ fn bounds_file(args: &EvalArgs, prov: &Provenance) -> (Option<PathBuf>, String) 
 
 /// The cost weights a policy file holds beside its bounds (a run's policy.json with
 /// `ppo.learn_cost`), if any: finite and non-negative.
-fn read_plan_cost(p: &Path) -> Result<Option<trifinger::CostWeights>> {
+pub fn read_plan_cost(p: &Path) -> Result<Option<trifinger::CostWeights>> {
     let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
     let v: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("malformed {}", p.display()))?;

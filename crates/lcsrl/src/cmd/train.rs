@@ -166,7 +166,7 @@ pub fn task_label(task: &str) -> &str {
 }
 
 /// A task's label names folders under the experiment's root and reaches the Slurm job
-/// scripts, so it must be a plain name: ASCII letters, digits, `-`, `_` and `.`, not starting
+/// scripts, so it must be a plain name: letters and digits (Unicode's), `-`, `_` and `.`, not starting
 /// with `.` or `-`; and a task file may not take a built-in task's name (its cells would share
 /// the built-in's folders, e.g. with the cube cells of transfer).
 pub fn check_task_label(task: &str) -> Result<&str> {
@@ -175,11 +175,11 @@ pub fn check_task_label(task: &str) -> Result<&str> {
         && !label.starts_with(['.', '-'])
         && label
             .chars()
-            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+            .all(|c| c.is_alphanumeric() || matches!(c, '-' | '_' | '.'));
     if !plain {
         bail!(
             "task {task:?}: its name {label:?} would name the cells' folders and Slurm jobs; a task's \
-             name (a task file's stem) must be ASCII letters, digits, '-', '_' or '.', not starting \
+             name (a task file's stem) must be letters, digits, '-', '_' or '.', not starting \
              with '.' or '-': rename the file"
         );
     }
@@ -527,5 +527,29 @@ mod tests {
         }
         let e = check_task_label("my/cube.toml").unwrap_err().to_string();
         assert!(e.contains("built-in task \"cube\""), "{e}");
+        assert_eq!(check_task_label("x/würfel-漢.toml").unwrap(), "würfel-漢");
+    }
+
+    proptest::proptest! {
+        /// Whatever a task file is called, an accepted name is one ordinary path component
+        /// under the experiment's root, not a built-in's, and nothing a shell reads specially.
+        #[test]
+        fn an_accepted_task_name_is_one_plain_folder_under_the_root(
+            name in r#"([a-zA-Z0-9 '"$`;|&()/.é漢_-]{0,12}|cube|mug|\.\.|\.)"#
+        ) {
+            let file = format!("tasks/{name}.toml");
+            if let Ok(label) = check_task_label(&file) {
+                let root = Path::new("/grid");
+                let dir = root.join(label);
+                proptest::prop_assert_eq!(dir.parent(), Some(root));
+                let parts: Vec<_> = Path::new(label).components().collect();
+                proptest::prop_assert!(matches!(parts[..], [std::path::Component::Normal(_)]));
+                proptest::prop_assert!(!trifinger::Task::builtin_names().contains(&label));
+                proptest::prop_assert!(label
+                    .chars()
+                    .all(|c| c.is_alphanumeric() || "-_.".contains(c)));
+                proptest::prop_assert!(!label.starts_with('.') && !label.starts_with('-'));
+            }
+        }
     }
 }

@@ -426,4 +426,51 @@ mod tests {
     fn paths_are_quoted_for_the_job_script() {
         assert_eq!(shell_quote("/a b/it's"), r"'/a b/it'\''s'");
     }
+
+    /// The job script run by a real `sh` with a printer for lcsrl: it prints the root and the cell
+    /// name exactly, whatever they hold (defence in depth: the grid refuses such labels).
+    fn script_says(root: &Path, task: &str) -> String {
+        // What the job execs for lcsrl: prints its arguments, one a line, unaltered.
+        let say = std::env::temp_dir().join(format!("lcsrl-say-{}.sh", std::process::id()));
+        std::fs::write(&say, "#!/bin/sh\nprintf '%s\\n' \"$@\"\n").unwrap();
+        std::process::Command::new("chmod")
+            .arg("+x")
+            .arg(&say)
+            .status()
+            .unwrap();
+        let opts = SlurmOptions {
+            exe: say,
+            cpus_per_cell: 1,
+            sbatch_args: vec![],
+        };
+        std::fs::create_dir_all(root.join("slurm")).unwrap();
+        let script = job_script(root, task, "vio", &opts).unwrap();
+        let o = std::process::Command::new("sh")
+            .arg(&script)
+            .env("SLURM_ARRAY_TASK_ID", "7")
+            .current_dir(root)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8(o.stdout).unwrap()
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(48))]
+        #[test]
+        fn a_job_script_runs_nothing_its_names_spell(
+            name in r#"[a-zA-Z0-9 '"$`;|&()<>*?~!#{}\\\[\]=.é漢-]{1,24}"#
+        ) {
+            let root = std::env::temp_dir()
+                .join(format!("lcsrl-script-{}", std::process::id()))
+                .join(format!("a b$(x)'{}", name.len()));
+            let said = script_says(&root, &name);
+            let want = format!("experiment\ncell\n{}\n{name}/vio/seed7\n", root.display());
+            proptest::prop_assert_eq!(said, want);
+            // Nothing the name spells ran: the only file the script's folder holds is itself.
+            let files: Vec<_> = std::fs::read_dir(&root).unwrap().map(|e| e.unwrap().file_name()).collect();
+            proptest::prop_assert_eq!(files, vec![std::ffi::OsString::from("slurm")]);
+            let _ = std::fs::remove_dir_all(&root);
+        }
+    }
 }
