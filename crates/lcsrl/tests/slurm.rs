@@ -144,10 +144,10 @@ fn wait_for_jobs(conf: &str, out: &Path) {
 const CELLS: [&str; 6] = [
     "cube/vio/seed1",
     "cube/vio/seed2",
-    "cube-real-kp3000/vio/seed1",
-    "cube-real-kp3000/vio/seed2",
-    "cube-real-kp3000/vio-from-cube/seed1",
-    "cube-real-kp3000/vio-from-cube/seed2",
+    "kp3000-é漢/vio/seed1",
+    "kp3000-é漢/vio/seed2",
+    "kp3000-é漢/vio-from-cube/seed1",
+    "kp3000-é漢/vio-from-cube/seed2",
 ];
 
 #[test]
@@ -164,7 +164,9 @@ fn a_grid_on_slurm_gives_the_local_numbers_and_a_cancelled_cell_resumes() {
          epochs_per_iter = 5\niterations = 30\n[eval]\nn_goals = 3\nevery = 10\n",
     )
     .unwrap();
-    let task_file = repo().join("configs/cube-real-kp3000.toml");
+    // A task file whose name is not ASCII (its cells' folders and Slurm job names carry it).
+    let task_file = d.join("kp3000-é漢.toml");
+    std::fs::copy(repo().join("configs/cube-real-kp3000.toml"), &task_file).unwrap();
     let paper = |out: &Path, extra: &[&str]| {
         let mut c = Command::new(BIN);
         c.args([
@@ -263,9 +265,7 @@ fn a_grid_on_slurm_gives_the_local_numbers_and_a_cancelled_cell_resumes() {
             .rfind(&format!("done cube/vio/seed{s} "))
             .unwrap_or_else(|| panic!("{log}"));
         let start = log
-            .rfind(&format!(
-                "start cube-real-kp3000/vio-from-cube/seed{s} from"
-            ))
+            .rfind(&format!("start kp3000-é漢/vio-from-cube/seed{s} from"))
             .unwrap_or_else(|| panic!("{log}"));
         assert!(done < start, "{log}");
     }
