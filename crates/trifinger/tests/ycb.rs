@@ -141,7 +141,7 @@ fn tip_on_object_force(env: &Env, i: usize) -> f64 {
 
 #[test]
 fn a_fingertip_pushes_with_about_0_3_newton_too_little_for_the_real_masses() {
-    // The finding behind the YCB tasks' masses (README "YCB objects"): the OSC commands an
+    // The finding behind the YCB tasks' masses (docs/trifinger.md, "YCB objects"): the OSC commands an
     // acceleration, kp Δp with Δp <= 0.015 m (target = current tip + u), so a blocked
     // fingertip pushes with about Λ kp 0.015 m, Λ = (J M⁻¹ Jᵀ)⁻¹ its reflected mass (a few
     // tens of grams). An immovable cube: each finger in turn pushes toward it for 3 s.

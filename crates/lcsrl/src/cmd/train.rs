@@ -32,7 +32,7 @@ pub struct TrainArgs {
     /// Run seed, 0 to 2⁶³ − 1 [config: seed; default: 0].
     #[arg(long, value_name = "SEED", value_parser = crate::opts::run_seed())]
     pub seed: Option<u64>,
-    /// Run folder: new, empty, or one of lcsrl train's own runs (see the README's folder
+    /// Run folder: new, empty, or one of lcsrl train's own runs (see docs/usage.md's folder
     /// rules); locked while this process writes it.
     #[arg(long, value_name = "DIR")]
     pub out: PathBuf,

@@ -15,7 +15,7 @@
 //! Training uses candle (candle-core/candle-nn 0.11.1). The planner's batched forward pass
 //! (N × K MLP evaluations per horizon step) runs either through candle or through a plain
 //! Rust loop over the same `f32` weights (`pddm.forward = "candle" | "rust"`); both were
-//! measured with `lcsrl bench pddm` (see README) and the default is the faster one there:
+//! measured with `lcsrl bench pddm` (docs/benchmarks.md) and the default is the faster one there:
 //! `candle` (its gemm kernels beat the auto-vectorised plain loop several times over at
 //! N = 700, rows × 250 × 250).
 //!
