@@ -167,7 +167,18 @@ impl PyTask {
 /// What one step gives Python: x_{t+1}, reward, done, success, position and yaw errors,
 /// the cost, the cost's goal-free part (C with the goal at the object's own pose), and the
 /// object pose of x_t (the achieved goal before the step).
-type StepOut = ([f64; NX], f64, bool, bool, f64, f64, f64, f64, [f64; 3]);
+type StepOut = (
+    [f64; NX],
+    f64,
+    bool,
+    bool,
+    f64,
+    f64,
+    f64,
+    f64,
+    [f64; 3],
+    [f64; 2],
+);
 
 /// One step with what goal relabelling needs.
 fn step_env(env: &mut Env, u: &[f64]) -> Result<StepOut, trifinger::TaskError> {
@@ -183,7 +194,18 @@ fn step_env(env: &mut Env, u: &[f64]) -> Result<StepOut, trifinger::TaskError> {
         pos: [x[0], x[1]],
         yaw: x[2],
     };
-    let goal_free = stage_cost(&env.task().cost, &x, &uc, &own);
+    let w = &env.task().cost;
+    let goal_free = stage_cost(w, &x, &uc, &own);
+    // Its two terms apart, each exactly as eq. 13's sum holds it (the other terms exact
+    // zeros): the fingertips' (u = 0) and the action's (tips on the object). With them
+    // compute_reward repeats the step's sum term by term, equal to the last bit.
+    let tip_obj = stage_cost(w, &x, &[0.0; NU], &own);
+    let mut on_obj = x;
+    for i in 0..3 {
+        on_obj[3 + 2 * i] = x[0];
+        on_obj[4 + 2 * i] = x[1];
+    }
+    let u_term = stage_cost(w, &on_obj, &uc, &own);
     Ok((
         r.state,
         r.reward,
@@ -194,6 +216,7 @@ fn step_env(env: &mut Env, u: &[f64]) -> Result<StepOut, trifinger::TaskError> {
         r.info.cost,
         goal_free,
         [x[0], x[1], x[2]],
+        [tip_obj, u_term],
     ))
 }
 
@@ -272,9 +295,11 @@ impl PyEnv {
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
     ) -> PyResult<(Bound<'py, PyArray1<f64>>, f64, bool, Info<'py>)> {
-        let (x, reward, done, success, pos_err, yaw_err, cost, goal_free, prev) =
+        let (x, reward, done, success, pos_err, yaw_err, cost, goal_free, prev, terms) =
             self.step_tuple_inner(action)?;
         let info = PyDict::new(py);
+        info.set_item("cost_tip_obj", terms[0])?;
+        info.set_item("cost_u", terms[1])?;
         info.set_item("success", success)?;
         info.set_item("pos_err", pos_err)?;
         info.set_item("yaw_err", yaw_err)?;
@@ -301,8 +326,9 @@ impl PyEnv {
         f64,
         f64,
         Bound<'py, PyArray1<f64>>,
+        (f64, f64),
     )> {
-        let (x, reward, done, success, pos_err, yaw_err, cost, goal_free, prev) =
+        let (x, reward, done, success, pos_err, yaw_err, cost, goal_free, prev, terms) =
             self.step_tuple_inner(action)?;
         Ok((
             vec1(py, x.to_vec()),
@@ -314,6 +340,7 @@ impl PyEnv {
             cost,
             goal_free,
             vec1(py, prev.to_vec()),
+            (terms[0], terms[1]),
         ))
     }
 
@@ -408,14 +435,14 @@ struct VecInner {
     needs_reset: Vec<bool>,
 }
 
-/// N TriFinger environments stepped in parallel in Rust (`workers` threads, the GIL
-/// released). Autoreset is Gymnasium's next-step mode: the step after an episode's last one
-/// resets that environment (seed: its previous episode's seed + N) and returns x₀ with
-/// reward 0.
 /// The most environments a vector environment holds (more would abort the interpreter on
 /// allocation rather than raise).
 pub const MAX_ENVS: usize = 4096;
 
+/// N TriFinger environments stepped in parallel in Rust (`workers` threads, the GIL
+/// released). Autoreset is Gymnasium's next-step mode: the step after an episode's last one
+/// resets that environment (seed: its previous episode's seed + N) and returns x₀ with
+/// reward 0.
 #[pyclass(name = "RawVecEnv", module = "lcsrl")]
 pub struct PyVecEnv {
     inner: Mutex<VecInner>,
@@ -639,6 +666,8 @@ impl PyVecEnv {
         let mut yaw_err = vec![0.0; n];
         let mut cost = vec![0.0; n];
         let mut goal_free = vec![0.0; n];
+        let mut tip_obj = vec![0.0; n];
+        let mut u_term = vec![0.0; n];
         let mut prev = Vec::with_capacity(n * 3);
         let mut reset = vec![false; n];
         let mut first_err = None;
@@ -652,7 +681,9 @@ impl PyVecEnv {
                     prev.extend_from_slice(&x[..3]);
                 }
                 Ok(Slot::Step(s)) => {
-                    let (x, r, d, su, pe, ye, c, gf, p) = *s;
+                    let (x, r, d, su, pe, ye, c, gf, p, terms) = *s;
+                    tip_obj[i] = terms[0];
+                    u_term[i] = terms[1];
                     obs.extend_from_slice(&x);
                     rew[i] = r;
                     done[i] = d;
@@ -690,6 +721,8 @@ impl PyVecEnv {
         info.set_item("yaw_err", vec1(py, yaw_err))?;
         info.set_item("cost", vec1(py, cost))?;
         info.set_item("cost_goal_free", vec1(py, goal_free))?;
+        info.set_item("cost_tip_obj", vec1(py, tip_obj))?;
+        info.set_item("cost_u", vec1(py, u_term))?;
         info.set_item("prev_achieved_goal", vec2(py, prev, n, 3))?;
         info.set_item("goal", vec2(py, goals, n, 3))?;
         info.set_item("reset", vec1_bool(py, reset))?;

@@ -106,19 +106,19 @@ def test_compute_reward_relabels_exactly():
     steps = _episode(env, 5, actions)
     # The step's own goal gives the step's reward.
     for obs, r, info in steps:
-        assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == pytest.approx(r, rel=1e-12, abs=1e-12)
+        assert env.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == r  # to the bit
     # Batched, with info as a list of dicts.
     ag = np.stack([o["achieved_goal"] for o, _, _ in steps])
     dg = np.stack([o["desired_goal"] for o, _, _ in steps])
     infos = [i for _, _, i in steps]
-    np.testing.assert_allclose(env.compute_reward(ag, dg, infos), [r for _, r, _ in steps], rtol=1e-12)
+    np.testing.assert_array_equal(env.compute_reward(ag, dg, infos), [r for _, r, _ in steps])
     # Another goal: the reward the same episode (same seed, same actions) gets when that goal is
     # set at the reset (the trajectory does not depend on the goal).
     other = np.array([0.03, -0.02, 0.4])
     relabelled = _episode(env, 5, actions, goal=other)
     for (o1, _, i1), (o2, r2, _) in zip(steps, relabelled):
         np.testing.assert_array_equal(o1["observation"], o2["observation"])
-        assert env.compute_reward(o1["achieved_goal"], other, i1) == pytest.approx(r2, rel=1e-12, abs=1e-12)
+        assert env.compute_reward(o1["achieved_goal"], other, i1) == r2
     # The last step's goal where the object ended: success, no fail penalty.
     last_obs, _, last_info = steps[-1]
     reached = last_obs["achieved_goal"]
@@ -219,3 +219,30 @@ def test_bad_inputs_raise_clear_errors():
         lcsrl.RawVecEnv("cube", 0)
     with pytest.raises(ValueError, match="unknown scripted policy"):
         lcsrl.ScriptedPolicy("cube", "dance")
+
+
+@pytest.mark.parametrize("task", ["cube", "mug", "wrench"])
+def test_every_steps_reward_is_compute_reward_to_the_bit_and_success_is_fetchs(task):
+    # Stable-Baselines3's check_env(env.unwrapped) asserts this equality exactly; FetchPush's
+    # success flag is info["is_success"] (float32), and the registry knows the episode length.
+    env = gym.make(lcsrl.env_id(task))
+    assert env.spec.max_episode_steps == lcsrl.Task(task).episode_len
+    u = env.unwrapped
+    rng = np.random.default_rng(1)
+    for seed in range(6):
+        obs, _ = env.reset(seed=seed)
+        truncated = False
+        while not truncated:
+            obs, r, _, truncated, info = env.step(env.action_space.sample() if seed % 2 else
+                                                  rng.uniform(-0.015, 0.015, 6))
+            assert u.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == r
+            assert isinstance(info["is_success"], np.float32)
+            assert info["is_success"] == float(info["success"])
+    venv = lcsrl.TriFingerVectorEnv(task, num_envs=3, workers=1)
+    obs, _ = venv.reset(seed=2)
+    for _ in range(lcsrl.Task(task).episode_len):
+        obs, r, _, _, info = venv.step(rng.uniform(-0.015, 0.015, (3, 6)))
+        live = ~info["reset"]
+        np.testing.assert_array_equal(
+            venv.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)[live], r[live])
+        assert info["is_success"].dtype == np.float32

@@ -59,6 +59,13 @@ def _observation_space() -> spaces.Dict:
     )
 
 
+def _stacked(info: Any, key: str) -> np.ndarray:
+    """``info[key]`` of an info dict, or stacked over a sequence of them."""
+    if isinstance(info, dict):
+        return np.asarray(info[key], dtype=np.float64)
+    return np.array([i[key] for i in info], np.float64)
+
+
 class _GoalReward:
     """compute_reward shared by the single and the vector environment."""
 
@@ -79,20 +86,30 @@ class _GoalReward:
         ``achieved_goal``); ``desired_goal``: the goal to score against; ``info``: the step's
         info dict (or a sequence of them, or a dict of stacked arrays), which holds
         ``prev_achieved_goal`` (the pose before the step, on which the cost is evaluated),
-        ``cost_goal_free`` (the cost's goal-free terms) and ``is_last``. With the step's own
-        goal this is the step's reward (to rounding). Shapes (3,) or (B, 3) → float or (B,).
+        ``cost_tip_obj`` and ``cost_u`` (the cost's goal-free terms; ``cost_goal_free`` is
+        their sum) and ``is_last``. With the step's own goal this is the step's reward, equal
+        to the last bit (the same terms summed in the same order). Shapes (3,) or (B, 3) →
+        float or (B,). Stable-Baselines3's ``HerReplayBuffer`` passes the stored infos only
+        with ``replay_buffer_kwargs={"copy_info_dict": True}``.
         """
         ag = np.asarray(achieved_goal, dtype=np.float64)
         dg = np.asarray(desired_goal, dtype=np.float64)
         if isinstance(info, dict):
+            info_keys = info
             prev = np.asarray(info["prev_achieved_goal"], dtype=np.float64)
-            free = np.asarray(info["cost_goal_free"], dtype=np.float64)
             last = np.asarray(info["is_last"], dtype=bool)
         else:
             info = list(info)
+            info_keys = info[0] if info else {}
             prev = np.stack([np.asarray(i["prev_achieved_goal"], np.float64) for i in info])
-            free = np.array([i["cost_goal_free"] for i in info], np.float64)
             last = np.array([i["is_last"] for i in info], bool)
+        if "cost_tip_obj" in info_keys:
+            # eq. 13's terms in the order the step sums them: equal to its reward to the bit.
+            tip = _stacked(info, "cost_tip_obj")
+            cu = _stacked(info, "cost_u")
+        else:
+            tip = _stacked(info, "cost_goal_free")
+            cu = 0.0
         if ag.shape[-1:] != (3,) or dg.shape[-1:] != (3,) or prev.shape[-1:] != (3,):
             raise ValueError(
                 f"compute_reward: goals must have 3 entries (x, y, yaw) in the last axis; "
@@ -101,10 +118,10 @@ class _GoalReward:
             )
         d_prev = prev - dg
         cost = (
-            free
-            + self._w_pos * (d_prev[..., 0] ** 2 + d_prev[..., 1] ** 2)
-            + self._w_yaw * d_prev[..., 2] ** 2
-        )
+            tip
+            + self._w_pos * (d_prev[..., 0] * d_prev[..., 0] + d_prev[..., 1] * d_prev[..., 1])
+            + self._w_yaw * (d_prev[..., 2] * d_prev[..., 2])
+        ) + cu
         d = ag - dg
         pos_err = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
         yaw_err = np.sqrt(d[..., 2] ** 2)
@@ -171,13 +188,16 @@ class TriFingerEnv(_GoalReward, gym.Env):
         """One control step: ``(obs, reward, terminated, truncated, info)``; ``info`` has
         ``success``, ``pos_err``, ``yaw_err``, ``cost``, ``cost_goal_free``,
         ``prev_achieved_goal`` and ``is_last``."""
-        x, r, done, success, pos_err, yaw_err, cost, free, prev = self._raw.step_tuple(action)
+        x, r, done, success, pos_err, yaw_err, cost, free, prev, terms = self._raw.step_tuple(action)
         info = {
             "success": success,
+            "is_success": np.float32(success),
             "pos_err": pos_err,
             "yaw_err": yaw_err,
             "cost": cost,
             "cost_goal_free": free,
+            "cost_tip_obj": terms[0],
+            "cost_u": terms[1],
             "prev_achieved_goal": prev,
             "is_last": done,
         }
@@ -222,8 +242,20 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": _NEXT_STEP}
 
-    def __init__(self, task: Task | str = "cube", num_envs: int = 2, workers: int | None = None):
+    def __init__(
+        self,
+        task: Task | str = "cube",
+        num_envs: int = 2,
+        workers: int | None = None,
+        max_episode_steps: int | None = None,
+    ):
         self.task = _task(task)
+        # gym.make_vec passes the registry's max_episode_steps; the episodes end by themselves.
+        if max_episode_steps is not None and max_episode_steps != self.task.episode_len:
+            raise ValueError(
+                f"max_episode_steps = {max_episode_steps}: the task's episodes are "
+                f"{self.task.episode_len} steps (episode_len); change it in a task file"
+            )
         self._raw = RawVecEnv(self.task, num_envs, workers=workers)
         self.num_envs = num_envs
         self.render_mode = None
@@ -262,6 +294,7 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
         x, rewards, dones, info = self._raw.step(actions)
         self._goals = info["goal"]
         info["is_last"] = dones
+        info["is_success"] = info["success"].astype(np.float32)
         terminated = np.zeros(self.num_envs, dtype=bool)
         return self._obs(x), rewards, terminated, dones, info
 
@@ -279,6 +312,7 @@ def register_envs() -> None:
                 entry_point="lcsrl.envs:TriFingerEnv",
                 vector_entry_point="lcsrl.envs:TriFingerVectorEnv",
                 kwargs={"task": name},
+                max_episode_steps=int(Task(name).episode_len),
             )
     if "lcsrl/TriFinger-v0" not in gym.registry:
         gym.register(
