@@ -56,7 +56,7 @@ def main() -> None:
 
     # 2. The learned LCS.
     model = run.model()
-    env = gym.make("lcsrl/TriFingerCube-v0", render_mode="rgb_array")
+    env = gym.make("lcsrl/TriFingerCube-v0", render_mode="rgb_array", actions="metric")  # Mpc.act gives metres
     obs, info = env.reset(seed=7, options={"goal": [0.04, -0.03, 0.3]})
     u = np.full(6, 0.005)
     nxt, *_ = env.step(u)

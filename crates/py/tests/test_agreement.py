@@ -22,7 +22,7 @@ def test_python_and_rust_agree(reference_bin, model_path):
     m = lcsrl.Lcs.load(model_path)
     rng = np.random.default_rng(7)
     # Transitions from the simulator, with a few random inputs.
-    env = lcsrl.TriFingerEnv("cube")
+    env = lcsrl.TriFingerEnv("cube", actions="metric")
     xs, us, xns = [], [], []
     for seed in (2, 3):
         obs, _ = env.reset(seed=seed)

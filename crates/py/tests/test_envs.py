@@ -65,7 +65,7 @@ def test_same_seed_same_trajectory_as_the_cli(lcsrl_bin, tmp_path, policy, seed,
     if goal:
         args += ["--goal", goal]
     traj = _cli_rollout(lcsrl_bin, tmp_path, *args)
-    env = gym.make(lcsrl.env_id(task))
+    env = gym.make(lcsrl.env_id(task), actions="metric")  # the CLI applies metres
     options = {"goal": [float(v) for v in goal.split(",")]} if goal else None
     obs, info = env.reset(seed=seed, options=options)
     np.testing.assert_array_equal(info["goal"], traj["goal"])
@@ -99,7 +99,7 @@ def _episode(env, seed, actions, goal=None):
 
 
 def test_compute_reward_relabels_exactly():
-    env = lcsrl.TriFingerEnv("cube")
+    env = lcsrl.TriFingerEnv("cube", actions="metric")
     rng = np.random.default_rng(0)
     b = env.task.action_bound
     actions = rng.uniform(-b, b, size=(env.task.episode_len, 6))
@@ -141,8 +141,8 @@ def test_render_returns_rgb_frames(tmp_path):
 
 def test_vector_env_matches_single_envs_and_autoresets():
     n = 3
-    venv = lcsrl.TriFingerVectorEnv("cube", num_envs=n, workers=2)
-    single = lcsrl.TriFingerEnv("cube")
+    venv = lcsrl.TriFingerVectorEnv("cube", num_envs=n, workers=2, actions="metric")
+    single = lcsrl.TriFingerEnv("cube", actions="metric")
     obs, info = venv.reset(seed=40)
     rng = np.random.default_rng(1)
     b = venv.task.action_bound
@@ -164,7 +164,7 @@ def test_vector_env_matches_single_envs_and_autoresets():
         o, _ = single.reset(seed=40 + i + n)
         np.testing.assert_array_equal(o["observation"], vo["observation"][i])
     # One worker gives the same numbers as two.
-    seq = lcsrl.TriFingerVectorEnv("cube", num_envs=n, workers=1)
+    seq = lcsrl.TriFingerVectorEnv("cube", num_envs=n, workers=1, actions="metric")
     o1, _ = seq.reset(seed=40)
     for k in range(5):
         a, _, _, _, _ = seq.step(acts[k])
@@ -246,3 +246,25 @@ def test_every_steps_reward_is_compute_reward_to_the_bit_and_success_is_fetchs(t
         np.testing.assert_array_equal(
             venv.compute_reward(obs["achieved_goal"], obs["desired_goal"], info)[live], r[live])
         assert info["is_success"].dtype == np.float32
+
+
+def test_actions_are_normalised_by_default_and_metric_on_request():
+    # FetchPush's convention, Box(-1, 1, float32), the metric action a × action_bound inside;
+    # actions="metric" is the paper's space (metres), what Mpc and ScriptedPolicy return.
+    env = gym.make("lcsrl/TriFingerCube-v0")
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+    metric = gym.make("lcsrl/TriFingerCube-v0", actions="metric")
+    b = lcsrl.Task("cube").action_bound
+    assert metric.action_space == gym.spaces.Box(-b, b, (6,), np.float64)
+    a = np.array([0.5, -1.0, 0.25, 0.0, 1.0, -0.75], dtype=np.float32)
+    env.reset(seed=3)
+    metric.reset(seed=3)
+    for _ in range(5):
+        o1, r1, *_ = env.step(a)
+        o2, r2, *_ = metric.step(a.astype(np.float64) * b)
+        np.testing.assert_array_equal(o1["observation"], o2["observation"])
+        assert r1 == r2
+    venv = lcsrl.TriFingerVectorEnv("cube", num_envs=2, workers=1)
+    assert venv.single_action_space == gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+    with pytest.raises(ValueError, match="actions = 'metres'"):
+        lcsrl.TriFingerEnv("cube", actions="metres")

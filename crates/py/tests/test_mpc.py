@@ -32,7 +32,7 @@ def test_solve_gives_the_plan(mpc):
 
 
 def test_closed_loop_with_act(mpc):
-    env = lcsrl.TriFingerEnv("cube")
+    env = lcsrl.TriFingerEnv("cube", actions="metric")
     obs, _ = env.reset(seed=9)
     mpc.reset()
     truncated = False

@@ -70,8 +70,8 @@ def bench_env(task_name: str, rounds: int, episodes: int) -> dict:
     task = Task(task_name)
     length = task.episode_len
     raw = RawEnv(task)
-    gymenv = TriFingerEnv(task)
-    made = gym.make(env_id(task_name)) if task_name in Task.builtin_names() else None
+    gymenv = TriFingerEnv(task, actions="metric")
+    made = gym.make(env_id(task_name), actions="metric") if task_name in Task.builtin_names() else None
     times: dict[str, list[float]] = {"rust": [], "python_raw": [], "python_gym": [], "python_gym_make": []}
     for r in range(rounds):
         seeds = [1000 * r + e for e in range(episodes)]
@@ -154,7 +154,7 @@ def bench_mpc(model_path: Path, rounds: int, episodes: int) -> dict:
     task = Task("cube")
     mpc = Mpc(model, task)
     # The model's own closed-loop states (warm-started solves, as in training and eval).
-    env = TriFingerEnv(task)
+    env = TriFingerEnv(task, actions="metric")
     states, goals, resets = [], [], []
     for e in range(episodes):
         obs, _ = env.reset(seed=500 + e)

@@ -7,8 +7,11 @@ Observation (a dict, float64):
 - ``achieved_goal``: the object's pose (x, y, yaw), ``observation[:3]``;
 - ``desired_goal``: the goal pose (x, y, yaw).
 
-Action: Δp of the three fingertips in xy (6,), metres per step, in ±``task.action_bound``
-(paper eq. 10). Reward: −C(x_t, u_t) (eq. 13), minus ``task.fail_penalty`` at the last step
+Action: Δp of the three fingertips in xy (6,) (paper eq. 10). By default normalised,
+``Box(-1, 1, (6,), float32)`` as FetchPush's: the metric action is ``a × task.action_bound``
+metres per step. ``actions="metric"`` gives the paper's space instead, metres in
+±``task.action_bound`` (float64): what :class:`lcsrl.Mpc` and :class:`lcsrl.ScriptedPolicy`
+return, and what ``lcsrl rollout`` applies. Reward: −C(x_t, u_t) (eq. 13), minus ``task.fail_penalty`` at the last step
 if the goal is not reached (eq. 14). An episode has ``task.episode_len`` steps and ends by
 ``truncated=True`` (a time limit); ``terminated`` is always False (success is judged at the
 last step, eq. 12). :meth:`TriFingerEnv.compute_reward` gives the same reward for any goal
@@ -57,6 +60,28 @@ def _observation_space() -> spaces.Dict:
     return spaces.Dict(
         {"observation": box(NX), "achieved_goal": box(3), "desired_goal": box(3)}
     )
+
+
+_ACTIONS = ("normalized", "metric")
+
+
+def _action_space(task: Task, actions: str) -> spaces.Box:
+    """The action space of ``actions`` ("normalized" or "metric") for ``task``."""
+    if actions not in _ACTIONS:
+        raise ValueError(f"actions = {actions!r}: expected 'normalized' or 'metric'")
+    if actions == "metric":
+        b = float(task.action_bound)
+        return spaces.Box(-b, b, (NU,), np.float64)
+    return spaces.Box(-1.0, 1.0, (NU,), np.float32)
+
+
+def _scaled(action: Any, scale: float, what: str) -> Any:
+    """A normalised action in metres (``action × scale``); the Rust side checks its shape."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{what}: expected an array of numbers ({e})") from None
+    return a * scale
 
 
 def _stacked(info: Any, key: str) -> np.ndarray:
@@ -140,7 +165,9 @@ class TriFingerEnv(_GoalReward, gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
-    def __init__(self, task: Task | str = "cube", render_mode: str | None = None):
+    def __init__(
+        self, task: Task | str = "cube", render_mode: str | None = None, actions: str = "normalized"
+    ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
                 f"render_mode {render_mode!r} is not supported (supported: 'rgb_array', None)"
@@ -148,8 +175,10 @@ class TriFingerEnv(_GoalReward, gym.Env):
         self.task = _task(task)
         self.render_mode = render_mode
         self._raw = RawEnv(self.task, record_frames=render_mode == "rgb_array")
-        b = float(self.task.action_bound)
-        self.action_space = spaces.Box(-b, b, (NU,), np.float64)
+        self.action_space = _action_space(self.task, actions)
+        self.actions = actions
+        # The metric action is the normalised one times the bound (eq. 10's Δp in metres).
+        self._scale = float(self.task.action_bound) if actions == "normalized" else 1.0
         self.observation_space = _observation_space()
         self.metadata = dict(self.metadata, render_fps=1.0 / self.task.control_dt)
         self._init_reward()
@@ -188,6 +217,8 @@ class TriFingerEnv(_GoalReward, gym.Env):
         """One control step: ``(obs, reward, terminated, truncated, info)``; ``info`` has
         ``success``, ``pos_err``, ``yaw_err``, ``cost``, ``cost_goal_free``,
         ``prev_achieved_goal`` and ``is_last``."""
+        if self._scale != 1.0:
+            action = _scaled(action, self._scale, "action")
         x, r, done, success, pos_err, yaw_err, cost, free, prev, terms = self._raw.step_tuple(action)
         info = {
             "success": success,
@@ -248,6 +279,7 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
         num_envs: int = 2,
         workers: int | None = None,
         max_episode_steps: int | None = None,
+        actions: str = "normalized",
     ):
         self.task = _task(task)
         # gym.make_vec passes the registry's max_episode_steps; the episodes end by themselves.
@@ -259,8 +291,9 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
         self._raw = RawVecEnv(self.task, num_envs, workers=workers)
         self.num_envs = num_envs
         self.render_mode = None
-        b = float(self.task.action_bound)
-        self.single_action_space = spaces.Box(-b, b, (NU,), np.float64)
+        self.single_action_space = _action_space(self.task, actions)
+        self.actions = actions
+        self._scale = float(self.task.action_bound) if actions == "normalized" else 1.0
         self.single_observation_space = _observation_space()
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
@@ -291,6 +324,8 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
         return self._obs(x), {"seed": np.array(seeds, dtype=np.uint64), "goal": self._goals.copy()}
 
     def step(self, actions: Any):
+        if self._scale != 1.0:
+            actions = _scaled(actions, self._scale, "actions")
         x, rewards, dones, info = self._raw.step(actions)
         self._goals = info["goal"]
         info["is_last"] = dones
