@@ -162,6 +162,27 @@ impl PyTask {
     fn __repr__(&self) -> String {
         format!("Task({:?})", self.source)
     }
+
+    fn __eq__(&self, other: &Self) -> bool {
+        self.task == other.task
+    }
+
+    /// pickle and copy: rebuilt from its TOML text and the name it was loaded from.
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String, String))> {
+        Ok((
+            py.get_type::<PyTask>().getattr("_restore")?,
+            (self.task.to_toml(), self.source.clone()),
+        ))
+    }
+
+    /// [`PyTask::__reduce__`]'s inverse.
+    #[staticmethod]
+    fn _restore(text: &str, source: String) -> PyResult<Self> {
+        Ok(PyTask {
+            task: Task::from_toml_str(text).map_err(task_err)?,
+            source,
+        })
+    }
 }
 
 /// What one step gives Python: x_{t+1}, reward, done, success, position and yaw errors,

@@ -16,19 +16,19 @@ use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 pyo3::create_exception!(
-    _lcsrl,
+    lcsrl,
     LcsrlError,
     PyRuntimeError,
     "A training or evaluation run failed (the message is the command line's)."
 );
 pyo3::create_exception!(
-    _lcsrl,
+    lcsrl,
     SolveError,
     PyRuntimeError,
     "A numerical solve failed: the LCS-MPC did not converge, an LCP had no solution, or a sensitivity is undefined."
 );
 pyo3::create_exception!(
-    _lcsrl,
+    lcsrl,
     SimulationError,
     PyRuntimeError,
     "MuJoCo became unstable during a step (the episode cannot go on; call reset)."

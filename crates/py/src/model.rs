@@ -346,4 +346,12 @@ impl PyLcs {
     fn __eq__(&self, other: &Self) -> bool {
         self.params == other.params
     }
+
+    /// pickle and copy: rebuilt from its `model.json` text (exact: the JSON round-trips f64s).
+    fn __reduce__<'py>(&self, py: Python<'py>) -> PyResult<(Bound<'py, PyAny>, (String,))> {
+        Ok((
+            py.get_type::<PyLcs>().getattr("from_json")?,
+            (self.params.to_json(),),
+        ))
+    }
 }

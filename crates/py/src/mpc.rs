@@ -350,6 +350,50 @@ impl PyMpc {
         })
     }
 
+    /// pickle and copy: the model, the task and what it plans with (settings, bounds, cost
+    /// weights); a restored `Mpc` starts cold, as after `reset`, its failure count at zero.
+    fn __reduce__<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyAny>, (PyLcs, PyTask, String))> {
+        let state = serde_json::json!({
+            "settings": &self.shared.settings,
+            "bounds": &self.shared.bounds,
+            "weights": &self.shared.weights,
+        });
+        Ok((
+            py.get_type::<PyMpc>().getattr("_restore")?,
+            (self.model(), self.task.clone(), state.to_string()),
+        ))
+    }
+
+    /// [`PyMpc::__reduce__`]'s inverse.
+    #[staticmethod]
+    fn _restore(model: &PyLcs, task: PyRef<'_, PyTask>, state: &str) -> PyResult<Self> {
+        let task = task.clone();
+        #[derive(serde::Deserialize)]
+        struct State {
+            settings: MpcSettings,
+            bounds: Bounds,
+            weights: CostWeights,
+        }
+        let s: State = serde_json::from_str(state)
+            .map_err(|e| value_err(format!("Mpc: a malformed pickled state: {e}")))?;
+        let policy = MpcPolicy::new(model.params.to_lcs(), &s.weights, &s.settings, &s.bounds)
+            .map_err(learn_err)?;
+        Ok(Self {
+            shared: Arc::new(Shared {
+                params: model.params.clone(),
+                weights: s.weights,
+                settings: s.settings,
+                bounds: s.bounds,
+            }),
+            task,
+            policy: Mutex::new(policy),
+            cache: Mutex::new(None),
+        })
+    }
+
     /// The model planned with.
     #[getter]
     fn model(&self) -> PyLcs {

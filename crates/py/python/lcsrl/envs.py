@@ -184,6 +184,32 @@ class TriFingerEnv(_GoalReward, gym.Env):
         self._init_reward()
         self._goal = np.zeros(3)
         self._last_seed: int | None = None
+        self._episode: dict[str, Any] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """pickle and copy: the task, the settings and the episode so far (seed, goal,
+        actions), from which :meth:`__setstate__` replays the same state."""
+        return {
+            "task": self.task,
+            "render_mode": self.render_mode,
+            "actions": self.actions,
+            "episode": self._episode,
+            "np_random": None if self._np_random is None else self._np_random.bit_generator.state,
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["task"], state["render_mode"], state["actions"])
+        if state["np_random"] is not None:
+            self.np_random = np.random.Generator(np.random.PCG64())
+            self.np_random.bit_generator.state = state["np_random"]
+        ep = state["episode"]
+        if ep is not None:
+            self._raw.reset(ep["seed"], ep["goal"])
+            for a in ep["actions"]:
+                self._raw.step_tuple(a)
+            self._goal = self._raw.goal
+            self._last_seed = ep["seed"]
+            self._episode = {"seed": ep["seed"], "goal": ep["goal"], "actions": list(ep["actions"])}
 
     @property
     def raw(self) -> RawEnv:
@@ -211,6 +237,9 @@ class TriFingerEnv(_GoalReward, gym.Env):
         x = self._raw.reset(s, goal)
         self._goal = self._raw.goal
         self._last_seed = s
+        # The episode so far, from which a pickled copy rebuilds its state (MuJoCo's data is
+        # not copied: the same seed and actions give the same state, bit for bit).
+        self._episode = {"seed": s, "goal": self._goal.copy(), "actions": []}
         return self._obs(x), {"seed": s, "goal": self._goal.copy()}
 
     def step(self, action: Any):
@@ -220,6 +249,8 @@ class TriFingerEnv(_GoalReward, gym.Env):
         if self._scale != 1.0:
             action = _scaled(action, self._scale, "action")
         x, r, done, success, pos_err, yaw_err, cost, free, prev, terms = self._raw.step_tuple(action)
+        if self._episode is not None:
+            self._episode["actions"].append(np.array(action, dtype=np.float64))
         info = {
             "success": success,
             "is_success": np.float32(success),
@@ -299,6 +330,33 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
         self._init_reward()
         self._goals = np.zeros((num_envs, 3))
+        self._episode: dict[str, Any] | None = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """pickle and copy: the task, the settings and every step since the reset, from which
+        :meth:`__setstate__` replays the same state (autoresets included)."""
+        return {
+            "task": self.task,
+            "num_envs": self.num_envs,
+            "workers": self.workers,
+            "actions": self.actions,
+            "episode": self._episode,
+            "np_random": None if self._np_random is None else self._np_random.bit_generator.state,
+        }
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["task"], state["num_envs"], state["workers"], actions=state["actions"])
+        if state["np_random"] is not None:
+            self.np_random = np.random.Generator(np.random.PCG64())
+            self.np_random.bit_generator.state = state["np_random"]
+        ep = state["episode"]
+        if ep is not None:
+            self._raw.reset(ep["seeds"], ep["goals"])
+            info = {"goal": self._raw.goals()}
+            for a in ep["actions"]:
+                _, _, _, info = self._raw.step(a)
+            self._goals = info["goal"]
+            self._episode = {"seeds": ep["seeds"], "goals": ep["goals"], "actions": list(ep["actions"])}
 
     @property
     def workers(self) -> int:
@@ -321,12 +379,15 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
             goals = options.get("goal")
         x = self._raw.reset(seeds, goals)
         self._goals = self._raw.goals()
+        self._episode = {"seeds": list(seeds), "goals": self._goals.copy(), "actions": []}
         return self._obs(x), {"seed": np.array(seeds, dtype=np.uint64), "goal": self._goals.copy()}
 
     def step(self, actions: Any):
         if self._scale != 1.0:
             actions = _scaled(actions, self._scale, "actions")
         x, rewards, dones, info = self._raw.step(actions)
+        if self._episode is not None:
+            self._episode["actions"].append(np.array(actions, dtype=np.float64))
         self._goals = info["goal"]
         info["is_last"] = dones
         info["is_success"] = info["success"].astype(np.float32)
