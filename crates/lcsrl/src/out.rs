@@ -7,10 +7,27 @@ use std::io::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 static STDOUT_GONE: AtomicBool = AtomicBool::new(false);
+
+thread_local! {
+    /// This thread's stdout is silenced ([`quietly`]).
+    static QUIET: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Runs `f` with this thread's [`outln!`](crate::outln) output dropped (a caller that takes
+/// the result from the returned value or a file, such as the Python package's `evaluate`).
+pub fn quietly<T>(f: impl FnOnce() -> T) -> T {
+    let before = QUIET.with(|q| q.replace(true));
+    let out = f();
+    QUIET.with(|q| q.set(before));
+    out
+}
 static STDERR_GONE: AtomicBool = AtomicBool::new(false);
 
 /// Writes to stdout; after the first failed write (a closed pipe), drops everything.
 pub fn stdout(args: std::fmt::Arguments) {
+    if QUIET.with(|q| q.get()) {
+        return;
+    }
     write_to(&mut std::io::stdout().lock(), &STDOUT_GONE, args)
 }
 

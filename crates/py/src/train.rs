@@ -81,7 +81,7 @@ pub fn train(
 /// Runs `lcsrl eval` (same arguments as the CLI's options) and returns its JSON record (the
 /// text of `--json`, written to `json` when given).
 #[pyfunction]
-#[pyo3(signature = (model, *, task=None, other_task=false, goals=1000, seed=0, bounds=None, config=None, solver=None, horizon=None, shrink_horizon=false, json=None, episodes=None))]
+#[pyo3(signature = (model, *, task=None, other_task=false, goals=1000, seed=0, bounds=None, config=None, solver=None, horizon=None, shrink_horizon=false, json=None, episodes=None, verbose=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     py: Python<'_>,
@@ -97,6 +97,7 @@ pub fn evaluate(
     shrink_horizon: bool,
     json: Option<PathBuf>,
     episodes: Option<PathBuf>,
+    verbose: bool,
 ) -> PyResult<String> {
     if goals == 0 {
         return Err(value_err("goals must be at least 1"));
@@ -138,6 +139,8 @@ pub fn evaluate(
         shrink_horizon,
         json: Some(path.clone()),
         episodes,
+        // The CLI's summary only when asked: the record is the return value.
+        quiet: !verbose,
     };
     let result = py.detach(|| lcsrl::cmd::eval::run(args));
     let text = result.and_then(|()| {
@@ -147,5 +150,33 @@ pub fn evaluate(
     if temporary {
         let _ = std::fs::remove_file(&path);
     }
-    text.map_err(anyhow_err)
+    text.map_err(|e| {
+        // The exception's class from the error, its message in this function's words.
+        let err = anyhow_err(e);
+        let msg = keyword_names(&err.value(py).to_string());
+        PyErr::from_type(err.get_type(py), msg)
+    })
+}
+
+/// The CLI's option names in an error of `lcsrl eval` as this function's keywords
+/// (`--model` → `model`, `--other-task` → `other_task`).
+fn keyword_names(msg: &str) -> String {
+    let mut out = msg.to_string();
+    for (flag, kw) in [
+        ("--other-task", "other_task"),
+        ("--shrink-horizon", "shrink_horizon"),
+        ("--model", "model"),
+        ("--task", "task"),
+        ("--goals", "goals"),
+        ("--seed", "seed"),
+        ("--bounds", "bounds"),
+        ("--config", "config"),
+        ("--solver", "solver"),
+        ("--horizon", "horizon"),
+        ("--json", "json_path"),
+        ("--episodes", "episodes"),
+    ] {
+        out = out.replace(flag, kw);
+    }
+    out
 }

@@ -93,5 +93,13 @@ def test_errors_carry_the_cli_messages(tmp_path):
         lcsrl.train(tmp_path / "y", task="pyramid", quiet=True)
     with pytest.raises(lcsrl.LcsrlError, match="holds no checkpoint.json"):
         lcsrl.train(tmp_path / "z", resume=True, quiet=True)
-    with pytest.raises(lcsrl.LcsrlError, match="no such file"):
+    with pytest.raises(lcsrl.LcsrlError, match="^model .*missing.json: no such file"):
         lcsrl.evaluate(tmp_path / "missing.json", task="cube", goals=1)
+
+
+def test_evaluate_is_quiet_unless_asked(model_path, capfd):
+    r = lcsrl.evaluate(model_path, task="cube", goals=2, seed=1)
+    assert 0.0 <= r["success_rate"] <= 1.0
+    assert capfd.readouterr().out == ""
+    lcsrl.evaluate(model_path, task="cube", goals=2, seed=1, verbose=True)
+    assert "success" in capfd.readouterr().out

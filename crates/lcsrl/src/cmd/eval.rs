@@ -76,6 +76,9 @@ pub struct EvalArgs {
     /// per line.
     #[arg(long, value_name = "FILE")]
     pub episodes: Option<PathBuf>,
+    /// Print nothing (the result is in the --json record).
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 /// `--solver`: the values of `[mpc] solver`.
@@ -152,6 +155,11 @@ fn run_dir(config: &Option<PathBuf>) -> PathBuf {
 }
 
 pub fn run(args: EvalArgs) -> Result<()> {
+    if args.quiet {
+        let mut args = args;
+        args.quiet = false;
+        return crate::out::quietly(|| run(args));
+    }
     anyhow::ensure!(args.goals >= 1, "--goals must be at least 1");
     if let Some(h) = args.horizon {
         anyhow::ensure!(h >= 1, "--horizon must be at least 1");

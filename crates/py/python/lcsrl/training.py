@@ -129,14 +129,15 @@ def evaluate(
     shrink_horizon: bool = False,
     json_path: PathLike | None = None,
     episodes: PathLike | None = None,
+    verbose: bool = False,
 ) -> dict[str, Any]:
     """``lcsrl eval --model MODEL ...``: the success of a learned model's planner on
     ``goals`` seeded goals, with the task, ``[mpc]`` settings and bounds of the model's run
-    folder (as the CLI resolves them). Prints the CLI's result and returns its JSON record
+    folder (as the CLI resolves them). Returns the CLI's JSON record
     (``success_rate``, ``ci95``, ``mean_pos_err``, ``mean_yaw_err``, ``n_goals``,
     ``mpc_failures``, and where each setting came from); also written to ``json_path``.
     ``shrink_horizon=True`` is the CLI's ``--shrink-horizon`` (step t plans min(H, T − t)
-    steps ahead)."""
+    steps ahead). ``verbose=True`` also prints the CLI's summary. Errors name these keywords."""
     text = _lcsrl.evaluate(
         os.fspath(model),
         task=task,
@@ -150,5 +151,6 @@ def evaluate(
         shrink_horizon=shrink_horizon,
         json=None if json_path is None else os.fspath(json_path),
         episodes=None if episodes is None else os.fspath(episodes),
+        verbose=verbose,
     )
     return json.loads(text)
