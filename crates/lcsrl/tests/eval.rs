@@ -207,9 +207,18 @@ fn evaluation_goals_come_from_the_tasks_goal_range() {
         .arg(model)
         .args(["--task", task.to_str().unwrap(), "--episodes"])
         .arg(&eps)
+        .arg("--json")
+        .arg(d.join("e.json"))
         .output()
         .unwrap();
-    ok(&o);
+    let out = ok(&o);
+    // Where the loop's time went: the planner's and the environment's CPU per step.
+    let r = json(&d.join("e.json"));
+    for k in ["plan_cpu_ms", "env_cpu_ms"] {
+        let v = r[k].as_f64().unwrap();
+        assert!(v > 0.0 && v < 1000.0, "{k} = {v}");
+    }
+    assert!(out.contains("CPU per step  planner"), "{out}");
     let goals: Vec<Vec<f64>> = std::fs::read_to_string(&eps)
         .unwrap()
         .lines()

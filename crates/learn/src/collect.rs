@@ -66,6 +66,56 @@ pub struct Act {
     pub record: Option<(Vec<f64>, Option<mpc::MpcSolution>)>,
 }
 
+use serde::Serialize;
+
+/// The calling thread's CPU time, seconds (`CLOCK_THREAD_CPUTIME_ID`): what a step costs this
+/// thread, whatever else the machine runs (the wall clock counts the other rollouts too).
+pub fn thread_cpu_s() -> f64 {
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes the timespec it is given; the clock id is a constant.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    if rc != 0 {
+        return f64::NAN;
+    }
+    t.tv_sec as f64 + 1e-9 * t.tv_nsec as f64
+}
+
+/// The CPU time of a closed loop's steps (per-thread, [`thread_cpu_s`]), split into the
+/// planner's (the actor: LCS-MPC, MPPI, a scripted policy) and the environment's (MuJoCo and
+/// the controller).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct StepCpu {
+    pub steps: usize,
+    pub plan_s: f64,
+    pub env_s: f64,
+}
+
+impl StepCpu {
+    pub fn add(&mut self, o: &StepCpu) {
+        self.steps += o.steps;
+        self.plan_s += o.plan_s;
+        self.env_s += o.env_s;
+    }
+    /// The planner's CPU per step, ms (None without steps).
+    pub fn plan_ms(&self) -> Option<f64> {
+        (self.steps > 0).then(|| 1e3 * self.plan_s / self.steps as f64)
+    }
+    /// The environment's CPU per step, ms (None without steps).
+    pub fn env_ms(&self) -> Option<f64> {
+        (self.steps > 0).then(|| 1e3 * self.env_s / self.steps as f64)
+    }
+}
+
+/// What one episode's loop timed: each step's `act` wall time (s), and the CPU split.
+#[derive(Clone, Debug, Default)]
+pub struct Timing {
+    pub plan_wall_s: Vec<f64>,
+    pub cpu: StepCpu,
+}
+
 /// A controller that the one episode loop ([`run_episode_with`]) drives.
 pub trait Actor {
     /// Called once before the episode's first step.
@@ -85,12 +135,12 @@ pub trait Actor {
 
 /// The one episode loop: reset with the spec's seed and goal, act, clip to ±action_bound, step;
 /// a simulation failure ends the episode there ([`Episode::stop_at_sim_failure`]). Also
-/// returns each step's `act` time (s).
+/// returns what it timed ([`Timing`]).
 pub fn run_episode_with(
     env: &mut Env,
     actor: &mut dyn Actor,
     spec: EpisodeSpec,
-) -> Result<(Episode, Vec<f64>), LearnError> {
+) -> Result<(Episode, Timing), LearnError> {
     let task = env.task().clone();
     let mut rng = ChaCha8Rng::seed_from_u64(
         spec.noise_seed
@@ -115,16 +165,25 @@ pub fn run_episode_with(
         plans: records.then(Vec::new),
         sim_failed: false,
     };
-    let mut times = Vec::with_capacity(task.episode_len);
+    let mut times = Timing {
+        plan_wall_s: Vec::with_capacity(task.episode_len),
+        cpu: StepCpu::default(),
+    };
     let b = task.action_bound;
     for _ in 0..task.episode_len {
         let t0 = Instant::now();
+        let c0 = thread_cpu_s();
         let Act { mut u, record } = actor.act(&x, &goal, &mut rng);
-        times.push(t0.elapsed().as_secs_f64());
+        let c1 = thread_cpu_s();
+        times.plan_wall_s.push(t0.elapsed().as_secs_f64());
         for ui in &mut u {
             *ui = ui.clamp(-b, b);
         }
-        let step = match env.step(&u) {
+        let stepped = env.step(&u);
+        times.cpu.steps += 1;
+        times.cpu.plan_s += c1 - c0;
+        times.cpu.env_s += thread_cpu_s() - c1;
+        let step = match stepped {
             Ok(step) => step,
             Err(trifinger::TaskError::Simulation(_)) => {
                 ep.stop_at_sim_failure(&x, &goal);
@@ -245,13 +304,13 @@ impl Actor for GaussianActor<'_> {
     }
 }
 
-/// Runs one episode of `task.episode_len` steps.
+/// Runs one episode of `task.episode_len` steps; also what it timed.
 pub fn run_episode(
     env: &mut Env,
     behaviour: Behaviour<'_>,
     policy: Option<&mut MpcPolicy>,
     spec: EpisodeSpec,
-) -> Result<Episode, LearnError> {
+) -> Result<(Episode, Timing), LearnError> {
     let bound = env.task().action_bound;
     let mut actor: Box<dyn Actor + '_> = match (behaviour, policy) {
         (Behaviour::Random, _) => Box::new(RandomActor { bound }),
@@ -274,7 +333,7 @@ pub fn run_episode(
             ))
         }
     };
-    Ok(run_episode_with(env, actor.as_mut(), spec)?.0)
+    run_episode_with(env, actor.as_mut(), spec)
 }
 
 /// The episodes whose simulation stayed stable, and how many did not (training data holds
@@ -292,7 +351,16 @@ pub fn collect(
     behaviour: Behaviour<'_>,
     specs: &[EpisodeSpec],
 ) -> Result<Vec<Episode>, LearnError> {
-    specs
+    Ok(collect_timed(task, behaviour, specs)?.0)
+}
+
+/// [`collect`], also the CPU of the episodes' steps summed ([`StepCpu`]).
+pub fn collect_timed(
+    task: &Task,
+    behaviour: Behaviour<'_>,
+    specs: &[EpisodeSpec],
+) -> Result<(Vec<Episode>, StepCpu), LearnError> {
+    let out: Vec<(Episode, Timing)> = specs
         .par_iter()
         .map_init(
             || -> Result<(Env, Option<MpcPolicy>), LearnError> {
@@ -324,5 +392,10 @@ pub fn collect(
                 ))),
             },
         )
-        .collect()
+        .collect::<Result<_, _>>()?;
+    let mut cpu = StepCpu::default();
+    for (_, t) in &out {
+        cpu.add(&t.cpu);
+    }
+    Ok((out.into_iter().map(|(e, _)| e).collect(), cpu))
 }

@@ -5,7 +5,7 @@ use serde::{Deserialize, Serialize};
 
 use trifinger::{Goal, Task};
 
-use crate::collect::{collect, Behaviour, EpisodeSpec};
+use crate::collect::{Behaviour, EpisodeSpec};
 use crate::config::MpcSettings;
 use crate::policy::Bounds;
 use crate::seeds::{self, Purpose};
@@ -67,8 +67,28 @@ pub fn evaluate_episodes(
     seed: u64,
     n_goals: usize,
 ) -> Result<(EvalResult, Vec<crate::buffer::Episode>), LearnError> {
+    let (r, eps, _) = evaluate_timed(task, lcs, settings, bounds, seed, n_goals)?;
+    Ok((r, eps))
+}
+
+/// [`evaluate_episodes`], also the loop's CPU: the planner's and the environment's.
+pub fn evaluate_timed(
+    task: &Task,
+    lcs: &lcs::Lcs,
+    settings: &MpcSettings,
+    bounds: &Bounds,
+    seed: u64,
+    n_goals: usize,
+) -> Result<
+    (
+        EvalResult,
+        Vec<crate::buffer::Episode>,
+        crate::collect::StepCpu,
+    ),
+    LearnError,
+> {
     let specs = eval_specs(seed, n_goals, &task.goal);
-    let eps = collect(
+    let (eps, cpu) = crate::collect::collect_timed(
         task,
         Behaviour::Mpc {
             lcs,
@@ -78,7 +98,7 @@ pub fn evaluate_episodes(
         },
         &specs,
     )?;
-    Ok((summarise(&eps), eps))
+    Ok((summarise(&eps), eps, cpu))
 }
 
 /// The evaluation of training: on the run's fixed goal set after iteration `completed`

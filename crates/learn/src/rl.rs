@@ -28,7 +28,7 @@ use lcs::LcsParams;
 use trifinger::Task;
 
 use crate::clock::TaskClock;
-use crate::collect::{collect, Behaviour, EpisodeSpec};
+use crate::collect::{Behaviour, EpisodeSpec};
 use crate::config::{Method, MpcSettings, TrainConfig};
 use crate::eval::scheduled_evaluation;
 use crate::gaussian::{self, SigmaMode};
@@ -176,6 +176,8 @@ struct Rollouts {
     groups: Vec<usize>,
     sim_failures: usize,
     mpc_failures: usize,
+    /// The rollouts' CPU: the planner's and the environment's.
+    cpu: crate::collect::StepCpu,
 }
 
 impl Rollouts {
@@ -741,6 +743,7 @@ impl RlRun {
             mpc_failures: rollouts.mpc_failures + batch.failures + update.failures,
             sim_failures: rollouts.sim_failures,
             rollout_success: rollouts.success_rate(),
+            cpu: rollouts.cpu,
         };
         let m = IterMetrics {
             ppo_loss: Some(tail(&update.ppo_losses)),
@@ -885,13 +888,15 @@ impl RlRun {
             bounds,
             log_std,
         };
+        let (eps, cpu) = crate::collect::collect_timed(task, behaviour, &specs)?;
         let mut out = Rollouts {
             episodes: Vec::new(),
             groups: Vec::new(),
             sim_failures: 0,
             mpc_failures: 0,
+            cpu,
         };
-        for (k, e) in collect(task, behaviour, &specs)?.into_iter().enumerate() {
+        for (k, e) in eps.into_iter().enumerate() {
             // Training data holds complete episodes only.
             if e.sim_failed {
                 out.sim_failures += 1;

@@ -66,6 +66,13 @@ pub struct IterMetrics {
     /// Wall time of this iteration alone, seconds (0 in runs made before it was recorded).
     #[serde(default)]
     pub iter_wall_s: f64,
+    /// This iteration's rollouts: the planner's and the environment's CPU per step, ms
+    /// (per-thread CPU time, measured in the loop; absent in runs made before they were
+    /// recorded). Like the wall times, they vary from run to run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan_cpu_ms: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub env_cpu_ms: Option<f64>,
     /// The main phase's per-iteration diagnostics (keys in [`crate::rl::DIAGNOSTICS`]), one
     /// key of metrics.jsonl each; empty otherwise.
     #[serde(flatten, default, skip_serializing_if = "BTreeMap::is_empty")]
@@ -96,6 +103,8 @@ impl IterMetrics {
             value_loss: None,
             sigma: None,
             iter_wall_s: 0.0,
+            plan_cpu_ms: None,
+            env_cpu_ms: None,
             diagnostics: BTreeMap::new(),
         }
     }
@@ -115,6 +124,8 @@ pub(crate) struct Tally {
     pub sim_failures: usize,
     /// Success of the collected episodes.
     pub rollout_success: f64,
+    /// The collected episodes' CPU, the planner's and the environment's.
+    pub cpu: crate::collect::StepCpu,
 }
 
 impl Tally {
@@ -132,6 +143,7 @@ impl Tally {
             mpc_failures: episodes.iter().map(|e| e.mpc_failures).sum(),
             sim_failures,
             rollout_success,
+            cpu: crate::collect::StepCpu::default(),
         }
     }
 
@@ -157,6 +169,8 @@ impl Tally {
             rollout_success: self.rollout_success,
             wall_s: *wall_s,
             iter_wall_s: self.started.elapsed().as_secs_f64(),
+            plan_cpu_ms: self.cpu.plan_ms(),
+            env_cpu_ms: self.cpu.env_ms(),
             ..IterMetrics::new(iter, env_steps, clock.minutes(env_steps), eval.as_ref())
         }
     }

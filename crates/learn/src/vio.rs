@@ -21,7 +21,7 @@ use trifinger::Task;
 
 use crate::buffer::Buffer;
 use crate::clock::TaskClock;
-use crate::collect::{collect, drop_sim_failures, Behaviour, EpisodeSpec};
+use crate::collect::{drop_sim_failures, Behaviour, EpisodeSpec};
 use crate::config::TrainConfig;
 use crate::eval::scheduled_evaluation;
 use crate::policy::Bounds;
@@ -191,8 +191,10 @@ impl VioRun {
                 explore_std: w.explore_std,
             }
         };
-        let (episodes, sim_failures) = drop_sim_failures(collect(task, behaviour, &specs)?);
+        let (eps, cpu) = crate::collect::collect_timed(task, behaviour, &specs)?;
+        let (episodes, sim_failures) = drop_sim_failures(eps);
         let mut tally = Tally::of(&episodes, sim_failures, started);
+        tally.cpu = cpu;
         self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
         self.buffer.extend(episodes);
 

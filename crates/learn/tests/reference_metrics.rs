@@ -30,6 +30,8 @@ fn reference(method: &str) {
         let o = v.as_object_mut().unwrap();
         o.remove("wall_s");
         o.remove("iter_wall_s");
+        o.remove("plan_cpu_ms");
+        o.remove("env_cpu_ms");
         lines.push(v);
     }
     let path = dir.join(format!("{method}.jsonl"));

@@ -156,7 +156,7 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
                 env.step(u)?;
             }
             cpu -= process_cpu_s() - c1;
-            times.extend(t);
+            times.extend(t.plan_wall_s);
             k += 1;
         }
         let n_steps = times.len();

@@ -17,7 +17,7 @@ use serde::Serialize;
 use lcs::io::write_atomic;
 use learn::buffer::Episode;
 use learn::config::{MpcSettings, TrainConfig};
-use learn::eval::{eval_specs, evaluate_episodes, summarise, EvalResult};
+use learn::eval::{eval_specs, evaluate_timed, summarise, EvalResult};
 use learn::pddm::{collect_mppi, Ensemble, PddmSettings};
 use learn::policy::Bounds;
 use trifinger::Task;
@@ -129,6 +129,10 @@ struct EvalRecord<'a> {
     bounds_from: String,
     mpc: Option<&'a MpcSettings>,
     pddm: Option<&'a PddmSettings>,
+    /// The planner's (LCS-MPC or MPPI) and the environment's CPU per closed-loop step, ms
+    /// (per-thread CPU time, measured in the loop).
+    plan_cpu_ms: Option<f64>,
+    env_cpu_ms: Option<f64>,
     wall_s: f64,
 }
 
@@ -216,7 +220,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
         }
     }
     let started = std::time::Instant::now();
-    let (r, eps) = evaluate_episodes(
+    let (r, eps, cpu) = evaluate_timed(
         task,
         &params.to_lcs(),
         &settings,
@@ -254,9 +258,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
         );
     }
     outln!("bounds        {bounds_note}");
+    print_cpu(&cpu);
     outln!("wall          {wall:.1} s");
     let record = EvalRecord {
         planner: "lcs-mpc",
+        plan_cpu_ms: cpu.plan_ms(),
+        env_cpu_ms: cpu.env_ms(),
         bounds: Some(&bounds),
         bounds_from: bounds_note,
         mpc: Some(&settings),
@@ -482,7 +489,20 @@ fn record<'a>(
         bounds_from: String::new(),
         mpc: None,
         pddm: None,
+        plan_cpu_ms: None,
+        env_cpu_ms: None,
         wall_s,
+    }
+}
+
+/// Where a closed-loop step's time went (per-thread CPU, measured in the loop).
+fn print_cpu(cpu: &learn::collect::StepCpu) {
+    if let (Some(p), Some(e)) = (cpu.plan_ms(), cpu.env_ms()) {
+        outln!(
+            "CPU per step  planner {p:.3} ms, environment {e:.3} ms (planner/environment {:.2}; per-thread CPU over {} steps)",
+            p / e,
+            cpu.steps
+        );
     }
 }
 
@@ -560,7 +580,7 @@ fn run_pddm(args: &EvalArgs, prov: &Provenance) -> Result<()> {
     }
     settings.validate()?;
     let started = std::time::Instant::now();
-    let (eps, mut times) = collect_mppi(
+    let (eps, mut times, cpu) = collect_mppi(
         task,
         &ensemble,
         &settings,
@@ -584,9 +604,12 @@ fn run_pddm(args: &EvalArgs, prov: &Provenance) -> Result<()> {
         "planning      {:.1} ms median per step",
         1e3 * learn::pddm::run::median(&mut times)
     );
+    print_cpu(&cpu);
     outln!("wall          {wall:.1} s");
     let record = EvalRecord {
         planner: "mppi",
+        plan_cpu_ms: cpu.plan_ms(),
+        env_cpu_ms: cpu.env_ms(),
         bounds_from: format!("±{} m (the task's action_bound)", task.action_bound),
         pddm: Some(&settings),
         ..record(args, prov, &r, wall)

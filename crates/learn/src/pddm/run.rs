@@ -15,7 +15,7 @@ use super::PddmSettings;
 use crate::buffer::{Buffer, Episode};
 use crate::clock::TaskClock;
 use crate::collect::{
-    collect, drop_sim_failures, run_episode_with, Act, Actor, Behaviour, EpisodeSpec,
+    collect_timed, drop_sim_failures, run_episode_with, Act, Actor, Behaviour, EpisodeSpec,
 };
 use crate::config::{Method, TrainConfig};
 use crate::eval::{eval_specs, summarise, EvalResult};
@@ -85,7 +85,7 @@ pub fn run_mppi_episode(
     ensemble: &Ensemble,
     s: &PddmSettings,
     spec: EpisodeSpec,
-) -> Result<(Episode, Vec<f64>), LearnError> {
+) -> Result<(Episode, crate::collect::Timing), LearnError> {
     let task = env.task();
     let mut actor = MppiActor {
         planner: Mppi::new(s.mppi(), trifinger::NU, task.action_bound),
@@ -122,14 +122,15 @@ impl Actor for MppiActor<'_> {
 }
 
 /// Runs every episode of `specs` with the MPPI planner in parallel (results in the order of
-/// `specs`, independent of the thread count); also every step's planning time.
+/// `specs`, independent of the thread count); also every step's planning time (wall) and the
+/// steps' CPU split.
 pub fn collect_mppi(
     task: &Task,
     ensemble: &Ensemble,
     s: &PddmSettings,
     specs: &[EpisodeSpec],
-) -> Result<(Vec<Episode>, Vec<f64>), LearnError> {
-    let out: Vec<(Episode, Vec<f64>)> = specs
+) -> Result<(Vec<Episode>, Vec<f64>, crate::collect::StepCpu), LearnError> {
+    let out: Vec<(Episode, crate::collect::Timing)> = specs
         .par_iter()
         .map_init(
             || Env::new(task).map_err(LearnError::from),
@@ -141,8 +142,15 @@ pub fn collect_mppi(
             },
         )
         .collect::<Result<_, _>>()?;
-    let times = out.iter().flat_map(|(_, t)| t.iter().copied()).collect();
-    Ok((out.into_iter().map(|(e, _)| e).collect(), times))
+    let times = out
+        .iter()
+        .flat_map(|(_, t)| t.plan_wall_s.iter().copied())
+        .collect();
+    let mut cpu = crate::collect::StepCpu::default();
+    for (_, t) in &out {
+        cpu.add(&t.cpu);
+    }
+    Ok((out.into_iter().map(|(e, _)| e).collect(), times, cpu))
 }
 
 /// The MPPI planner (its own seeded noise, no other exploration) on the run's fixed goal set.
@@ -153,7 +161,7 @@ pub fn evaluate_pddm(
     seed: u64,
     n_goals: usize,
 ) -> Result<EvalResult, LearnError> {
-    let (eps, _) = collect_mppi(task, ensemble, s, &eval_specs(seed, n_goals, &task.goal))?;
+    let (eps, _, _) = collect_mppi(task, ensemble, s, &eval_specs(seed, n_goals, &task.goal))?;
     Ok(summarise(&eps))
 }
 
@@ -249,15 +257,17 @@ impl PddmRun {
                 noise_seed: None,
             })
             .collect();
-        let (episodes, sim_failures) = drop_sim_failures(if i == 0 {
+        let (eps, cpu) = if i == 0 {
             self.last_plan_s = None;
-            collect(task, Behaviour::Random, &specs)?
+            collect_timed(task, Behaviour::Random, &specs)?
         } else {
-            let (eps, mut times) = collect_mppi(task, &self.ensemble, &p, &specs)?;
+            let (eps, mut times, cpu) = collect_mppi(task, &self.ensemble, &p, &specs)?;
             self.last_plan_s = Some(median(&mut times));
-            eps
-        });
+            (eps, cpu)
+        };
+        let (episodes, sim_failures) = drop_sim_failures(eps);
         let mut tally = Tally::of(&episodes, sim_failures, started);
+        tally.cpu = cpu;
         self.env_steps += episodes.iter().map(|e| e.len()).sum::<usize>();
         self.data.extend(episodes);
 
