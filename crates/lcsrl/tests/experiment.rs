@@ -355,3 +355,89 @@ fn a_second_experiment_into_a_folder_extends_its_grid_and_one_running_refuses_an
     drop(lock);
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// metrics.jsonl without what varies between runs (wall and CPU times).
+fn stable_metrics(p: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(p)
+        .unwrap()
+        .lines()
+        .map(|l| {
+            let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+            let o = v.as_object_mut().unwrap();
+            for k in ["wall_s", "iter_wall_s", "plan_cpu_ms", "env_cpu_ms"] {
+                o.remove(k);
+            }
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn an_experiment_killed_at_random_moments_resumes_to_the_uninterrupted_numbers() {
+    // The whole experiment process killed with -9 (its cells' trainers die with it), at
+    // moments drawn from a seeded generator over the uninterrupted wall time; the same command
+    // then resumes to the same metrics, models and final evaluations.
+    let d = tmpdir("experiment-kills");
+    let cfg = tiny_configs(&d);
+    let full = d.join("full");
+    let t = Instant::now();
+    let o = experiment_seeds(&cfg, &full, "cube", "vio,lcs-rl", "1-2")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    let wall = t.elapsed();
+    let mut state: u64 = 0x2545_f491_4f6c_dd1d;
+    let mut uniform = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let cut = d.join("cut");
+    let mut hits = 0;
+    for _ in 0..3 {
+        let at = wall.mul_f64(0.15 + 0.7 * uniform());
+        let mut child = experiment_seeds(&cfg, &cut, "cube", "vio,lcs-rl", "1-2")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        std::thread::sleep(at);
+        if let Ok(None) = child.try_wait() {
+            let _ = child.kill();
+            hits += 1;
+        }
+        let _ = child.wait();
+    }
+    assert!(hits >= 1, "no kill hit a running experiment");
+    let o = experiment_seeds(&cfg, &cut, "cube", "vio,lcs-rl", "1-2")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", text(&o));
+    for cell in [
+        "cube/vio/seed1",
+        "cube/vio/seed2",
+        "cube/lcs-rl/seed1",
+        "cube/lcs-rl/seed2",
+    ] {
+        let (a, b) = (full.join(cell), cut.join(cell));
+        assert_eq!(
+            stable_metrics(&b.join("metrics.jsonl")),
+            stable_metrics(&a.join("metrics.jsonl")),
+            "{cell}"
+        );
+        assert_eq!(
+            std::fs::read(b.join("model.json")).unwrap(),
+            std::fs::read(a.join("model.json")).unwrap(),
+            "{cell}"
+        );
+        let fe = |p: &Path| {
+            let v: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(p.join("final_eval.json")).unwrap())
+                    .unwrap();
+            (v["success_rate"].clone(), v["mean_pos_err"].clone())
+        };
+        assert_eq!(fe(&b), fe(&a), "{cell}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

@@ -205,7 +205,7 @@ pub fn run_cell(
         (Err(e), _) | (_, Err(e)) => return fail(format!("{}: {e}", train_log.display())),
     };
     let start = Instant::now();
-    let mut child = match cmd
+    let mut child = match super::dies_with_parent(&mut cmd)
         .env("RAYON_NUM_THREADS", threads.to_string())
         .stdin(Stdio::null())
         .stdout(out)

@@ -79,7 +79,8 @@ pub fn evaluate(dir: &Path, goals: usize, threads: usize, exe: &Path) -> Result<
             .open(&log_path)
             .with_context(|| format!("opening {}", log_path.display()))
     };
-    let status = Command::new(exe)
+    let mut cmd = Command::new(exe);
+    let status = super::dies_with_parent(&mut cmd)
         .arg("eval")
         .arg("--model")
         .arg(&model)

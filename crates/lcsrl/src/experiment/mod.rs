@@ -35,6 +35,30 @@
 //! ```
 
 pub mod cell;
+
+/// A child process (a cell's `lcsrl train`, its final `lcsrl eval`) that dies with this one:
+/// the kernel sends it SIGKILL when the thread that started it ends (`PR_SET_PDEATHSIG`), so
+/// an experiment killed with -9 leaves no trainer behind to hold its cells' locks, and the
+/// same command resumes every cell.
+pub fn dies_with_parent(cmd: &mut std::process::Command) -> &mut std::process::Command {
+    use std::os::unix::process::CommandExt;
+    let parent = std::process::id();
+    // SAFETY: between fork and exec only async-signal-safe calls (prctl, getppid).
+    unsafe {
+        cmd.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent died before prctl took effect: do not start orphaned.
+            if libc::getppid() as u32 != parent {
+                return Err(std::io::Error::other(
+                    "the experiment ended while starting a cell",
+                ));
+            }
+            Ok(())
+        })
+    }
+}
 pub mod final_eval;
 pub mod grid;
 pub mod local;
