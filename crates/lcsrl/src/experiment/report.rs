@@ -350,6 +350,52 @@ fn table_final(finals: &[Final]) -> String {
         ));
     }
     md.push('\n');
+    md.push_str(&table_halves(finals));
+    md
+}
+
+/// The seed protocol's check (docs/seeds.md) for every group holding seeds 1–10: the mean of
+/// seeds 6–10 against the 95% t-interval of seeds 1–5.
+fn table_halves(finals: &[Final]) -> String {
+    let of = |f: &Final, ids: std::ops::RangeInclusive<u64>| -> Option<Vec<f64>> {
+        ids.map(|i| {
+            f.seeds
+                .iter()
+                .find(|s| s.0.parse::<u64>().ok() == Some(i))
+                .map(|s| s.1)
+        })
+        .collect()
+    };
+    let rows: Vec<String> = finals
+        .iter()
+        .filter_map(|f| {
+            let (a, b) = (of(f, 1..=5)?, of(f, 6..=10)?);
+            let (ma, ha) = mean_ci(&a);
+            let (mb, _) = mean_ci(&b);
+            let inside = (mb - ma).abs() <= ha;
+            Some(format!(
+                "| {} | {} | {} | {:.1} | {} |\n",
+                f.task.replace('-', " "),
+                method_name(&f.method),
+                pct(ma, ha, a.len()),
+                100.0 * mb,
+                if inside { "yes" } else { "**no**" }
+            ))
+        })
+        .collect();
+    if rows.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from(
+        "### Seeds 6–10 against seeds 1–5\n\n\
+         The seed protocol's check (docs/seeds.md): does the mean of seeds 6–10 lie within the \
+         95% t-interval of seeds 1–5?\n\n\
+         | task | method | seeds 1–5: mean ± 95% t | seeds 6–10: mean | inside |\n|---|---|---|---|---|\n",
+    );
+    for r in rows {
+        md.push_str(&r);
+    }
+    md.push('\n');
     md
 }
 
@@ -667,5 +713,52 @@ fn eval_goals(dir: &Path) -> String {
         (Some(a), Some(b)) if a == b => a.to_string(),
         (Some(a), Some(b)) => format!("{a}–{b}"),
         _ => "?".into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn group(task: &str, xs: &[f64]) -> Final {
+        Final {
+            task: task.into(),
+            method: "lcs-rl".into(),
+            goals: (1000, 1000),
+            seeds: xs
+                .iter()
+                .enumerate()
+                .map(|(i, x)| ((i + 1).to_string(), *x))
+                .collect(),
+            mean: 0.0,
+            ci95: 0.0,
+            worst: 0.0,
+            worst_seed: String::new(),
+            unevaluated: vec![],
+        }
+    }
+
+    #[test]
+    fn the_halves_check_compares_seeds_6_to_10_with_the_interval_of_1_to_5() {
+        let same = group(
+            "cube",
+            &[0.9, 0.92, 0.88, 0.91, 0.89, 0.9, 0.91, 0.89, 0.9, 0.9],
+        );
+        let shifted = group(
+            "mug",
+            &[0.9, 0.92, 0.88, 0.91, 0.89, 0.6, 0.61, 0.59, 0.6, 0.6],
+        );
+        let short = group("wrench", &[0.9, 0.92, 0.88]);
+        let t = table_halves(&[same, shifted, short]);
+        assert!(
+            t.contains("| cube | LCS-RL | 90.0 ± 2.0 (5) | 90.0 | yes |"),
+            "{t}"
+        );
+        assert!(
+            t.contains("| mug | LCS-RL | 90.0 ± 2.0 (5) | 60.0 | **no** |"),
+            "{t}"
+        );
+        assert!(!t.contains("wrench"), "{t}");
+        assert_eq!(table_halves(&[group("cube", &[0.9; 5])]), "");
     }
 }
