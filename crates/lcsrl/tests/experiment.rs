@@ -328,7 +328,20 @@ fn a_second_experiment_into_a_folder_extends_its_grid_and_one_running_refuses_an
         .output()
         .unwrap();
     let t = text(&o);
-    assert!(t.contains("2 total: 2 done"), "{t}");
+    assert!(t.contains("2 total: 2 done, 0 trained"), "{t}");
+    // A cell trained but not evaluated on the final goals is "trained", not "done".
+    let fe = out.join("cube/vio/seed2/final_eval.json");
+    let kept = std::fs::read(&fe).unwrap();
+    std::fs::remove_file(&fe).unwrap();
+    let o = Command::new(BIN)
+        .args(["experiment", "status"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let t = text(&o);
+    assert!(t.contains("2 total: 1 done, 1 trained"), "{t}");
+    assert!(t.contains("trained         cube/vio/seed2"), "{t}");
+    std::fs::write(&fe, kept).unwrap();
     // The same cell with another configuration is refused, naming both.
     let other = d.join("other");
     std::fs::create_dir_all(&other).unwrap();

@@ -321,9 +321,10 @@ fn print_status(dir: &std::path::Path) -> Result<()> {
     let count = |w: &str| s.standing.iter().filter(|x| x.word() == w).count();
     outln!("== lcsrl experiment status: {}", dir.display());
     outln!(
-        "cells           {} total: {} done, {} running, {} pending, {} failed, {} not started",
+        "cells           {} total: {} done, {} trained (not yet evaluated on the final goals), {} running, {} pending, {} failed, {} not started",
         s.cells.len(),
         count("done"),
+        count("trained"),
         count("running"),
         count("pending"),
         count("failed"),
@@ -336,6 +337,7 @@ fn print_status(dir: &std::path::Path) -> Result<()> {
         let detail = match st {
             Standing::Done => continue,
             Standing::Running(d) | Standing::Pending(d) | Standing::Failed(d) => d.as_str(),
+            Standing::Trained => "lcsrl experiment report evaluates it",
             Standing::NotStarted => "",
         };
         outln!("{:<12}    {}  {detail}", st.word(), c.name());

@@ -596,7 +596,9 @@ fn table_objects(tasks: &[String], groups: &[Group]) -> String {
     if objects.is_empty() {
         return md;
     }
-    md.push_str("## Table I: the objects, violation loss only against LCS-RL\n\n");
+    md.push_str(
+        "## Curves' Table I (100 fixed goals): the objects, violation loss only against LCS-RL\n\n",
+    );
     md.push_str(
         "| object | | peak, L_vio only | peak, LCS-RL | final, L_vio only | final, LCS-RL |\n",
     );

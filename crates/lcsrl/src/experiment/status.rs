@@ -14,6 +14,9 @@ use super::slurm::{is_active, load_jobs, queue};
 #[derive(Clone, Debug, PartialEq)]
 pub enum Standing {
     Done,
+    /// Trained, its final model not (or no longer) evaluated on the grid's goals
+    /// (`CELL/final_eval.json`; `lcsrl experiment report DIR` evaluates it).
+    Trained,
     /// Training now: where (`Slurm job 12_3`, `process 4242`) and its progress.
     Running(String),
     /// Waiting in the scheduler's queue: the job and its state.
@@ -27,6 +30,7 @@ impl Standing {
     pub fn word(&self) -> &'static str {
         match self {
             Standing::Done => "done",
+            Standing::Trained => "trained",
             Standing::Running(_) => "running",
             Standing::Pending(_) => "pending",
             Standing::Failed(_) => "failed",
@@ -105,7 +109,11 @@ pub fn status(root: &Path) -> Result<ExperimentStatus> {
         let job = jobs.get(&c.name());
         let job_state = job.and_then(|j| q.get(j));
         let s = if state == CellState::Finished {
-            Standing::Done
+            if super::final_eval::cached(&dir, Some(c.final_goals)).is_some() {
+                Standing::Done
+            } else {
+                Standing::Trained
+            }
         } else if let (Some(j), Some(js)) = (job, job_state.filter(|s| is_active(s))) {
             match js.as_str() {
                 "RUNNING" | "COMPLETING" | "CONFIGURING" | "STAGE_OUT" | "SIGNALING" => {
