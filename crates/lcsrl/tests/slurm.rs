@@ -242,7 +242,10 @@ fn a_grid_on_slurm_gives_the_local_numbers_and_a_cancelled_cell_resumes() {
         text(&o)
     };
     let t = status();
-    assert!(t.contains("4 done, 0 running, 0 pending, 2 failed"), "{t}");
+    assert!(
+        t.contains("4 done, 0 trained (not yet evaluated on the final goals), 0 running, 0 pending, 2 failed"),
+        "{t}"
+    );
     assert!(
         t.contains(&format!("cube/vio/seed1  Slurm job {seed1} ended")),
         "{t}"
