@@ -203,6 +203,44 @@ fn replay(
     Ok(r)
 }
 
+/// A row's objectives against the reference row's, where both are finite: the relative
+/// excess of each, and the fractions worse and better by more than 1e-6 (NaN when none).
+struct ObjectiveComparison {
+    excess: Vec<f64>,
+    worse: f64,
+    better: f64,
+}
+
+impl ObjectiveComparison {
+    fn of(objs: &[f64], f_ref: &[f64]) -> Self {
+        let (mut excess, mut worse, mut better, mut n_cmp) = (vec![], 0usize, 0usize, 0usize);
+        for (f, fr) in objs.iter().zip(f_ref) {
+            if f.is_finite() && fr.is_finite() {
+                let e = (f - fr) / fr.abs().max(1e-12);
+                excess.push(e);
+                n_cmp += 1;
+                if e > 1e-6 {
+                    worse += 1;
+                } else if e < -1e-6 {
+                    better += 1;
+                }
+            }
+        }
+        let frac = |k: usize| {
+            if n_cmp == 0 {
+                f64::NAN
+            } else {
+                k as f64 / n_cmp as f64
+            }
+        };
+        Self {
+            excess,
+            worse: frac(worse),
+            better: frac(better),
+        }
+    }
+}
+
 /// Runs the benchmark on `models`; `progress` is called after each step. The timing replays
 /// are repeated `repeat` times, the rows interleaved, so that a slow spell of the machine
 /// falls on every row alike; iterations, failures and objectives are those of the first.
@@ -258,26 +296,7 @@ pub fn run(
             failures: reps[0].vjp_fail,
         });
         for (s, r) in cfg.solvers.iter().zip(&reps) {
-            let (mut excess, mut worse, mut better, mut n_cmp) = (vec![], 0usize, 0usize, 0usize);
-            for (f, fr) in r.objs.iter().zip(&f_ref) {
-                if f.is_finite() && fr.is_finite() {
-                    let e = (f - fr) / fr.abs().max(1e-12);
-                    excess.push(e);
-                    n_cmp += 1;
-                    if e > 1e-6 {
-                        worse += 1;
-                    } else if e < -1e-6 {
-                        better += 1;
-                    }
-                }
-            }
-            let frac = |k: usize| {
-                if n_cmp == 0 {
-                    f64::NAN
-                } else {
-                    k as f64 / n_cmp as f64
-                }
-            };
+            let cmp = ObjectiveComparison::of(&r.objs, &f_ref);
             let (success_rate, success_mpc_failures) = if cfg.success_goals > 0 {
                 let (res, _) = evaluate_episodes(
                     &m.task,
@@ -302,9 +321,9 @@ pub fn run(
                 solves: r.objs.len(),
                 failures: r.failures,
                 restarted: r.restarted,
-                objective_excess_median: percentile(&excess, 50.0),
-                objective_worse_fraction: frac(worse),
-                objective_better_fraction: frac(better),
+                objective_excess_median: percentile(&cmp.excess, 50.0),
+                objective_worse_fraction: cmp.worse,
+                objective_better_fraction: cmp.better,
                 success_rate,
                 success_goals: cfg.success_goals,
                 success_mpc_failures,
