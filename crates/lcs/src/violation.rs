@@ -31,80 +31,50 @@ use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use options::Options;
+
 use crate::{Dataset, Lcs, LcsDims, LcsError, LcsGrad, LcsParams};
 
-/// Configuration of violation-loss learning (docs/reference.md §2 defaults: the baseline's settings).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// Configuration of violation-loss learning (docs/reference.md §2 defaults: the baseline's
+/// settings); each option's doc, default and range declared on its field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Options)]
 #[serde(deny_unknown_fields, default)]
+#[options(section = "vio")]
 pub struct VioConfig {
     /// ξ: weight 1/ξ of the complementarity violation (eq. 2).
+    #[option(default = 1e-2, range = "(0.0, 1e6]")]
     pub xi: f64,
     /// γ: the relaxation of eq. 2; the inner QP is convex when γ <= σ_min(F + Fᵀ).
+    #[option(default = 1e-1, range = "(0.0, 1e6]")]
     pub gamma: f64,
     /// Adam's initial learning rate.
+    #[option(default = 1e-2, range = "(0.0, 10.0]")]
     pub lr: f64,
     /// Learning rate multiplied by this after every step (reset at each training call).
+    #[option(default = 0.99, range = "(0.0, 1.0]")]
     pub lr_decay: f64,
+    /// Adam's β1.
+    #[option(default = 0.9, range = "[0.0, 1.0)")]
     pub beta1: f64,
+    /// Adam's β2.
+    #[option(default = 0.9, range = "[0.0, 1.0)")]
     pub beta2: f64,
     /// Adam's ε.
+    #[option(default = 1e-6, range = "(0.0, 1.0]")]
     pub eps: f64,
     /// Transitions per minibatch.
+    #[option(default = 100, range = "[1, 10_000_000]")]
     pub batch_size: usize,
-    /// Fraction of the data held out from training (for a held-out loss), in [0, 1).
+    /// Fraction of the data held out from training (for a held-out loss).
+    #[option(default = 0.0, range = "[0.0, 1.0)")]
     pub holdout_fraction: f64,
 }
 
-impl Default for VioConfig {
-    fn default() -> Self {
-        Self {
-            xi: 1e-2,
-            gamma: 1e-1,
-            lr: 1e-2,
-            lr_decay: 0.99,
-            beta1: 0.9,
-            beta2: 0.9,
-            eps: 1e-6,
-            batch_size: 100,
-            holdout_fraction: 0.0,
-        }
-    }
-}
-
 impl VioConfig {
-    /// Checks every field's range, naming the offending one.
+    /// Checks every field's range, naming the offending one (`vio.KEY`).
     pub fn validate(&self) -> Result<(), LcsError> {
-        let pos = [
-            ("xi", self.xi),
-            ("gamma", self.gamma),
-            ("lr", self.lr),
-            ("lr_decay", self.lr_decay),
-            ("eps", self.eps),
-        ];
-        for (name, v) in pos {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(LcsError::Config(format!(
-                    "{name} must be positive and finite, found {v}"
-                )));
-            }
-        }
-        for (name, v) in [("beta1", self.beta1), ("beta2", self.beta2)] {
-            if !(0.0..1.0).contains(&v) {
-                return Err(LcsError::Config(format!(
-                    "{name} must be in [0, 1), found {v}"
-                )));
-            }
-        }
-        if self.batch_size == 0 {
-            return Err(LcsError::Config("batch_size must be positive".into()));
-        }
-        if !(0.0..1.0).contains(&self.holdout_fraction) {
-            return Err(LcsError::Config(format!(
-                "holdout_fraction must be in [0, 1), found {}",
-                self.holdout_fraction
-            )));
-        }
-        Ok(())
+        self.check_ranges()
+            .map_err(|e| LcsError::Config(e.to_string()))
     }
 }
 

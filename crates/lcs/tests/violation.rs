@@ -289,7 +289,11 @@ fn bad_batches_are_errors() {
         ..Default::default()
     };
     let e = violation_loss_and_grad(&p, &random_data(dims, 2, 1.0, 1), &bad_cfg).unwrap_err();
-    assert!(e.to_string().contains("xi must be positive"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("vio.xi = -1: must be a finite number in (0, "),
+        "{e}"
+    );
 }
 
 #[test]

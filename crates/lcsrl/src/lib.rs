@@ -5,6 +5,7 @@
 // `<task>` are placeholders, not HTML.
 #![allow(rustdoc::invalid_html_tags)]
 
+pub mod cli;
 pub mod cmd;
 pub mod experiment;
 pub mod files;

@@ -53,7 +53,7 @@ fn every_bad_configuration_value_is_refused_naming_key_file_and_range() {
             "mpc.native_mu_warm",
             "(0, 1000]",
         ),
-        ("[mpc]\nnative_tol = 1e-3", "mpc.native_tol", "0.000001]"),
+        ("[mpc]\nnative_tol = 1e-3", "mpc.native_tol", "1e-6]"),
         ("[lcs]\nn_lambda = 0", "lcs.n_lambda", "[1, 100]"),
         ("[lcs]\nn_lambda = 100000", "lcs.n_lambda", "[1, 100]"),
         ("[lcs]\ns = nan", "lcs.s", "(0, 1000]"),

@@ -1,6 +1,7 @@
 //! The configuration of a training run: one TOML file, every key with a default (the
 //! baseline's settings, docs/reference.md §2–3, §5), unknown keys rejected with their name.
 
+use options::Options;
 use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
@@ -45,53 +46,59 @@ impl std::fmt::Display for Method {
     }
 }
 
-/// The whole run.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// The whole run: its task, method and seed, and one section per part of the method. Every
+/// option is declared once, on its field (doc, default, range; `options::Options`), and the
+/// options reference docs/options.md is generated from the declarations.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Options)]
 #[serde(deny_unknown_fields, default)]
+#[options(section = "")]
 pub struct TrainConfig {
-    /// A built-in task name (`cube`, `cube-real`) or a path to a task TOML file.
+    /// A built-in task name (`cube`, `cube-real`, the objects) or a path to a task TOML file.
+    #[option(default = "cube".into())]
     pub task: String,
+    /// `vio` (violation loss only, Algorithm 1), `lcs-rl`, `ppo` (PPO only) or `pddm`.
+    #[option(default = Method::Vio)]
     pub method: Method,
+    /// The run's seed: every random draw derives from it.
+    #[option(default = 0, range = "[0, TOML_INT_MAX]")]
     pub seed: u64,
+    #[option(section)]
     pub lcs: LcsInit,
+    #[option(section)]
     pub warmup: Warmup,
+    #[option(section)]
     pub mpc: MpcSettings,
+    #[option(section)]
     pub vio: lcs::VioConfig,
+    #[option(section)]
     pub eval: EvalSettings,
     /// Algorithm 2 (methods `lcs-rl`, `ppo`).
+    #[option(section)]
     pub ppo: crate::ppo::PpoSettings,
     /// The PDDM baseline (method `pddm`).
+    #[option(section)]
     pub pddm: crate::pddm::PddmSettings,
 }
 
-impl Default for TrainConfig {
-    fn default() -> Self {
-        Self {
-            task: "cube".into(),
-            method: Method::Vio,
-            seed: 0,
-            lcs: LcsInit::default(),
-            warmup: Warmup::default(),
-            mpc: MpcSettings::default(),
-            vio: lcs::VioConfig::default(),
-            eval: EvalSettings::default(),
-            ppo: crate::ppo::PpoSettings::default(),
-            pddm: crate::pddm::PddmSettings::default(),
-        }
-    }
-}
+/// The largest integer a TOML file holds (2^63 − 1): the range of seeds.
+pub const TOML_INT_MAX: u64 = i64::MAX as u64;
 
 /// The learned model's shape and initialisation (docs/reference.md §1).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Options)]
 #[serde(deny_unknown_fields, default)]
+#[options(section = "lcs")]
 pub struct LcsInit {
     /// nλ, the number of complementarity variables.
+    #[option(default = 5, range = "[1, 100]")]
     pub n_lambda: usize,
     /// s in F = G Gᵀ + s·I + H − Hᵀ.
+    #[option(default = 0.1, range = "(0.0, 1e3]")]
     pub s: f64,
     /// Learn c (the baseline fixes c = 0).
+    #[option(default = false)]
     pub learn_c: bool,
     /// Initial entries of Θ uniform in ± this.
+    #[option(default = 1e-3, range = "[0.0, 10.0]")]
     pub init_scale: f64,
     /// Keep Θ exactly mirror-equivariant (`lcs::mirror`): the task's reflection on x and u,
     /// the contact variables paired (0 1)(2 3)…, Θ projected onto the symmetric parameters at
@@ -134,18 +141,6 @@ pub fn trifinger_mirror(n_lambda: usize) -> lcs::LcsMirror {
     lcs::LcsMirror::with_paired_lambdas(x, u, n_lambda)
 }
 
-impl Default for LcsInit {
-    fn default() -> Self {
-        Self {
-            n_lambda: 5,
-            s: 0.1,
-            learn_c: false,
-            init_scale: 1e-3,
-            mirror_tied: None,
-        }
-    }
-}
-
 /// The random phase's policy ([`Warmup::random_policy`]).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -158,40 +153,56 @@ pub enum RandomPolicy {
 }
 
 /// Algorithm 1's schedule (docs/reference.md §5: the baseline's).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Options)]
 #[serde(deny_unknown_fields, default)]
+#[options(section = "warmup")]
 pub struct Warmup {
-    /// Rollouts of the random policy before the first fit.
+    /// Rollouts of the random policy before the first fit (at least 1 but for `ppo`).
+    #[option(default = 5, range = "[0, MAX_COUNT]")]
     pub random_rollouts: usize,
     /// The random phase's policy: `"uniform"` (each action uniform in ±action_bound, the
     /// paper's) or `"push"` (a fingertip pushes the object through its centre toward a
     /// random point of the paper's goal range (±6 cm), independent of the episode's goal, with uniform noise
     /// of half the bound on every action: contacts in every push direction; issue 38).
+    #[option(default = RandomPolicy::Uniform)]
     pub random_policy: RandomPolicy,
     /// Violation-loss epochs of the first fit.
+    #[option(default = 400, range = "[0, MAX_COUNT]")]
     pub random_epochs: usize,
     /// Iterations of collect-then-fit.
+    #[option(default = 35, range = "[0, MAX_COUNT]")]
     pub iterations: usize,
-    /// MPC rollouts collected per iteration (N).
+    /// MPC rollouts collected per iteration (N; at least 1 when `iterations` > 0).
+    #[option(default = 5, range = "[0, MAX_COUNT]")]
     pub rollouts_per_iter: usize,
     /// Violation-loss epochs per iteration (N_p).
+    #[option(default = 15, range = "[0, MAX_COUNT]")]
     pub epochs_per_iter: usize,
     /// The buffer keeps the latest this many rollouts.
+    #[option(default = 200, range = "[1, MAX_COUNT]")]
     pub buffer_rollouts: usize,
     /// Std of the Gaussian exploration noise added to MPC actions during collection (m).
+    #[option(default = 0.0, range = "[0.0, 1.0]")]
     pub explore_std: f64,
     /// Trust-region input bounds: mean ± k_std·growth^iter × std of the buffer's actions,
     /// intersected with the robot's bounds. `false` uses the robot's bounds alone.
+    #[option(default = true)]
     pub trust_region: bool,
+    /// The trust region's k_std.
+    #[option(default = 0.9, range = "(0.0, 1e3]")]
     pub trust_k_std: f64,
+    /// The trust region's growth per iteration.
+    #[option(default = 1.001, range = "(0.0, 10.0]")]
     pub trust_growth: f64,
     /// Widen the trust region so that it always contains u = 0 (a fingertip may stop).
     /// The baseline's region does not: once the buffer's mean action is far from zero, a
     /// finger is forced to keep moving one way and sweeps into the object's path.
+    #[option(default = false)]
     pub trust_include_zero: bool,
     /// The trust region for MPC iterations 1..=this only, the robot's bounds after it (0: the
     /// trust region on every iteration, the baseline's), so that the warm-up's last
     /// iterations collect and fit data within the bounds LCS-RL's main phase plans with.
+    #[option(default = 0, range = "[0, MAX_COUNT]")]
     pub trust_until_iter: usize,
     /// Fit the violation loss to the buffer's transitions and their reflections in the
     /// x–z plane (`trifinger::symmetry`: y → −y, fingertips 1 and 2 swapped), and centre the
@@ -216,90 +227,137 @@ impl Warmup {
     }
 }
 
-impl Default for Warmup {
-    fn default() -> Self {
-        Self {
-            random_rollouts: 5,
-            random_policy: RandomPolicy::Uniform,
-            random_epochs: 400,
-            iterations: 35,
-            rollouts_per_iter: 5,
-            epochs_per_iter: 15,
-            buffer_rollouts: 200,
-            explore_std: 0.0,
-            trust_region: true,
-            trust_k_std: 0.9,
-            trust_growth: 1.001,
-            trust_include_zero: false,
-            trust_until_iter: 0,
-            mirror_data: None,
-        }
-    }
-}
-
 /// LCS-MPC settings (docs/reference.md §3).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Options)]
 #[serde(deny_unknown_fields, default)]
+#[options(section = "mpc")]
 pub struct MpcSettings {
+    /// H, the steps planned ahead.
+    #[option(default = 5, range = "[1, mpc::problem::MAX_HORIZON]")]
     pub horizon: usize,
     /// Relaxation ε of λ∘s = ε·1.
+    #[option(default = 1e-5, range = "(0.0, 1.0]")]
     pub epsilon: f64,
-    /// `native` or `ipopt`.
-    pub solver: String,
+    /// The MPC's solver: `"native"` (this crate's interior point) or `"ipopt"`.
+    #[option(default = Solver::Native)]
+    pub solver: Solver,
     /// The native solver's barrier parameter when warm-started from the previous plan: with
     /// `native_warm = "recentre"` the τ at which λ∘s is re-centred, with `"path"` the μ at
     /// which the barrier path is re-entered (IPOPT restarts at 0.1).
+    #[option(default = 1e-3, range = "(0.0, 1e3]")]
     pub native_mu_warm: f64,
     /// How the native solver's warm start re-enters: `"recentre"` (contact variables
     /// re-centred at `native_mu_warm`, bound duals centred, the barrier lowered fast; 7–11
     /// Newton steps) or `"path"` (the monotone barrier path from `native_mu_warm`; the
     /// behaviour before issue 15, with 0.1 about 20 steps). See `mpc::WarmEntry`.
+    #[option(default = mpc::WarmEntry::Recentre)]
     pub native_warm: mpc::WarmEntry,
     /// The native solver's convergence test: every KKT residual of the exact NLP (λ∘s = ε)
     /// below this (`mpc::NativeOptions::tol`).
+    #[option(default = 1e-9, range = "[1e-14, 1e-6]")]
     pub native_tol: f64,
     /// The native solver's second-order (Mehrotra-type) correction of each Newton step
     /// (`mpc::NativeOptions::corrector`; off by default, measured by `lcsrl bench mpc
     /// --corrector`).
+    #[option(default = false)]
     pub native_corrector: bool,
     /// The native solver's warm starts try the input bounds by a primal-dual active set
     /// first, the interior point after it if that does not converge
     /// (`mpc::NativeOptions::active_set`; measured by `lcsrl bench mpc --active-set`).
+    #[option(default = false)]
     pub native_active_set: bool,
     /// With `native_active_set`: after the active set fails on n warm starts in a row, the
     /// next 2^n − 1 skip it (`mpc::NativeOptions::active_set_backoff`; off by default, so that
     /// runs made with the active set before it existed evaluate as they were trained).
+    #[option(default = false)]
     pub native_active_set_backoff: bool,
     /// Plan min(H, steps left in the episode) steps ahead, so that the final cost C_f falls
     /// on the episode's last state, where success is judged (eq. 12), instead of beyond it.
     /// Off by default (the paper's MPC plans H steps ahead at every step).
+    #[option(default = false)]
     pub shrink_horizon: bool,
     /// The planner's own cost weights (`[mpc.plan_cost]`): each key given replaces the
     /// task's `[cost]` weight of that name in the MPC's C and C_f (eq. 3) only. The reward
     /// (eq. 14) and the success test keep the task's weights. Empty by default: the MPC plans
     /// with the task's cost, as in the paper.
     #[serde(skip_serializing_if = "PlanCost::is_empty")]
+    #[option(section)]
     pub plan_cost: PlanCost,
+}
+
+/// The MPC's solver (`mpc.solver`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Solver {
+    /// The native interior point (`mpc::NativeSolver`, the `native_*` options).
+    #[default]
+    Native,
+    /// IPOPT through `mpc::ipopt` (its default options).
+    Ipopt,
+}
+
+impl Solver {
+    /// Every solver, by name.
+    pub const ALL: [Solver; 2] = [Solver::Native, Solver::Ipopt];
+
+    /// The name a configuration gives it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Solver::Native => "native",
+            Solver::Ipopt => "ipopt",
+        }
+    }
+}
+
+impl std::fmt::Display for Solver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl std::str::FromStr for Solver {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("unknown solver {s:?} (known: native, ipopt)"))
+    }
 }
 
 /// Weights of eq. 13 that the MPC plans with in place of the task's ([`MpcSettings::plan_cost`];
 /// the keys of a task's `[cost]`, each optional).
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Options)]
 #[serde(deny_unknown_fields, default)]
+#[options(section = "mpc.plan_cost")]
 pub struct PlanCost {
+    /// The planner's weight of fingertips to the object (in place of the task's `[cost] tip_obj`).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[option(range = "[0.0, 1e9]")]
     pub tip_obj: Option<f64>,
+    /// The planner's weight of the object's position (in place of the task's `[cost] obj_pos`).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[option(range = "[0.0, 1e9]")]
     pub obj_pos: Option<f64>,
+    /// The planner's weight of the object's yaw (in place of the task's `[cost] obj_yaw`).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[option(range = "[0.0, 1e9]")]
     pub obj_yaw: Option<f64>,
+    /// The planner's weight of ‖u‖² (in place of the task's `[cost] u`).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[option(range = "[0.0, 1e9]")]
     pub u: Option<f64>,
+    /// The planner's weight of fingertips to the object, final step (in place of the task's `[cost] final_tip_obj`).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[option(range = "[0.0, 1e9]")]
     pub final_tip_obj: Option<f64>,
+    /// The planner's weight of the object's position, final step (in place of the task's `[cost] final_obj_pos`).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[option(range = "[0.0, 1e9]")]
     pub final_obj_pos: Option<f64>,
+    /// The planner's weight of the object's yaw, final step (in place of the task's `[cost] final_obj_yaw`).
     #[serde(skip_serializing_if = "Option::is_none")]
+    #[option(range = "[0.0, 1e9]")]
     pub final_obj_yaw: Option<f64>,
 }
 
@@ -347,134 +405,36 @@ impl PlanCost {
             final_obj_yaw: self.final_obj_yaw.unwrap_or(task.final_obj_yaw),
         }
     }
-
-    /// Every weight given is finite and non-negative, as a task's (`mpc.plan_cost.KEY`).
-    fn validate(&self) -> Result<(), LearnError> {
-        for (k, v) in self.entries() {
-            if let Some(v) = v {
-                check_real(&format!("mpc.plan_cost.{k}"), v, Range::closed(0.0, 1e9))?;
-            }
-        }
-        Ok(())
-    }
-}
-
-impl Default for MpcSettings {
-    fn default() -> Self {
-        Self {
-            horizon: 5,
-            epsilon: 1e-5,
-            solver: "native".into(),
-            native_mu_warm: 1e-3,
-            native_warm: mpc::WarmEntry::Recentre,
-            native_tol: 1e-9,
-            native_corrector: false,
-            native_active_set: false,
-            native_active_set_backoff: false,
-            shrink_horizon: false,
-            plan_cost: PlanCost::default(),
-        }
-    }
 }
 
 /// Evaluation during training.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Options)]
 #[serde(deny_unknown_fields, default)]
+#[options(section = "eval")]
 pub struct EvalSettings {
     /// Number of fixed, seeded goals evaluated at every iteration.
+    #[option(default = 100, range = "[1, MAX_COUNT]")]
     pub n_goals: usize,
     /// Seed of the goal set (independent of the run's seed, so runs compare on the same goals).
+    #[option(default = 2024, range = "[0, TOML_INT_MAX]")]
     pub seed: u64,
     /// Evaluate every this many iterations (the last iteration is always evaluated).
+    #[option(default = 1, range = "[1, MAX_COUNT]")]
     pub every: usize,
 }
 
-impl Default for EvalSettings {
-    fn default() -> Self {
-        Self {
-            n_goals: 100,
-            seed: 2024,
-            every: 1,
-        }
-    }
-}
-
-/// The allowed range of a configuration value, for [`check_int`] and [`check_real`].
-#[derive(Clone, Copy, Debug)]
-pub struct Range {
-    pub lo: f64,
-    /// Whether `lo` itself is allowed.
-    pub lo_in: bool,
-    pub hi: f64,
-    pub hi_in: bool,
-}
-
-impl Range {
-    /// [lo, hi].
-    pub const fn closed(lo: f64, hi: f64) -> Self {
-        Self {
-            lo,
-            lo_in: true,
-            hi,
-            hi_in: true,
-        }
-    }
-    /// (lo, hi].
-    pub const fn open_closed(lo: f64, hi: f64) -> Self {
-        Self {
-            lo,
-            lo_in: false,
-            hi,
-            hi_in: true,
-        }
-    }
-    /// [lo, hi).
-    pub const fn closed_open(lo: f64, hi: f64) -> Self {
-        Self {
-            lo,
-            lo_in: true,
-            hi,
-            hi_in: false,
-        }
-    }
-
-    fn contains(&self, v: f64) -> bool {
-        v.is_finite()
-            && (v > self.lo || (self.lo_in && v == self.lo))
-            && (v < self.hi || (self.hi_in && v == self.hi))
-    }
-}
-
-impl std::fmt::Display for Range {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        let (a, b) = (
-            if self.lo_in { '[' } else { '(' },
-            if self.hi_in { ']' } else { ')' },
-        );
-        write!(f, "{a}{}, {}{b}", self.lo, self.hi)
-    }
-}
+/// The allowed range of a configuration value (declared on the option's field,
+/// `#[option(range = ...)]`, or checked by [`check_real`] where it depends on another).
+pub use options::Range;
 
 /// `key = v` must be a finite number in `r`; the error names the key, the value and the range.
 pub fn check_real(key: &str, v: f64, r: Range) -> Result<(), LearnError> {
-    if r.contains(v) {
-        Ok(())
-    } else {
-        Err(LearnError::Config(format!(
-            "{key} = {v}: must be a finite number in {r}"
-        )))
-    }
+    Ok(options::check_real(key, v, r)?)
 }
 
 /// `key = v` must be an integer in [lo, hi]; the error names the key, the value and the range.
 pub fn check_int(key: &str, v: usize, lo: usize, hi: usize) -> Result<(), LearnError> {
-    if (lo..=hi).contains(&v) {
-        Ok(())
-    } else {
-        Err(LearnError::Config(format!(
-            "{key} = {v}: must be an integer in [{lo}, {hi}]"
-        )))
-    }
+    Ok(options::check_int(key, v as u64, lo as u64, hi as u64)?)
 }
 
 /// The most rollouts, goals or samples of one kind a run may ask for: far above any
@@ -595,11 +555,10 @@ impl TrainConfig {
     /// Checks values that parse but make no sense, naming the key and the allowed range
     /// (the table of docs/validation.md).
     pub fn validate(&self) -> Result<(), LearnError> {
+        // Every declared range (each section's `check_ranges`), then what depends on another
+        // value.
+        self.check_ranges()?;
         let bad = |key: &str, why: &str| Err(LearnError::Config(format!("{key}: {why}")));
-        let l = &self.lcs;
-        check_int("lcs.n_lambda", l.n_lambda, 1, 100)?;
-        check_real("lcs.s", l.s, Range::open_closed(0.0, 1e3))?;
-        check_real("lcs.init_scale", l.init_scale, Range::closed(0.0, 10.0))?;
         let w = &self.warmup;
         // Every method but the PPO-only baseline fits its first model to random rollouts.
         let min_random = usize::from(self.method != Method::Ppo);
@@ -609,59 +568,13 @@ impl TrainConfig {
             min_random,
             MAX_COUNT,
         )?;
-        check_int("warmup.random_epochs", w.random_epochs, 0, MAX_COUNT)?;
-        check_int("warmup.iterations", w.iterations, 0, MAX_COUNT)?;
         check_int(
             "warmup.rollouts_per_iter",
             w.rollouts_per_iter,
             usize::from(w.iterations > 0),
             MAX_COUNT,
         )?;
-        check_int("warmup.epochs_per_iter", w.epochs_per_iter, 0, MAX_COUNT)?;
-        check_int("warmup.buffer_rollouts", w.buffer_rollouts, 1, MAX_COUNT)?;
-        check_real("warmup.explore_std", w.explore_std, Range::closed(0.0, 1.0))?;
-        check_real(
-            "warmup.trust_k_std",
-            w.trust_k_std,
-            Range::open_closed(0.0, 1e3),
-        )?;
-        check_real(
-            "warmup.trust_growth",
-            w.trust_growth,
-            Range::open_closed(0.0, 10.0),
-        )?;
-        check_int("warmup.trust_until_iter", w.trust_until_iter, 0, MAX_COUNT)?;
         let m = &self.mpc;
-        check_int("mpc.horizon", m.horizon, 1, 200)?;
-        check_real("mpc.epsilon", m.epsilon, Range::open_closed(0.0, 1.0))?;
-        check_real(
-            "mpc.native_mu_warm",
-            m.native_mu_warm,
-            Range::open_closed(0.0, 1e3),
-        )?;
-        check_real("mpc.native_tol", m.native_tol, Range::closed(1e-14, 1e-6))?;
-        m.plan_cost.validate()?;
-        if !["native", "ipopt"].contains(&m.solver.as_str()) {
-            return bad(
-                "mpc.solver",
-                &format!("unknown solver {:?} (known: native, ipopt)", m.solver),
-            );
-        }
-        check_int("vio.batch_size", self.vio.batch_size, 1, 10 * MAX_COUNT)?;
-        for (k, v, hi) in [
-            ("vio.xi", self.vio.xi, 1e6),
-            ("vio.gamma", self.vio.gamma, 1e6),
-            ("vio.lr", self.vio.lr, 10.0),
-            ("vio.lr_decay", self.vio.lr_decay, 1.0),
-            ("vio.eps", self.vio.eps, 1.0),
-        ] {
-            check_real(k, v, Range::open_closed(0.0, hi))?;
-        }
-        self.vio
-            .validate()
-            .map_err(|e| LearnError::Config(format!("vio.{}", vio_message(&e))))?;
-        check_int("eval.n_goals", self.eval.n_goals, 1, MAX_COUNT)?;
-        check_int("eval.every", self.eval.every, 1, MAX_COUNT)?;
         self.ppo.validate()?;
         if m.shrink_horizon && self.ppo.resolve == crate::ppo::Resolve::Cold {
             // Cold re-solves take no horizon from the rollout's solution.
@@ -672,14 +585,6 @@ impl TrainConfig {
         }
         self.pddm.validate()?;
         Ok(())
-    }
-}
-
-/// An [`lcs::LcsError`] of `VioConfig::validate` without its "invalid configuration: " prefix.
-fn vio_message(e: &lcs::LcsError) -> String {
-    match e {
-        lcs::LcsError::Config(m) => m.clone(),
-        e => e.to_string(),
     }
 }
 

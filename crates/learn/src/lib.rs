@@ -13,6 +13,7 @@ pub mod mpcbench;
 pub mod pddm;
 pub mod policy;
 pub mod ppo;
+pub mod reference;
 pub mod rl;
 pub mod run;
 pub mod seeds;
@@ -36,4 +37,10 @@ pub enum LearnError {
     Mpc(#[from] mpc::MpcError),
     #[error("checkpoint: {0}")]
     Checkpoint(String),
+}
+
+impl From<options::OptionError> for LearnError {
+    fn from(e: options::OptionError) -> Self {
+        LearnError::Config(e.0)
+    }
 }

@@ -5,22 +5,24 @@ use nalgebra::DVector;
 
 use mpc::{MpcError, MpcProblem, MpcSolution, MpcSolver, Planner};
 
-use crate::config::MpcSettings;
+use crate::config::{MpcSettings, Solver};
 use crate::cost::{quad_cost, x_ref_for_goal};
 use crate::LearnError;
 
 /// A solver by name (`native`, `ipopt`), with default options.
 pub fn make_solver(name: &str) -> Result<Box<dyn MpcSolver>, LearnError> {
     solver_for(&MpcSettings {
-        solver: name.into(),
+        solver: name
+            .parse()
+            .map_err(|e| LearnError::Config(format!("mpc.solver: {e}")))?,
         ..MpcSettings::default()
     })
 }
 
 /// The solver `settings` names, with its options.
 pub fn solver_for(settings: &MpcSettings) -> Result<Box<dyn MpcSolver>, LearnError> {
-    match settings.solver.as_str() {
-        "native" => Ok(Box::new(mpc::NativeSolver::new(mpc::NativeOptions {
+    match settings.solver {
+        Solver::Native => Ok(Box::new(mpc::NativeSolver::new(mpc::NativeOptions {
             mu_init_warm: settings.native_mu_warm,
             warm_entry: settings.native_warm,
             tol: settings.native_tol,
@@ -29,11 +31,8 @@ pub fn solver_for(settings: &MpcSettings) -> Result<Box<dyn MpcSolver>, LearnErr
             active_set_backoff: settings.native_active_set_backoff,
             ..mpc::NativeOptions::default()
         }))),
-        "ipopt" => Ok(Box::new(mpc::ipopt::IpoptSolver::new(
+        Solver::Ipopt => Ok(Box::new(mpc::ipopt::IpoptSolver::new(
             mpc::ipopt::IpoptOptions::default(),
-        ))),
-        other => Err(LearnError::Config(format!(
-            "mpc.solver: unknown solver {other:?} (known: native, ipopt)"
         ))),
     }
 }

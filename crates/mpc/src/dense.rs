@@ -4,55 +4,43 @@
 //! costs more than it saves there, and every temporary matrix an allocation. These loops run
 //! over the caller's buffers (element (i, j) of an r × c matrix at `j * r + i`).
 
-#![allow(clippy::too_many_arguments, clippy::needless_range_loop)]
+#![allow(clippy::needless_range_loop)]
+
+/// The sizes (m, n, k) of a product C (m × n) = β C + α op(A) B with inner length k.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Mnk(pub usize, pub usize, pub usize);
 
 /// C (m × n) = β C + α A B, A m × k, B k × n.
-pub fn gemm_nn(
-    m: usize,
-    n: usize,
-    k: usize,
-    alpha: f64,
-    a: &[f64],
-    b: &[f64],
-    beta: f64,
-    c: &mut [f64],
-) {
+pub fn gemm_nn(mnk: Mnk, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
+    let Mnk(m, n, k) = mnk;
     debug_assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
     // The inner loop runs over m: with m a constant (the LCS's sizes) it is unrolled and
     // vectorised.
     // The Riccati factorisation's products at TriFinger's sizes (nx 9, nu 6, nλ 5) with every
     // dimension constant, then by the inner length alone.
     match (m, n, k) {
-        (5, 15, 5) => gemm_nn_impl(5, 15, 5, alpha, a, b, beta, c),
-        (9, 15, 5) => gemm_nn_impl(9, 15, 5, alpha, a, b, beta, c),
-        (9, 15, 9) => gemm_nn_impl(9, 15, 9, alpha, a, b, beta, c),
-        (9, 9, 6) => gemm_nn_impl(9, 9, 6, alpha, a, b, beta, c),
-        (5, 1, 5) => gemm_nn_impl(5, 1, 5, alpha, a, b, beta, c),
-        (9, 1, 9) => gemm_nn_impl(9, 1, 9, alpha, a, b, beta, c),
-        (5, 1, 15) => gemm_nn_impl(5, 1, 15, alpha, a, b, beta, c),
-        (9, 1, 15) => gemm_nn_impl(9, 1, 15, alpha, a, b, beta, c),
-        (6, 1, 9) => gemm_nn_impl(6, 1, 9, alpha, a, b, beta, c),
+        (5, 15, 5) => gemm_nn_impl(Mnk(5, 15, 5), alpha, a, b, beta, c),
+        (9, 15, 5) => gemm_nn_impl(Mnk(9, 15, 5), alpha, a, b, beta, c),
+        (9, 15, 9) => gemm_nn_impl(Mnk(9, 15, 9), alpha, a, b, beta, c),
+        (9, 9, 6) => gemm_nn_impl(Mnk(9, 9, 6), alpha, a, b, beta, c),
+        (5, 1, 5) => gemm_nn_impl(Mnk(5, 1, 5), alpha, a, b, beta, c),
+        (9, 1, 9) => gemm_nn_impl(Mnk(9, 1, 9), alpha, a, b, beta, c),
+        (5, 1, 15) => gemm_nn_impl(Mnk(5, 1, 15), alpha, a, b, beta, c),
+        (9, 1, 15) => gemm_nn_impl(Mnk(9, 1, 15), alpha, a, b, beta, c),
+        (6, 1, 9) => gemm_nn_impl(Mnk(6, 1, 9), alpha, a, b, beta, c),
         (_, _, _) => match m {
-            5 => gemm_nn_impl(5, n, k, alpha, a, b, beta, c),
-            6 => gemm_nn_impl(6, n, k, alpha, a, b, beta, c),
-            9 => gemm_nn_impl(9, n, k, alpha, a, b, beta, c),
-            15 => gemm_nn_impl(15, n, k, alpha, a, b, beta, c),
-            _ => gemm_nn_impl(m, n, k, alpha, a, b, beta, c),
+            5 => gemm_nn_impl(Mnk(5, n, k), alpha, a, b, beta, c),
+            6 => gemm_nn_impl(Mnk(6, n, k), alpha, a, b, beta, c),
+            9 => gemm_nn_impl(Mnk(9, n, k), alpha, a, b, beta, c),
+            15 => gemm_nn_impl(Mnk(15, n, k), alpha, a, b, beta, c),
+            _ => gemm_nn_impl(Mnk(m, n, k), alpha, a, b, beta, c),
         },
     }
 }
 
 #[inline(always)]
-fn gemm_nn_impl(
-    m: usize,
-    n: usize,
-    k: usize,
-    alpha: f64,
-    a: &[f64],
-    b: &[f64],
-    beta: f64,
-    c: &mut [f64],
-) {
+fn gemm_nn_impl(mnk: Mnk, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
+    let Mnk(m, n, k) = mnk;
     let (a, b, c) = (&a[..m * k], &b[..k * n], &mut c[..m * n]);
     for j in 0..n {
         let cj = &mut c[j * m..(j + 1) * m];
@@ -72,24 +60,16 @@ fn gemm_nn_impl(
 }
 
 /// C (m × n) = β C + α Aᵀ B, A k × m, B k × n.
-pub fn gemm_tn(
-    m: usize,
-    n: usize,
-    k: usize,
-    alpha: f64,
-    a: &[f64],
-    b: &[f64],
-    beta: f64,
-    c: &mut [f64],
-) {
+pub fn gemm_tn(mnk: Mnk, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
+    let Mnk(m, n, k) = mnk;
     debug_assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n);
     // The inner loop is a dot product of length k (see `gemm_nn`).
     match k {
-        5 => gemm_tn_impl(m, n, 5, alpha, a, b, beta, c),
-        6 => gemm_tn_impl(m, n, 6, alpha, a, b, beta, c),
-        9 => gemm_tn_impl(m, n, 9, alpha, a, b, beta, c),
-        15 => gemm_tn_impl(m, n, 15, alpha, a, b, beta, c),
-        _ => gemm_tn_impl(m, n, k, alpha, a, b, beta, c),
+        5 => gemm_tn_impl(Mnk(m, n, 5), alpha, a, b, beta, c),
+        6 => gemm_tn_impl(Mnk(m, n, 6), alpha, a, b, beta, c),
+        9 => gemm_tn_impl(Mnk(m, n, 9), alpha, a, b, beta, c),
+        15 => gemm_tn_impl(Mnk(m, n, 15), alpha, a, b, beta, c),
+        _ => gemm_tn_impl(Mnk(m, n, k), alpha, a, b, beta, c),
     }
 }
 
@@ -99,16 +79,8 @@ fn dot(x: &[f64], y: &[f64]) -> f64 {
 }
 
 #[inline(always)]
-fn gemm_tn_impl(
-    m: usize,
-    n: usize,
-    k: usize,
-    alpha: f64,
-    a: &[f64],
-    b: &[f64],
-    beta: f64,
-    c: &mut [f64],
-) {
+fn gemm_tn_impl(mnk: Mnk, alpha: f64, a: &[f64], b: &[f64], beta: f64, c: &mut [f64]) {
+    let Mnk(m, n, k) = mnk;
     let (a, b, c) = (&a[..k * m], &b[..k * n], &mut c[..m * n]);
     for j in 0..n {
         let bj = &b[j * k..(j + 1) * k];
@@ -196,12 +168,12 @@ pub fn mirror_upper(n: usize, c: &mut [f64]) {
 
 /// y (m) = β y + α A x, A m × n.
 pub fn gemv_n(m: usize, n: usize, alpha: f64, a: &[f64], x: &[f64], beta: f64, y: &mut [f64]) {
-    gemm_nn(m, 1, n, alpha, a, x, beta, y);
+    gemm_nn(Mnk(m, 1, n), alpha, a, x, beta, y);
 }
 
 /// y (n) = β y + α Aᵀ x, A m × n.
 pub fn gemv_t(m: usize, n: usize, alpha: f64, a: &[f64], x: &[f64], beta: f64, y: &mut [f64]) {
-    gemm_tn(n, 1, m, alpha, a, x, beta, y);
+    gemm_tn(Mnk(n, 1, m), alpha, a, x, beta, y);
 }
 
 /// In-place Cholesky factor L (lower triangle; the upper one is left as it was) of the
@@ -353,9 +325,7 @@ mod tests {
             let mut c = rand_mat(m, n, &mut rng);
             let want = 0.5 * &c + 2.0 * &a * &b;
             gemm_nn(
-                m,
-                n,
-                k,
+                Mnk(m, n, k),
                 2.0,
                 a.as_slice(),
                 b.as_slice(),
@@ -367,9 +337,7 @@ mod tests {
             let mut c = rand_mat(m, n, &mut rng);
             let want = -1.0 * &c + 3.0 * at.transpose() * &b;
             gemm_tn(
-                m,
-                n,
-                k,
+                Mnk(m, n, k),
                 3.0,
                 at.as_slice(),
                 b.as_slice(),

@@ -52,8 +52,9 @@ impl ObjectiveScratch {
 }
 
 /// The longest horizon an [`MpcProblem`] may have (its KKT system grows with H; the
-/// TriFinger MPC plans 5 steps).
-pub const MAX_HORIZON: usize = 1000;
+/// TriFinger MPC plans 5 steps, PDDM's MPPI 7): the one cap of every horizon — the
+/// configuration's `mpc.horizon` and `pddm.horizon`, the command line's and Python's.
+pub const MAX_HORIZON: usize = 200;
 
 /// One LCS-MPC problem instance: model, cost, horizon, current state, input bounds, ε.
 #[derive(Clone, Debug)]

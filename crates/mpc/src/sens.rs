@@ -25,7 +25,7 @@
 use lcs::{LcsGrad, LcsParams};
 use nalgebra::{DMatrix, DVector};
 
-use crate::kkt::{FactorError, HessianExtras, KktFactor, Rhs};
+use crate::kkt::{FactorError, HessianExtras, KktFactor, Rhs, Step};
 use crate::problem::{MpcProblem, MpcSolution};
 use crate::MpcError;
 
@@ -172,7 +172,7 @@ impl<'a> Sensitivity<'a> {
     /// [`Sensitivity::vjp_parts`]; without `with_cost` the cost matrices' parts are left
     /// empty (0 × 0).
     fn parts(&self, w: &DVector<f64>, with_cost: bool) -> Result<VjpParts, MpcError> {
-        let (p, sol) = (self.p, self.sol);
+        let p = self.p;
         let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
         if w.len() != nu {
             return Err(MpcError::Sensitivity(format!(
@@ -183,6 +183,32 @@ impl<'a> Sensitivity<'a> {
         if w.iter().any(|v| !v.is_finite()) {
             return Err(MpcError::Sensitivity("w is not finite".into()));
         }
+        let v = self.adjoint(w);
+        let out = self.lcs_part(&v);
+        let g_x0 = -(p.lcs.a.transpose() * &v.nu[0] + p.lcs.dd.transpose() * &v.eta[0]);
+        let mut g_ref = DVector::zeros(nx);
+        for k in 1..=h {
+            let q = if k == h { &p.cost.q_f } else { &p.cost.q };
+            g_ref += 2.0 * (q * &v.dx[k - 1]);
+        }
+        let (g_q, g_r, g_qf) = self.cost_parts(&v, with_cost);
+        let (g_lo, g_hi) = self.bound_parts(w, &v);
+        Ok(VjpParts {
+            lcs: out,
+            x0: g_x0,
+            x_ref: g_ref,
+            u_lo: g_lo,
+            u_hi: g_hi,
+            q: g_q,
+            r: g_r,
+            q_f: g_qf,
+        })
+    }
+
+    /// The adjoint v: the KKT system solved with gradient −w on u₀ (module docs).
+    fn adjoint(&self, w: &DVector<f64>) -> Step {
+        let (p, sol) = (self.p, self.sol);
+        let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
         let mut g_u = vec![DVector::zeros(nu); h];
         g_u[0] = -w;
         let g_x = vec![DVector::zeros(nx); h];
@@ -195,7 +221,13 @@ impl<'a> Sensitivity<'a> {
             r_sdef: None,
             r_comp: None,
         };
-        let v = self.factor.solve(p, sol, &rhs);
+        self.factor.solve(p, sol, &rhs)
+    }
+
+    /// −vᵀ ∂F/∂(A, B, C, d, D, E, F, c) (module docs).
+    fn lcs_part(&self, v: &Step) -> LcsGrad {
+        let (p, sol) = (self.p, self.sol);
+        let h = p.horizon;
         let mut g = LcsGrad::zeros(p.lcs.dims());
         for k in 0..h {
             let (nu_k, eta_k) = (&sol.nu[k], &sol.eta[k]);
@@ -222,12 +254,13 @@ impl<'a> Sensitivity<'a> {
         }
         let mut out = LcsGrad::zeros(p.lcs.dims());
         out.axpy(-1.0, &g);
-        let g_x0 = -(p.lcs.a.transpose() * &v.nu[0] + p.lcs.dd.transpose() * &v.eta[0]);
-        let mut g_ref = DVector::zeros(nx);
-        for k in 1..=h {
-            let q = if k == h { &p.cost.q_f } else { &p.cost.q };
-            g_ref += 2.0 * (q * &v.dx[k - 1]);
-        }
+        out
+    }
+
+    /// The parts of Q, R and Q_f ([`VjpParts::q`]); 0 × 0 without `with_cost`.
+    fn cost_parts(&self, v: &Step, with_cost: bool) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
+        let (p, sol) = (self.p, self.sol);
+        let (h, nx, nu) = (p.horizon, p.nx(), p.nu());
         // The cost's weight matrices: −2 Σ v (x − x_ref)ᵀ per term, symmetrised (field docs).
         let (nq, nr) = if with_cost { (nx, nu) } else { (0, 0) };
         let (mut g_q, mut g_qf) = (DMatrix::zeros(nq, nq), DMatrix::zeros(nq, nq));
@@ -244,6 +277,13 @@ impl<'a> Sensitivity<'a> {
                 g_r.ger(-1.0, &sol.u[k], &v.du[k], 1.0);
             }
         }
+        (g_q, g_r, g_qf)
+    }
+
+    /// The parts of the input bounds u_lo, u_hi: the pins' multipliers (module docs).
+    fn bound_parts(&self, w: &DVector<f64>, v: &Step) -> (DVector<f64>, DVector<f64>) {
+        let (p, sol) = (self.p, self.sol);
+        let nu = p.nu();
         let (mut g_lo, mut g_hi) = (DVector::zeros(nu), DVector::zeros(nu));
         let pinned = active_bounds(p, sol);
         for (k, pin) in pinned.iter().enumerate() {
@@ -266,16 +306,7 @@ impl<'a> Sensitivity<'a> {
                 }
             }
         }
-        Ok(VjpParts {
-            lcs: out,
-            x0: g_x0,
-            x_ref: g_ref,
-            u_lo: g_lo,
-            u_hi: g_hi,
-            q: g_q,
-            r: g_r,
-            q_f: g_qf,
-        })
+        (g_lo, g_hi)
     }
 
     /// du₀*/d(A, B, C, d, D, E, F, c): one [`LcsGrad`] per component of u₀.

@@ -79,7 +79,7 @@ fn other_bad_parameters_are_rejected() {
     assert!(err_of(p).contains("relaxation ε must be positive"));
     let mut p = base();
     p.horizon = 0;
-    assert!(err_of(p).contains("horizon H = 0 must be in [1, 1000]"));
+    assert!(err_of(p).contains("horizon H = 0 must be in [1, 200]"));
     let mut p = base();
     p.u_hi[0] = f64::NAN;
     assert!(err_of(p).contains("u_hi[0] is NaN"));

@@ -9,9 +9,10 @@ use rayon::prelude::*;
 use trifinger::{Env, Goal, NU, NX};
 
 use crate::arrays::{matrix, rows, vec1};
-use crate::env::{task_arg, Workers};
 use crate::errors::{mpc_err, task_err, value_err};
 use crate::mpc::PyMpc;
+use crate::task::task_arg;
+use crate::workers::Workers;
 
 /// Milliseconds of each `Env::step` over `actions` (S, 6), one environment, reset with
 /// `seed`, `seed + 1`, ... at each episode's start (resets not timed).

@@ -10,17 +10,21 @@ mod env;
 mod errors;
 mod model;
 mod mpc;
+mod scripted;
+mod task;
 mod train;
+mod vec_env;
+mod workers;
 
 use pyo3::prelude::*;
 
 #[pymodule]
 fn _lcsrl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let py = m.py();
-    m.add_class::<env::PyTask>()?;
+    m.add_class::<task::PyTask>()?;
     m.add_class::<env::PyEnv>()?;
-    m.add_class::<env::PyVecEnv>()?;
-    m.add_class::<env::PyScripted>()?;
+    m.add_class::<vec_env::PyVecEnv>()?;
+    m.add_class::<scripted::PyScripted>()?;
     m.add_class::<model::PyLcs>()?;
     m.add_class::<mpc::PyMpc>()?;
     m.add_class::<mpc::PySolution>()?;

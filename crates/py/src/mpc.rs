@@ -14,9 +14,9 @@ use pyo3::types::PyDict;
 use trifinger::{CostWeights, Goal, NU, NX};
 
 use crate::arrays::{stack, vec1, vector};
-use crate::env::PyTask;
 use crate::errors::{learn_err, mpc_err, value_err};
 use crate::model::PyLcs;
+use crate::task::PyTask;
 
 /// What an `Mpc` plans with, shared (not copied) by its solutions.
 struct Shared {
@@ -298,7 +298,7 @@ impl PyMpc {
         native_mu_warm: Option<f64>,
         native_warm: Option<String>,
     ) -> PyResult<Self> {
-        let task = crate::env::task_or_cube(task)?;
+        let task = crate::task::task_or_cube(task)?;
         let dims = model.params.dims();
         if dims.nx != NX || dims.nu != NU {
             return Err(value_err(format!(
@@ -308,16 +308,13 @@ impl PyMpc {
         }
         let mut settings = MpcSettings::default();
         if let Some(h) = horizon {
-            if !(1..=200).contains(&h) {
-                return Err(value_err(format!("horizon = {h}: must be in [1, 200]")));
-            }
             settings.horizon = h;
         }
         if let Some(e) = epsilon {
             settings.epsilon = e;
         }
         if let Some(s) = solver {
-            settings.solver = s;
+            settings.solver = s.parse().map_err(value_err)?;
         }
         if let Some(m) = native_mu_warm {
             settings.native_mu_warm = m;
@@ -333,6 +330,10 @@ impl PyMpc {
                 }
             };
         }
+        // The configuration's own ranges (`[mpc]`, docs/options.md), named by keyword.
+        settings
+            .check_ranges()
+            .map_err(|e| value_err(e.0.trim_start_matches("mpc.").to_string()))?;
         let (bounds, plan_cost) = bounds_arg(bounds, task.task.action_bound)?;
         let weights = plan_cost.unwrap_or_else(|| task.task.cost.clone());
         let policy = MpcPolicy::new(model.params.to_lcs(), &weights, &settings, &bounds)
@@ -414,7 +415,7 @@ impl PyMpc {
         let d = PyDict::new(py);
         d.set_item("horizon", self.shared.settings.horizon)?;
         d.set_item("epsilon", self.shared.settings.epsilon)?;
-        d.set_item("solver", &self.shared.settings.solver)?;
+        d.set_item("solver", self.shared.settings.solver.name())?;
         d.set_item("native_mu_warm", self.shared.settings.native_mu_warm)?;
         d.set_item(
             "native_warm",
@@ -538,7 +539,7 @@ impl PyMpc {
             self.task.source,
             self.shared.settings.horizon,
             self.shared.settings.epsilon,
-            self.shared.settings.solver
+            self.shared.settings.solver.name()
         )
     }
 }

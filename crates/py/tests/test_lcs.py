@@ -91,7 +91,7 @@ def test_bad_inputs_raise_clear_errors(model_path, tmp_path):
         m.violation_loss(np.zeros((4, 9)), np.zeros((4, 6)), np.zeros((5, 9)))
     with pytest.raises(ValueError, match="x_next: entry .* is not finite"):
         m.violation_loss(np.zeros((1, 9)), np.zeros((1, 6)), np.full((1, 9), np.nan))
-    with pytest.raises(ValueError, match="gamma must be positive"):
+    with pytest.raises(ValueError, match=r"vio.gamma = -1: must be a finite number in \(0, "):
         m.violation_loss(np.zeros((1, 9)), np.zeros((1, 6)), np.zeros((1, 9)), gamma=-1.0)
     with pytest.raises(ValueError, match=r"theta: expected shape \(314,\)"):
         m.with_theta(np.zeros(3))

@@ -70,7 +70,7 @@ def test_bad_inputs_raise_clear_errors(mpc, model_path):
         lcsrl.Mpc(m, "cube", bounds=([0.1] * 6, [0.1] * 6))
     with pytest.raises(ValueError, match="unknown solver"):
         lcsrl.Mpc(m, "cube", solver="cvxpy")
-    with pytest.raises(ValueError, match="relaxation ε must be positive"):
+    with pytest.raises(ValueError, match="epsilon = -1: must be a finite number in"):
         lcsrl.Mpc(m, "cube", epsilon=-1.0)
     with pytest.raises(ValueError, match="nx = 9, nu = 6"):
         lcsrl.Mpc(lcsrl.Lcs.random(4, 2, 3), "cube")

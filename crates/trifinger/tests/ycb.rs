@@ -187,7 +187,7 @@ fn the_sugar_box_is_its_scans_bounding_box_on_its_side_and_the_scan_is_kept() {
     // Issue 14, ninth round: the built-in box lies on its 176 × 48 mm side, 93 mm tall, x along
     // its length, as the bounding box of its scan in that pose (8 vertices); `sugar_box_scan`
     // is the scan's hull in the same pose, `sugar_box_upright` (the pose before,
-    // `configs/sugar/sb-light.toml`) the scan on its 93 × 48 mm end.
+    // `experiments/sugar-box/sb-light.toml`) the scan on its 93 × 48 mm end.
     let bx = ycb::read_cached("sugar_box").unwrap();
     let scan = ycb::read_cached("sugar_box_scan").unwrap();
     let up = ycb::read_cached("sugar_box_upright").unwrap();
@@ -215,7 +215,7 @@ fn the_sugar_box_is_its_scans_bounding_box_on_its_side_and_the_scan_is_kept() {
     assert!(bx.rest_height < 0.55 * up.rest_height);
     let file = concat!(
         env!("CARGO_MANIFEST_DIR"),
-        "/../../configs/sugar/sb-light.toml"
+        "/../../experiments/sugar-box/sb-light.toml"
     );
     let task = Task::from_file(file).unwrap();
     assert!((task.object.shape.rest_height() - up.rest_height).abs() < 1e-6);

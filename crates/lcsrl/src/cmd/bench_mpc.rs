@@ -215,7 +215,7 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
         out.push(LoopSolver {
             label: "ipopt".into(),
             settings: MpcSettings {
-                solver: "ipopt".into(),
+                solver: learn::config::Solver::Ipopt,
                 ..base
             },
         });

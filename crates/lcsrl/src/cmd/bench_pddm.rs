@@ -16,7 +16,7 @@ use serde::Serialize;
 
 use learn::collect::{collect, Behaviour, EpisodeSpec};
 use learn::pddm::run::{median, run_mppi_episode, samples_of};
-use learn::pddm::{Ensemble, PddmSettings};
+use learn::pddm::{Ensemble, Forward, PddmSettings};
 use trifinger::Env;
 
 use super::bench::percentile;
@@ -99,10 +99,37 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
         crate::files::check_writable_file(p, "--json")?;
     }
     let s = PddmSettings::default();
+    let (fits, ens) = time_fits(&a, &task, &s)?;
+    let plans = time_plans(&a, &task, &s, &ens)?;
+    let out = PddmBench {
+        task: task.name.clone(),
+        ensemble: s.ensemble,
+        hidden: s.hidden.clone(),
+        samples: s.samples,
+        horizon: s.horizon,
+        rayon_num_threads: std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
+        fit: fits,
+        plan: plans,
+    };
+    print_bench(&out, &s);
+    if let Some(path) = &a.json {
+        lcs::io::write_atomic(path, serde_json::to_string_pretty(&out)?.as_bytes())?;
+        outln!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// One fit of a fresh ensemble per amount of data, on random rollouts; the last fit's
+/// ensemble (the one planned through).
+fn time_fits(
+    a: &PddmArgs,
+    task: &trifinger::Task,
+    s: &PddmSettings,
+) -> anyhow::Result<(Vec<FitTime>, Ensemble)> {
     let mut fits = Vec::new();
     let mut ens = Ensemble::new(trifinger::NX, trifinger::NU, &s.hidden, s.ensemble, a.seed);
     let max_min = a.minutes.iter().cloned().fold(0.0, f64::max);
-    let clock = learn::clock::TaskClock::of(&task);
+    let clock = learn::clock::TaskClock::of(task);
     let episodes_of = |minutes: f64| clock.steps(minutes).div_ceil(task.episode_len);
     let n_eps = episodes_of(max_min);
     let specs: Vec<EpisodeSpec> = (0..n_eps)
@@ -112,7 +139,7 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
             noise_seed: None,
         })
         .collect();
-    let eps = collect(&task, Behaviour::Random, &specs)?;
+    let eps = collect(task, Behaviour::Random, &specs)?;
     for &m in &a.minutes {
         anyhow::ensure!(m > 0.0, "--minutes: amounts must be positive (got {m})");
         let n_ep = episodes_of(m);
@@ -130,11 +157,21 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
         });
         ens = e;
     }
-    let mut env = Env::new(&task)?;
+    Ok((fits, ens))
+}
+
+/// `plan_steps` closed-loop planning steps per forward pass (candle, plain Rust).
+fn time_plans(
+    a: &PddmArgs,
+    task: &trifinger::Task,
+    s: &PddmSettings,
+    ens: &Ensemble,
+) -> anyhow::Result<Vec<PlanTime>> {
+    let mut env = Env::new(task)?;
     let mut plans = Vec::new();
-    for forward in ["candle", "rust"] {
+    for (forward, name) in [(Forward::Candle, "candle"), (Forward::Rust, "rust")] {
         let ps = PddmSettings {
-            forward: forward.into(),
+            forward,
             ..s.clone()
         };
         let mut times = Vec::new();
@@ -147,7 +184,7 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
                 goal: None,
                 noise_seed: None,
             };
-            let (ep, t) = run_mppi_episode(&mut env, &ens, &ps, spec)?;
+            let (ep, t) = run_mppi_episode(&mut env, ens, &ps, spec)?;
             // The episode's CPU time less its environment steps' (timed apart below).
             cpu += process_cpu_s() - c0;
             let c1 = process_cpu_s();
@@ -164,23 +201,18 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
         let mut sorted = times.clone();
         let med = median(&mut sorted);
         plans.push(PlanTime {
-            forward: forward.into(),
+            forward: name.into(),
             steps: times.len(),
             median_ms: 1e3 * med,
             p90_ms: 1e3 * percentile(&sorted, 90.0),
             cpu_mean_ms: 1e3 * cpu / n_steps as f64,
         });
     }
-    let out = PddmBench {
-        task: task.name.clone(),
-        ensemble: s.ensemble,
-        hidden: s.hidden.clone(),
-        samples: s.samples,
-        horizon: s.horizon,
-        rayon_num_threads: std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "unset".into()),
-        fit: fits,
-        plan: plans,
-    };
+    Ok(plans)
+}
+
+/// The results as tables.
+fn print_bench(out: &PddmBench, s: &PddmSettings) {
     outln!(
         "== lcsrl bench pddm: {} ({} × MLP {:?}, N = {}, H = {}, RAYON_NUM_THREADS {})",
         out.task,
@@ -214,9 +246,4 @@ pub fn run(a: PddmArgs) -> anyhow::Result<()> {
             p.cpu_mean_ms
         );
     }
-    if let Some(path) = &a.json {
-        lcs::io::write_atomic(path, serde_json::to_string_pretty(&out)?.as_bytes())?;
-        outln!("wrote {}", path.display());
-    }
-    Ok(())
 }

@@ -77,7 +77,7 @@ pub struct PaperArgs {
     )]
     pub methods: Option<Vec<String>>,
     /// Configurations per method: the first of <method>-<task>.toml, <method>.toml,
-    /// <base>-<task>.toml, <base>.toml found here (e.g. configs/ holds lcs-rl-cube.toml);
+    /// <base>-<task>.toml, <base>.toml found here (e.g. experiments/untouched-seeds/push holds lcs-rl.toml);
     /// otherwise the built-in one (configs/paper/<base>.toml, configs/pddm-30min.toml; written
     /// to DIR/configs/<base>.toml).
     #[arg(long, value_name = "DIR")]

@@ -235,58 +235,83 @@ pub fn run_with(
     let _lock = RunLock::acquire(out)?;
     let ckpt = checkpoint_path(out);
     let mut state = match fresh {
-        None => {
-            if !ckpt.is_file() {
-                bail!(
-                    "--resume: {} holds no checkpoint.json to resume from",
-                    out.display()
-                );
-            }
-            let text = std::fs::read_to_string(&ckpt)
-                .with_context(|| format!("reading {}", ckpt.display()))?;
-            let run = Run::from_checkpoint(&text)?;
-            if args.config.is_some()
-                || args.task.is_some()
-                || args.method.is_some()
-                || args.seed.is_some()
-            {
-                // Without --config, the flags given are compared on top of the run's own
-                // configuration (--seed S with the run's seed resumes it).
-                let mut asked = resolve_config_on(run.cfg().clone(), &args)?;
-                asked.resolve_for(&load_task(&asked.task)?);
-                if !asked.same_run(run.cfg()) {
-                    bail!(
-                        "--resume: the configuration given differs from the run's own ({}); resume without --config/--task/--method/--seed or start a new --out",
-                        out.join("config.toml").display()
-                    );
-                }
-            }
-            run
-        }
-        Some(run) => {
-            if ckpt.exists() {
-                bail!(
-                    "{} already holds a run; pass --resume to continue it or choose another --out",
-                    out.display()
-                );
-            }
-            std::fs::create_dir_all(out.join("models"))
-                .with_context(|| format!("creating {}", out.display()))?;
-            write_atomic(
-                &out.join("config.toml"),
-                state_config_toml(run.cfg()).as_bytes(),
-            )?;
-            let spec = &run.cfg().task;
-            if is_task_file(spec) {
-                let text = std::fs::read_to_string(spec)
-                    .with_context(|| format!("reading the task file {spec}"))?;
-                write_atomic(&out.join(TASK_COPY), text.as_bytes())?;
-            }
-            run
-        }
+        None => resume_run(&args, &ckpt)?,
+        Some(run) => start_run(out, &ckpt, run)?,
     };
     let task = run_task(out, &state.cfg().task)?;
 
+    let bar = progress_bar(&args, &state);
+    while !state.is_done() {
+        let m = state.step(&task)?;
+        save_iteration(out, &mut state, &task, &m)?;
+        on_iteration(&m)?;
+        bar.set_position(state.iter() as u64);
+        bar.set_message(format!(
+            "{:.1} min data, success {}",
+            m.minutes_of_data,
+            m.success_rate
+                .map(|s| format!("{:.0}%", 100.0 * s))
+                .unwrap_or("-".into())
+        ));
+    }
+    bar.finish_and_clear();
+    print_summary(out, &state);
+    Ok(())
+}
+
+/// `--resume`: the run of the folder's checkpoint, checked against the configuration given
+/// (if any).
+fn resume_run(args: &TrainArgs, ckpt: &Path) -> Result<Run> {
+    if !ckpt.is_file() {
+        bail!(
+            "--resume: {} holds no checkpoint.json to resume from",
+            args.out.display()
+        );
+    }
+    let text =
+        std::fs::read_to_string(ckpt).with_context(|| format!("reading {}", ckpt.display()))?;
+    let run = Run::from_checkpoint(&text)?;
+    if args.config.is_some() || args.task.is_some() || args.method.is_some() || args.seed.is_some()
+    {
+        // Without --config, the flags given are compared on top of the run's own
+        // configuration (--seed S with the run's seed resumes it).
+        let mut asked = resolve_config_on(run.cfg().clone(), args)?;
+        asked.resolve_for(&load_task(&asked.task)?);
+        if !asked.same_run(run.cfg()) {
+            bail!(
+                "--resume: the configuration given differs from the run's own ({}); resume without --config/--task/--method/--seed or start a new --out",
+                args.out.join("config.toml").display()
+            );
+        }
+    }
+    Ok(run)
+}
+
+/// A new run: the folder's config.toml, models/ and the copy of a task file written.
+fn start_run(out: &Path, ckpt: &Path, run: Run) -> Result<Run> {
+    if ckpt.exists() {
+        bail!(
+            "{} already holds a run; pass --resume to continue it or choose another --out",
+            out.display()
+        );
+    }
+    std::fs::create_dir_all(out.join("models"))
+        .with_context(|| format!("creating {}", out.display()))?;
+    write_atomic(
+        &out.join("config.toml"),
+        state_config_toml(run.cfg()).as_bytes(),
+    )?;
+    let spec = &run.cfg().task;
+    if is_task_file(spec) {
+        let text = std::fs::read_to_string(spec)
+            .with_context(|| format!("reading the task file {spec}"))?;
+        write_atomic(&out.join(TASK_COPY), text.as_bytes())?;
+    }
+    Ok(run)
+}
+
+/// The progress bar of the iterations (hidden with --quiet).
+fn progress_bar(args: &TrainArgs, state: &Run) -> ProgressBar {
     let total = state.total_iterations() as u64;
     let bar = if args.quiet {
         ProgressBar::hidden()
@@ -306,22 +331,7 @@ pub fn run_with(
         state.cfg().task
     ));
     bar.set_position(state.iter() as u64);
-    while !state.is_done() {
-        let m = state.step(&task)?;
-        save_iteration(out, &mut state, &task, &m)?;
-        on_iteration(&m)?;
-        bar.set_position(state.iter() as u64);
-        bar.set_message(format!(
-            "{:.1} min data, success {}",
-            m.minutes_of_data,
-            m.success_rate
-                .map(|s| format!("{:.0}%", 100.0 * s))
-                .unwrap_or("-".into())
-        ));
-    }
-    bar.finish_and_clear();
-    print_summary(out, &state);
-    Ok(())
+    bar
 }
 
 /// `--resume` of a folder whose config.toml is gone but whose checkpoint.json is a run's:

@@ -36,7 +36,7 @@ pub fn expected_config(cell: &Cell) -> Result<TrainConfig> {
         None => TrainConfig::default(),
     };
     cfg.task = cell.task.clone();
-    cfg.method = cell.method.base.parse()?;
+    cfg.method = cell.method.base;
     cfg.seed = cell.seed;
     cfg.validate()?;
     // As the run resolved it when it was made.
@@ -168,57 +168,12 @@ pub fn run_cell(
             "{who} (an earlier experiment's) is still training it; wait for it or end it"
         ));
     }
-    let mut cmd = Command::new(exe);
-    cmd.arg("train")
-        .args(["--task", &cell.task, "--method", &cell.method.base])
-        .args(["--seed", &cell.seed.to_string(), "--quiet", "--out"])
-        .arg(&dir);
-    if let Some(c) = &cell.config {
-        cmd.arg("--config").arg(c);
-    }
-    match &state {
-        CellState::Partial { iter, total } => {
-            cmd.arg("--resume");
-            log.event(&format!("resume {name} at iteration {iter}/{total}"));
-        }
-        _ => match cell.parent {
-            Some(p) => {
-                let m = cells[p].dir(root).join("model.json");
-                log.event(&format!("start {name} from {}", m.display()));
-                cmd.arg("--init-model").arg(m);
-            }
-            None => log.event(&format!("start {name}")),
-        },
-    }
-    if let Err(e) = std::fs::create_dir_all(&dir) {
-        return fail(format!("creating {}: {e}", dir.display()));
-    }
+    let mut cmd = train_command(root, cells, cell, &dir, &state, exe, log);
+    let (status, start) = match train_child(&mut cmd, &dir, threads) {
+        Ok(r) => r,
+        Err(why) => return fail(why),
+    };
     let train_log = dir.join("train.log");
-    let open = || {
-        std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&train_log)
-    };
-    let (out, err) = match (open(), open()) {
-        (Ok(a), Ok(b)) => (a, b),
-        (Err(e), _) | (_, Err(e)) => return fail(format!("{}: {e}", train_log.display())),
-    };
-    let start = Instant::now();
-    let mut child = match super::dies_with_parent(&mut cmd)
-        .env("RAYON_NUM_THREADS", threads.to_string())
-        .stdin(Stdio::null())
-        .stdout(out)
-        .stderr(err)
-        .spawn()
-    {
-        Ok(c) => c,
-        Err(e) => return fail(format!("starting lcsrl train: {e}")),
-    };
-    let pid_file = dir.join("running.pid");
-    let _ = std::fs::write(&pid_file, child.id().to_string());
-    let status = child.wait();
-    let _ = std::fs::remove_file(&pid_file);
     let secs = start.elapsed().as_secs_f64();
     match status {
         Ok(s) if s.success() => match cell_state(&dir, Some(&expected)) {
@@ -242,6 +197,87 @@ pub fn run_cell(
         )),
         Err(e) => fail(format!("waiting for lcsrl train: {e}")),
     }
+}
+
+/// The `lcsrl train` command of a cell: fresh (from its parent's model for a transfer) or
+/// resumed; the start or resumption logged.
+fn train_command(
+    root: &Path,
+    cells: &[Cell],
+    cell: &Cell,
+    dir: &Path,
+    state: &CellState,
+    exe: &Path,
+    log: &Log,
+) -> Command {
+    let name = cell.name();
+    let mut cmd = Command::new(exe);
+    cmd.arg("train")
+        .args([
+            "--task",
+            &cell.task,
+            "--method",
+            &cell.method.base.to_string(),
+        ])
+        .args(["--seed", &cell.seed.to_string(), "--quiet", "--out"])
+        .arg(dir);
+    if let Some(c) = &cell.config {
+        cmd.arg("--config").arg(c);
+    }
+    match state {
+        CellState::Partial { iter, total } => {
+            cmd.arg("--resume");
+            log.event(&format!("resume {name} at iteration {iter}/{total}"));
+        }
+        _ => match cell.parent {
+            Some(p) => {
+                let m = cells[p].dir(root).join("model.json");
+                log.event(&format!("start {name} from {}", m.display()));
+                cmd.arg("--init-model").arg(m);
+            }
+            None => log.event(&format!("start {name}")),
+        },
+    }
+    cmd
+}
+
+/// Runs the cell's training child (output appended to the folder's train.log) until it
+/// exits: its exit and when it started; the error is the cell's failure.
+fn train_child(
+    cmd: &mut Command,
+    dir: &Path,
+    threads: usize,
+) -> std::result::Result<(std::io::Result<std::process::ExitStatus>, Instant), String> {
+    if let Err(e) = std::fs::create_dir_all(dir) {
+        return Err(format!("creating {}: {e}", dir.display()));
+    }
+    let train_log = dir.join("train.log");
+    let open = || {
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&train_log)
+    };
+    let (out, err) = match (open(), open()) {
+        (Ok(a), Ok(b)) => (a, b),
+        (Err(e), _) | (_, Err(e)) => return Err(format!("{}: {e}", train_log.display())),
+    };
+    let start = Instant::now();
+    let mut child = match super::dies_with_parent(cmd)
+        .env("RAYON_NUM_THREADS", threads.to_string())
+        .stdin(Stdio::null())
+        .stdout(out)
+        .stderr(err)
+        .spawn()
+    {
+        Ok(c) => c,
+        Err(e) => return Err(format!("starting lcsrl train: {e}")),
+    };
+    let pid_file = dir.join("running.pid");
+    let _ = std::fs::write(&pid_file, child.id().to_string());
+    let status = child.wait();
+    let _ = std::fs::remove_file(&pid_file);
+    Ok((status, start))
 }
 
 /// The paper's evaluation of a trained cell ([`super::final_eval`]), logged.

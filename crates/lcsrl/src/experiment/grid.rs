@@ -81,10 +81,24 @@ const BUILTIN_TASK_CONFIGS: [(&str, &str, &str); 3] = [
 pub const TRANSFER_SUFFIX: &str = "-from-cube";
 
 /// A column of the grid: the method trained and whether it starts from the cube's model.
-#[derive(Clone, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct GridMethod {
-    pub base: String,
+    /// The method trained (grid.json: its name, `"lcs-rl"`).
+    pub base: Method,
     pub from_cube: bool,
+}
+
+/// Cells sort by the method's name, then from scratch before from the cube.
+impl Ord for GridMethod {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        (self.base.to_string(), self.from_cube).cmp(&(other.base.to_string(), other.from_cube))
+    }
+}
+
+impl PartialOrd for GridMethod {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
 }
 
 impl GridMethod {
@@ -99,17 +113,14 @@ impl GridMethod {
         if from_cube && !matches!(m, Method::Vio | Method::LcsRl) {
             bail!("--methods: {s:?}: only vio and lcs-rl start from the cube's learned LCS");
         }
-        Ok(Self {
-            base: base.to_string(),
-            from_cube,
-        })
+        Ok(Self { base: m, from_cube })
     }
 
     pub fn label(&self) -> String {
         if self.from_cube {
             format!("{}{TRANSFER_SUFFIX}", self.base)
         } else {
-            self.base.clone()
+            self.base.to_string()
         }
     }
 }
@@ -193,7 +204,7 @@ fn find_config(
     }
     // The built-in ones in the same order: the column's (transfer columns have their own),
     // then the base method's; a task's own before the method's.
-    let (label, base) = (m.label(), m.base.clone());
+    let (label, base) = (m.label(), m.base.to_string());
     let builtin = [label, base].into_iter().find_map(|name| {
         BUILTIN_TASK_CONFIGS
             .iter()
@@ -232,6 +243,14 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
             );
         }
     }
+    let tasks = grid_tasks(args)?;
+    let pairs = grid_pairs(args, &tasks)?;
+    grid_cells(args, &pairs)
+}
+
+/// The grid's tasks (--tasks, or the cube and the objects of Table I), each with a folder
+/// of its own.
+fn grid_tasks(args: &GridSpec) -> Result<Vec<String>> {
     let tasks: Vec<String> = match &args.tasks {
         Some(t) => t.clone(),
         None => std::iter::once(CUBE)
@@ -248,6 +267,11 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
             );
         }
     }
+    Ok(tasks)
+}
+
+/// The (task, method) pairs, with the cube cells the transfer cells need; the cube's first.
+fn grid_pairs(args: &GridSpec, tasks: &[String]) -> Result<Vec<(String, GridMethod)>> {
     let explicit: Option<Vec<GridMethod>> = match &args.methods {
         Some(ms) => Some(
             ms.iter()
@@ -258,7 +282,7 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
     };
     // (task, method) pairs, then the cube cells the transfer cells need.
     let mut pairs: Vec<(String, GridMethod)> = Vec::new();
-    for t in &tasks {
+    for t in tasks {
         let ms = explicit.clone().unwrap_or_else(|| default_methods(t));
         for m in ms {
             if m.from_cube && t == CUBE {
@@ -273,7 +297,7 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
         .iter()
         .filter(|(_, m)| m.from_cube)
         .map(|(_, m)| GridMethod {
-            base: m.base.clone(),
+            base: m.base,
             from_cube: false,
         })
         .collect();
@@ -286,6 +310,12 @@ pub fn build_grid(args: &GridSpec) -> Result<Vec<Cell>> {
         bail!("the grid is empty (transfer methods do not run on the cube itself)");
     }
     pairs.sort_by_key(|(t, _)| t != CUBE); // stable: cube first, otherwise as given
+    Ok(pairs)
+}
+
+/// The cells of the pairs for every seed: the cube's first, then the others, each transfer
+/// cell with its cube cell as parent.
+fn grid_cells(args: &GridSpec, pairs: &[(String, GridMethod)]) -> Result<Vec<Cell>> {
     let mut cells: Vec<Cell> = Vec::new();
     for &seed in &args.seeds {
         for (t, m) in pairs.iter().filter(|(t, _)| t == CUBE) {

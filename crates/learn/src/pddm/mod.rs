@@ -28,56 +28,64 @@ pub mod ensemble;
 pub mod mppi;
 pub mod run;
 
+use options::Options;
 use serde::{Deserialize, Serialize};
+
+use crate::config::MAX_COUNT;
 
 pub use ensemble::{Ensemble, FitSettings};
 pub use mppi::{BatchDynamics, Mppi, MppiSettings, Objective};
 pub use run::{collect_mppi, evaluate_pddm, EnsembleDynamics, PddmRun, TaskObjective};
 
-/// The `[pddm]` section of the training TOML (docs/reference.md §8's values by default).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+/// The `[pddm]` section of the training TOML (docs/reference.md §8's values by default);
+/// each option's doc, default and range declared on its field.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Options)]
 #[serde(deny_unknown_fields, default)]
+#[options(section = "pddm")]
 pub struct PddmSettings {
     /// Ensemble size K.
+    #[option(default = 3, range = "[1, 100]")]
     pub ensemble: usize,
-    /// Hidden layer widths (ReLU).
+    /// Hidden layer widths (ReLU): at most 16 layers, each of 1 to 10 000 units.
+    #[option(default = vec![250, 250])]
     pub hidden: Vec<usize>,
     /// Adam learning rate.
+    #[option(default = 1e-3, range = "(0.0, 1.0]")]
     pub lr: f64,
+    /// Transitions per minibatch of the fit.
+    #[option(default = 512, range = "[1, 10 * MAX_COUNT]")]
     pub batch: usize,
     /// Epochs over all data per iteration.
+    #[option(default = 40, range = "[0, MAX_COUNT]")]
     pub epochs: usize,
     /// MPPI horizon H.
+    #[option(default = 7, range = "[1, mpc::problem::MAX_HORIZON]")]
     pub horizon: usize,
     /// MPPI samples N.
+    #[option(default = 700, range = "[1, MAX_COUNT]")]
     pub samples: usize,
     /// MPPI noise σ (normalised action units, a = u / action_bound).
+    #[option(default = 0.9, range = "[0.0, 100.0]")]
     pub sigma: f64,
     /// MPPI filter β.
+    #[option(default = 0.7, range = "(0.0, 1.0]")]
     pub beta: f64,
     /// MPPI reward weight κ.
+    #[option(default = 10.0, range = "[0.0, 1e6]")]
     pub kappa: f64,
-    /// The planner's forward pass: `candle` or `rust`.
-    pub forward: String,
+    /// The planner's forward pass: `"candle"` or `"rust"` (the same f32 weights).
+    #[option(default = Forward::Candle)]
+    pub forward: Forward,
 }
 
-impl Default for PddmSettings {
-    fn default() -> Self {
-        let m = MppiSettings::default();
-        Self {
-            ensemble: 3,
-            hidden: vec![250, 250],
-            lr: 1e-3,
-            batch: 512,
-            epochs: 40,
-            horizon: m.horizon,
-            samples: m.samples,
-            sigma: m.sigma,
-            beta: m.beta,
-            kappa: m.kappa,
-            forward: "candle".into(),
-        }
-    }
+/// The planner's forward pass through the ensemble (`pddm.forward`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Forward {
+    /// candle's batched matrix products (the faster one measured, docs/benchmarks.md).
+    Candle,
+    /// A plain Rust loop.
+    Rust,
 }
 
 impl PddmSettings {
@@ -101,14 +109,13 @@ impl PddmSettings {
 
     /// Whether the planner's forward pass uses candle.
     pub fn candle_forward(&self) -> bool {
-        self.forward == "candle"
+        self.forward == Forward::Candle
     }
 
     /// Checks every value's range, naming the key and the allowed range.
     pub fn validate(&self) -> Result<(), crate::LearnError> {
-        use crate::config::{check_int, check_real, Range, MAX_COUNT};
         let bad = |why: String| Err(crate::LearnError::Config(why));
-        check_int("pddm.ensemble", self.ensemble, 1, 100)?;
+        self.check_ranges()?;
         if self.hidden.len() > 16 {
             return bad(format!(
                 "pddm.hidden: {} layers, at most 16 are allowed",
@@ -116,21 +123,7 @@ impl PddmSettings {
             ));
         }
         for (i, &h) in self.hidden.iter().enumerate() {
-            check_int(&format!("pddm.hidden[{i}]"), h, 1, 10_000)?;
-        }
-        check_real("pddm.lr", self.lr, Range::open_closed(0.0, 1.0))?;
-        check_int("pddm.batch", self.batch, 1, 10 * MAX_COUNT)?;
-        check_int("pddm.epochs", self.epochs, 0, MAX_COUNT)?;
-        check_int("pddm.horizon", self.horizon, 1, 200)?;
-        check_int("pddm.samples", self.samples, 1, MAX_COUNT)?;
-        check_real("pddm.sigma", self.sigma, Range::closed(0.0, 100.0))?;
-        check_real("pddm.beta", self.beta, Range::open_closed(0.0, 1.0))?;
-        check_real("pddm.kappa", self.kappa, Range::closed(0.0, 1e6))?;
-        if !["candle", "rust"].contains(&self.forward.as_str()) {
-            return bad(format!(
-                "pddm.forward: unknown backend {:?} (known: candle, rust)",
-                self.forward
-            ));
+            crate::config::check_int(&format!("pddm.hidden[{i}]"), h, 1, 10_000)?;
         }
         self.mppi().validate().map_err(crate::LearnError::Config)
     }

@@ -47,15 +47,10 @@ pub struct MppiSettings {
     pub kappa: f64,
 }
 
+/// The `[pddm]` section's planner defaults (declared there).
 impl Default for MppiSettings {
     fn default() -> Self {
-        Self {
-            horizon: 7,
-            samples: 700,
-            sigma: 0.9,
-            beta: 0.7,
-            kappa: 10.0,
-        }
+        super::PddmSettings::default().mppi()
     }
 }
 

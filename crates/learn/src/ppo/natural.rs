@@ -15,7 +15,7 @@ use crate::LearnError;
 pub struct Fisher {
     /// F = (1/n) Σ_s J_sᵀ Σ⁻¹ J_s, J_s = dμ_Θ(x_s)/dΘ (nθ × nθ), over the solved samples.
     pub f: DMatrix<f64>,
-    /// dL_PPO/dΘ (eq. 8), the same as [`ppo_loss`]'s.
+    /// dL_PPO/dΘ (eq. 8), the same as [`super::ppo_loss`]'s.
     pub g: Vec<f64>,
     /// Samples whose solve or Jacobian failed (they contribute to neither).
     pub failures: usize,

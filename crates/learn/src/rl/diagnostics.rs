@@ -17,7 +17,7 @@ pub(super) fn mean(v: &[f64]) -> f64 {
     }
 }
 
-/// The main-phase keys of [`IterMetrics::diagnostics`] ([`DIAGNOSTICS`]); only finite values
+/// The main-phase keys of [`crate::run::IterMetrics::diagnostics`] ([`DIAGNOSTICS`]); only finite values
 /// (JSON has no NaN: an empty batch leaves a key out).
 pub(super) fn diagnostics(
     rollouts: &Rollouts,
@@ -77,7 +77,7 @@ pub(super) fn diagnostics(
     diagnostics
 }
 
-/// The keys of [`IterMetrics::diagnostics`] written by a main-phase iteration: the mean
+/// The keys of [`crate::run::IterMetrics::diagnostics`] written by a main-phase iteration: the mean
 /// episode return of its rollouts; the clipped surrogate (eq. 4), approximate KL and clip
 /// fraction on its whole batch before and after its update (`mu_gap_*`: RMS distance of the
 /// re-solved μ from the rollout's, in σ); the fraction of first-action components pinned at

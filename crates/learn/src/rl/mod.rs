@@ -18,11 +18,11 @@
 //! state between iterations is [`RlRun`]'s fields (Adam moments and value weights included),
 //! so a resumed run continues with the same numbers as one never interrupted.
 //!
-//! The run's parts, one file each: [`rollouts`] (Algorithm 2 line 2), [`samples`] (line 3:
-//! PPO samples and advantages), [`mirror`] and [`replay`] (reflected and reused samples),
-//! [`update`] (lines 4–7: the policy-improvement steps), [`natural`] (the natural step),
-//! [`iteration`] (one main-phase iteration, end to end), [`handover`] (from the warm-up to
-//! the main phase), [`diagnostics`] (what an iteration records), [`bounds`] (learned bounds).
+//! The run's parts, one file each: `rollouts` (Algorithm 2 line 2), `samples` (line 3:
+//! PPO samples and advantages), `mirror` and `replay` (reflected and reused samples),
+//! `update` (lines 4–7: the policy-improvement steps), `natural` (the natural step),
+//! `iteration` (one main-phase iteration, end to end), `handover` (from the warm-up to
+//! the main phase), `diagnostics` (what an iteration records), `bounds` (learned bounds).
 
 mod bounds;
 mod diagnostics;
@@ -140,7 +140,7 @@ impl RlRun {
             main_iter: 0,
             theta,
             log_std: vec![s.sigma0.ln(); nu],
-            theta_adam: Adam::new(n_theta, s.lr),
+            theta_adam: Adam::with(n_theta, s.lr, 1.0, 0.9, 0.999, s.adam_eps),
             log_std_adam: Adam::new(nu, s.log_std_lr),
             value: ValueNet::new(
                 trifinger::NX + 1,

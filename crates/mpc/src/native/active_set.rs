@@ -14,7 +14,8 @@
 
 use nalgebra::DVector;
 
-use super::{ftb, Ipm};
+use super::ipm::Ipm;
+use super::step::ftb;
 use crate::kkt::{self, FactorError, HessianExtras, KktFactor, Rhs};
 use crate::problem::{KktResiduals, MpcProblem, MpcSolution};
 
