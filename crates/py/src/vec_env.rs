@@ -1,5 +1,6 @@
 //! `lcsrl.VecTriFingerEnv`: N environments stepped in parallel in Rust (on `Workers`, the
-//! GIL released), with Gymnasium's next-step autoreset.
+//! GIL released), with Gymnasium's next-step autoreset or the same-step one (Stable-Baselines3's
+//! convention, `autoreset="same-step"`).
 
 use std::sync::Mutex;
 
@@ -36,6 +37,9 @@ pub struct PyVecEnv {
     inner: Mutex<VecInner>,
     workers: Workers,
     task: PyTask,
+    /// Same-step autoreset: an episode's last step resets its environment at once (obs is
+    /// the next x₀; the last state is `info["final_obs"]`).
+    same_step: bool,
 }
 
 /// What a vector step returns to Python.
@@ -64,19 +68,30 @@ impl PyVecEnv {
 /// One environment's part of a vector step.
 enum Slot {
     Reset([f64; NX]),
-    Step(Box<StepOut>),
+    /// A step, and with same-step autoreset the next episode's x₀ and goal after a last step.
+    Step(Box<StepOut>, Option<([f64; NX], [f64; 3])>),
 }
 
 #[pymethods]
 impl PyVecEnv {
     #[new]
-    #[pyo3(signature = (task=None, num_envs=2, *, workers=None))]
+    #[pyo3(signature = (task=None, num_envs=2, *, workers=None, autoreset="next-step"))]
     fn new(
         py: Python<'_>,
         task: Option<&Bound<'_, PyAny>>,
         num_envs: usize,
         workers: Option<usize>,
+        autoreset: &str,
     ) -> PyResult<Self> {
+        let same_step = match autoreset {
+            "next-step" => false,
+            "same-step" => true,
+            other => {
+                return Err(value_err(format!(
+                    "autoreset = {other:?}: \"next-step\" (Gymnasium's default) or \"same-step\" (Stable-Baselines3's)"
+                )))
+            }
+        };
         if num_envs == 0 {
             return Err(value_err("num_envs must be at least 1"));
         }
@@ -112,6 +127,7 @@ impl PyVecEnv {
             }),
             workers,
             task,
+            same_step,
         })
     }
 
@@ -126,6 +142,15 @@ impl PyVecEnv {
     #[getter]
     fn task(&self) -> PyTask {
         self.task.clone()
+    }
+    /// `"next-step"` or `"same-step"`.
+    #[getter]
+    fn autoreset(&self) -> &'static str {
+        if self.same_step {
+            "same-step"
+        } else {
+            "next-step"
+        }
     }
 
     /// Resets every environment: `seeds` (N,) integers, `goals` (N, 3) or None (sampled from
@@ -172,6 +197,7 @@ impl PyVecEnv {
         let us = matrix(actions, "actions", n, NU)?;
         let inner = &mut *g;
         let needs = inner.needs_reset.clone();
+        let same_step = self.same_step;
         let seeds = inner.seeds.clone();
         let us_ref = &us;
         let out: Vec<Result<Slot, trifinger::TaskError>> = py.detach(|| {
@@ -179,7 +205,15 @@ impl PyVecEnv {
                 if needs[i] {
                     Ok(Slot::Reset(e.reset(seeds[i].wrapping_add(n as u64), None)))
                 } else {
-                    step_env(e, &us_ref[NU * i..NU * i + NU]).map(|s| Slot::Step(Box::new(s)))
+                    step_env(e, &us_ref[NU * i..NU * i + NU]).map(|s| {
+                        // Same-step autoreset: the next episode starts now (the goal of the
+                        // one that ended read first).
+                        let next = (same_step && s.2).then(|| {
+                            let goal = e.goal().to_array();
+                            (e.reset(seeds[i].wrapping_add(n as u64), None), goal)
+                        });
+                        Slot::Step(Box::new(s), next)
+                    })
                 }
             })
         });
@@ -195,6 +229,10 @@ impl PyVecEnv {
         let mut u_term = vec![0.0; n];
         let mut prev = Vec::with_capacity(n * 3);
         let mut reset = vec![false; n];
+        // Same-step autoreset: the last state and goal of each episode that ended (NaN
+        // elsewhere).
+        let mut final_obs = vec![f64::NAN; n * NX];
+        let mut final_goal = vec![f64::NAN; n * 3];
         let mut first_err = None;
         for (i, r) in out.into_iter().enumerate() {
             match r {
@@ -205,14 +243,22 @@ impl PyVecEnv {
                     obs.extend_from_slice(&x);
                     prev.extend_from_slice(&x[..3]);
                 }
-                Ok(Slot::Step(s)) => {
+                Ok(Slot::Step(s, next)) => {
                     let (x, r, d, su, pe, ye, c, gf, p, terms) = *s;
                     tip_obj[i] = terms[0];
                     u_term[i] = terms[1];
-                    obs.extend_from_slice(&x);
+                    match next {
+                        Some((x0, goal)) => {
+                            final_obs[NX * i..NX * i + NX].copy_from_slice(&x);
+                            final_goal[3 * i..3 * i + 3].copy_from_slice(&goal);
+                            obs.extend_from_slice(&x0);
+                            inner.seeds[i] = seeds[i].wrapping_add(n as u64);
+                        }
+                        None => obs.extend_from_slice(&x),
+                    }
                     rew[i] = r;
                     done[i] = d;
-                    inner.needs_reset[i] = d;
+                    inner.needs_reset[i] = d && !same_step;
                     success[i] = su;
                     pos_err[i] = pe;
                     yaw_err[i] = ye;
@@ -251,6 +297,10 @@ impl PyVecEnv {
         info.set_item("prev_achieved_goal", vec2(py, prev, n, 3))?;
         info.set_item("goal", vec2(py, goals, n, 3))?;
         info.set_item("reset", vec1_bool(py, reset))?;
+        if self.same_step {
+            info.set_item("final_obs", vec2(py, final_obs, n, NX))?;
+            info.set_item("final_goal", vec2(py, final_goal, n, 3))?;
+        }
         Ok((
             vec2(py, obs, n, NX),
             vec1(py, rew),
@@ -275,10 +325,11 @@ impl PyVecEnv {
 
     fn __repr__(&self) -> String {
         format!(
-            "RawVecEnv({:?}, num_envs={}, workers={})",
+            "RawVecEnv({:?}, num_envs={}, workers={}, autoreset={:?})",
             self.task.source,
             self.lock().envs.len(),
-            self.workers.n
+            self.workers.n,
+            self.autoreset()
         )
     }
 }

@@ -16,6 +16,9 @@ if the goal is not reached (eq. 14). An episode has ``task.episode_len`` steps a
 ``truncated=True`` (a time limit); ``terminated`` is always False (success is judged at the
 last step, eq. 12). :meth:`TriFingerEnv.compute_reward` gives the same reward for any goal
 from ``achieved_goal``, ``desired_goal`` and ``info``, so goal relabelling (HER) is exact.
+``reward_type="sparse"`` (gymnasium-robotics' convention) gives instead −1 at every step whose
+object pose is not within the task's success tolerance of the goal and 0 where it is; its
+``compute_reward`` needs no info.
 
 Same seed, same numbers: ``reset(seed=s)`` is ``lcsrl rollout --seed s`` (the reset noise
 and, unless ``options={"goal": (x, y, yaw)}``, the goal drawn from ``s``).
@@ -96,7 +99,13 @@ class _GoalReward:
 
     task: Task
 
-    def _init_reward(self) -> None:
+    def _init_reward(self, reward_type: str = "dense") -> None:
+        if reward_type not in ("dense", "sparse"):
+            raise ValueError(
+                f"reward_type = {reward_type!r}: 'dense' (the paper's eq. 14) or 'sparse' "
+                "(−1 until the goal is reached, 0 there)"
+            )
+        self.reward_type = reward_type
         w = self.task.cost_weights()
         self._w_pos = float(w["obj_pos"])
         self._w_yaw = float(w["obj_yaw"])
@@ -115,10 +124,14 @@ class _GoalReward:
         their sum) and ``is_last``. With the step's own goal this is the step's reward, equal
         to the last bit (the same terms summed in the same order). Shapes (3,) or (B, 3) →
         float or (B,). Stable-Baselines3's ``HerReplayBuffer`` passes the stored infos only
-        with ``replay_buffer_kwargs={"copy_info_dict": True}``.
+        with ``replay_buffer_kwargs={"copy_info_dict": True}``. With ``reward_type="sparse"``:
+        −1 where ``achieved_goal`` is not within the success tolerance of ``desired_goal``, 0
+        where it is (``info`` unused; it may be None or empty).
         """
         ag = np.asarray(achieved_goal, dtype=np.float64)
         dg = np.asarray(desired_goal, dtype=np.float64)
+        if self.reward_type == "sparse":
+            return self._sparse(ag, dg)
         if isinstance(info, dict):
             info_keys = info
             prev = np.asarray(info["prev_achieved_goal"], dtype=np.float64)
@@ -126,6 +139,13 @@ class _GoalReward:
         else:
             info = list(info)
             info_keys = info[0] if info else {}
+            if info and "prev_achieved_goal" not in info_keys:
+                raise ValueError(
+                    "compute_reward: the dense reward (eq. 14) needs each step's info "
+                    "(prev_achieved_goal, cost_tip_obj, cost_u, is_last); with "
+                    "Stable-Baselines3's HerReplayBuffer pass replay_buffer_kwargs="
+                    "{'copy_info_dict': True}, or use reward_type='sparse'"
+                )
             prev = np.stack([np.asarray(i["prev_achieved_goal"], np.float64) for i in info])
             last = np.array([i["is_last"] for i in info], bool)
         if "cost_tip_obj" in info_keys:
@@ -155,6 +175,22 @@ class _GoalReward:
         return float(reward) if np.ndim(reward) == 0 else reward
 
 
+    def _success(self, ag: np.ndarray, dg: np.ndarray) -> np.ndarray:
+        if ag.shape[-1:] != (3,) or dg.shape[-1:] != (3,):
+            raise ValueError(
+                f"compute_reward: goals must have 3 entries (x, y, yaw) in the last axis; "
+                f"got achieved_goal {ag.shape}, desired_goal {dg.shape}"
+            )
+        d = ag - dg
+        pos_err = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
+        yaw_err = np.sqrt(d[..., 2] ** 2)
+        return (pos_err <= self._success_pos) & (yaw_err <= self._success_yaw)
+
+    def _sparse(self, ag: np.ndarray, dg: np.ndarray) -> np.ndarray | float:
+        reward = -(~self._success(ag, dg)).astype(np.float64)
+        return float(reward) if np.ndim(reward) == 0 else reward
+
+
 class TriFingerEnv(_GoalReward, gym.Env):
     """One TriFinger task as a goal-conditioned Gymnasium environment (see the module doc).
 
@@ -166,7 +202,11 @@ class TriFingerEnv(_GoalReward, gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
     def __init__(
-        self, task: Task | str = "cube", render_mode: str | None = None, actions: str = "normalized"
+        self,
+        task: Task | str = "cube",
+        render_mode: str | None = None,
+        actions: str = "normalized",
+        reward_type: str = "dense",
     ):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -181,7 +221,7 @@ class TriFingerEnv(_GoalReward, gym.Env):
         self._scale = float(self.task.action_bound) if actions == "normalized" else 1.0
         self.observation_space = _observation_space()
         self.metadata = dict(self.metadata, render_fps=1.0 / self.task.control_dt)
-        self._init_reward()
+        self._init_reward(reward_type)
         self._goal = np.zeros(3)
         self._last_seed: int | None = None
         self._episode: dict[str, Any] | None = None
@@ -193,12 +233,15 @@ class TriFingerEnv(_GoalReward, gym.Env):
             "task": self.task,
             "render_mode": self.render_mode,
             "actions": self.actions,
+            "reward_type": self.reward_type,
             "episode": self._episode,
             "np_random": None if self._np_random is None else self._np_random.bit_generator.state,
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["task"], state["render_mode"], state["actions"])
+        self.__init__(
+            state["task"], state["render_mode"], state["actions"], state.get("reward_type", "dense")
+        )
         if state["np_random"] is not None:
             self.np_random = np.random.Generator(np.random.PCG64())
             self.np_random.bit_generator.state = state["np_random"]
@@ -263,6 +306,8 @@ class TriFingerEnv(_GoalReward, gym.Env):
             "prev_achieved_goal": prev,
             "is_last": done,
         }
+        if self.reward_type == "sparse":
+            r = self._sparse(x[:3], self._goal)
         return self._obs(x), r, False, done, info
 
     def render(self):
@@ -311,6 +356,7 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
         workers: int | None = None,
         max_episode_steps: int | None = None,
         actions: str = "normalized",
+        reward_type: str = "dense",
     ):
         self.task = _task(task)
         # gym.make_vec passes the registry's max_episode_steps; the episodes end by themselves.
@@ -328,7 +374,7 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
         self.single_observation_space = _observation_space()
         self.action_space = gym.vector.utils.batch_space(self.single_action_space, num_envs)
         self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, num_envs)
-        self._init_reward()
+        self._init_reward(reward_type)
         self._goals = np.zeros((num_envs, 3))
         self._episode: dict[str, Any] | None = None
 
@@ -340,12 +386,19 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
             "num_envs": self.num_envs,
             "workers": self.workers,
             "actions": self.actions,
+            "reward_type": self.reward_type,
             "episode": self._episode,
             "np_random": None if self._np_random is None else self._np_random.bit_generator.state,
         }
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["task"], state["num_envs"], state["workers"], actions=state["actions"])
+        self.__init__(
+            state["task"],
+            state["num_envs"],
+            state["workers"],
+            actions=state["actions"],
+            reward_type=state.get("reward_type", "dense"),
+        )
         if state["np_random"] is not None:
             self.np_random = np.random.Generator(np.random.PCG64())
             self.np_random.bit_generator.state = state["np_random"]
@@ -388,6 +441,9 @@ class TriFingerVectorEnv(_GoalReward, gym.vector.VectorEnv):
         x, rewards, dones, info = self._raw.step(actions)
         if self._episode is not None:
             self._episode["actions"].append(np.array(actions, dtype=np.float64))
+        if self.reward_type == "sparse":
+            # The step's pose against the goal it was taken for; 0 on an autoreset step.
+            rewards = np.where(info["reset"], 0.0, self._sparse(x[:, :3], self._goals))
         self._goals = info["goal"]
         info["is_last"] = dones
         info["is_success"] = info["success"].astype(np.float32)
