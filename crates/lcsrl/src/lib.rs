@@ -7,6 +7,7 @@
 
 pub mod cli;
 pub mod cmd;
+pub mod executor;
 pub mod experiment;
 pub mod files;
 pub mod opts;

@@ -9,6 +9,12 @@ use crate::config::{MpcSettings, Solver};
 use crate::cost::{quad_cost, x_ref_for_goal};
 use crate::LearnError;
 
+/// What asking for IPOPT says in a build without it (the standalone Python wheel).
+pub const NO_IPOPT: &str =
+    "mpc.solver = \"ipopt\": this build has no IPOPT (the standalone Python wheel \
+     is built without it; the native solver needs none). For IPOPT, build from a clone: bash \
+     scripts/setup.sh (Debian's coinor-libipopt-dev), then pip install ./crates/py";
+
 /// A solver by name (`native`, `ipopt`), with default options.
 pub fn make_solver(name: &str) -> Result<Box<dyn MpcSolver>, LearnError> {
     solver_for(&MpcSettings {
@@ -31,9 +37,12 @@ pub fn solver_for(settings: &MpcSettings) -> Result<Box<dyn MpcSolver>, LearnErr
             active_set_backoff: settings.native_active_set_backoff,
             ..mpc::NativeOptions::default()
         }))),
+        #[cfg(feature = "ipopt")]
         Solver::Ipopt => Ok(Box::new(mpc::ipopt::IpoptSolver::new(
             mpc::ipopt::IpoptOptions::default(),
         ))),
+        #[cfg(not(feature = "ipopt"))]
+        Solver::Ipopt => Err(LearnError::Config(NO_IPOPT.into())),
     }
 }
 

@@ -45,7 +45,8 @@ impl Default for BenchConfig {
             steps: 20,
             seed: 0,
             noise: 0.02,
-            ipopt: true,
+            // Where the build has it (the standalone Python wheel has not).
+            ipopt: cfg!(feature = "ipopt"),
             cold: true,
         }
     }
@@ -133,11 +134,25 @@ impl Row {
     }
 }
 
+/// IPOPT (with default options) when `wanted`, a stand-in that is never called otherwise;
+/// an error in a build without IPOPT.
+fn ipopt_solver(wanted: bool) -> Result<Box<dyn mpc::MpcSolver>, MpcError> {
+    #[cfg(feature = "ipopt")]
+    if wanted {
+        return Ok(Box::new(mpc::ipopt::IpoptSolver::default()));
+    }
+    #[cfg(not(feature = "ipopt"))]
+    if wanted {
+        return Err(MpcError::Settings(crate::policy::NO_IPOPT.into()));
+    }
+    Ok(Box::new(NativeSolver::default()))
+}
+
 pub fn run(cfg: &BenchConfig) -> Result<Report, MpcError> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let params = pusher_params(cfg.noise, cfg.seed);
     let mut native = NativeSolver::default();
-    let mut ipopt = mpc::ipopt::IpoptSolver::default();
+    let mut ipopt = ipopt_solver(cfg.ipopt)?;
     let (mut nat, mut ip, mut nat_cold, mut ip_cold) = (
         Row::default(),
         Row::default(),

@@ -18,6 +18,7 @@ use learn::config::{Method, TrainConfig};
 use learn::run::IterMetrics;
 use learn::run::Run;
 
+use crate::executor::{Callback, Executor, Observe};
 use crate::files::{foreign_folder_error, inspect_run_folder, Folder, RunLock, CONFIG_HEADER};
 use crate::plot::{success_curves, Curve};
 
@@ -200,7 +201,7 @@ pub fn run(args: TrainArgs) -> Result<()> {
 /// progress callback); an error it returns stops the run there, resumable.
 pub fn run_with(
     args: TrainArgs,
-    mut on_iteration: impl FnMut(&IterMetrics) -> Result<()>,
+    on_iteration: impl FnMut(&IterMetrics) -> Result<()>,
 ) -> Result<()> {
     let out = &args.out;
     // What can be checked without the folder is checked first: a new run's configuration,
@@ -234,29 +235,69 @@ pub fn run_with(
     // ends, however it ends).
     let _lock = RunLock::acquire(out)?;
     let ckpt = checkpoint_path(out);
-    let mut state = match fresh {
+    let state = match fresh {
         None => resume_run(&args, &ckpt)?,
         Some(run) => start_run(out, &ckpt, run)?,
     };
     let task = run_task(out, &state.cfg().task)?;
 
     let bar = progress_bar(&args, &state);
-    while !state.is_done() {
-        let m = state.step(&task)?;
-        save_iteration(out, &mut state, &task, &m)?;
-        on_iteration(&m)?;
-        bar.set_position(state.iter() as u64);
-        bar.set_message(format!(
+    // The run only steps; saving, the callback, the bar and the summary observe it.
+    Executor::new(state, &task)
+        .add_observer(RunFolder { out, task: &task })
+        .add_observer(Callback(on_iteration))
+        .add_observer(Progress(bar))
+        .add_observer(Summary { out })
+        .run()?;
+    Ok(())
+}
+
+/// Writes each iteration into the run folder ([`save_iteration`]).
+struct RunFolder<'a> {
+    out: &'a Path,
+    task: &'a trifinger::Task,
+}
+
+impl Observe for RunFolder<'_> {
+    fn observe_iter(&mut self, run: &mut Run, m: &IterMetrics) -> Result<()> {
+        save_iteration(self.out, run, self.task, m)
+    }
+}
+
+/// The progress bar: iterations, minutes of data and the last success rate.
+struct Progress(ProgressBar);
+
+impl Observe for Progress {
+    fn observe_iter(&mut self, run: &mut Run, m: &IterMetrics) -> Result<()> {
+        self.0.set_position(run.iter() as u64);
+        self.0.set_message(format!(
             "{:.1} min data, success {}",
             m.minutes_of_data,
             m.success_rate
                 .map(|s| format!("{:.0}%", 100.0 * s))
                 .unwrap_or("-".into())
         ));
+        Ok(())
     }
-    bar.finish_and_clear();
-    print_summary(out, &state);
-    Ok(())
+    fn observe_final(&mut self, _run: &Run) -> Result<()> {
+        self.0.finish_and_clear();
+        Ok(())
+    }
+}
+
+/// The one-screen summary at the end.
+struct Summary<'a> {
+    out: &'a Path,
+}
+
+impl Observe for Summary<'_> {
+    fn observe_iter(&mut self, _run: &mut Run, _m: &IterMetrics) -> Result<()> {
+        Ok(())
+    }
+    fn observe_final(&mut self, run: &Run) -> Result<()> {
+        print_summary(self.out, run);
+        Ok(())
+    }
 }
 
 /// `--resume`: the run of the folder's checkpoint, checked against the configuration given

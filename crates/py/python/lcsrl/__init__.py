@@ -20,9 +20,15 @@ from pathlib import Path as _Path
 def _find_object_data() -> None:
     """The YCB objects' convex decompositions (``third_party/ycb``, made by the repository's
     ``scripts/setup.sh``): the Rust library reads ``$LCSRL_YCB_DIR``, else the folder above
-    the running executable, which for Python is the interpreter; so a package inside a clone
-    points it at the clone's folder above this file. Set ``LCSRL_YCB_DIR`` to override."""
+    the running executable, which for Python is the interpreter; so the package points it at
+    its own copy (``lcsrl/data/ycb``, in the standalone wheel) or at the clone's folder above
+    this file. Set ``LCSRL_YCB_DIR`` to override."""
     if "LCSRL_YCB_DIR" in _os.environ:
+        return
+    # The standalone wheel carries them inside the package (scripts/build_wheel.sh).
+    packaged = _Path(__file__).resolve().parent / "data" / "ycb"
+    if packaged.is_dir():
+        _os.environ["LCSRL_YCB_DIR"] = str(packaged)
         return
     for d in _Path(__file__).resolve().parents:
         if (d / "third_party" / "ycb").is_dir():
