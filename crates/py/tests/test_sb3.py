@@ -85,3 +85,25 @@ def test_dense_her_without_infos_says_what_to_pass():
                 learning_starts=50, batch_size=16, seed=0, verbose=0)
     with pytest.raises(ValueError, match="copy_info_dict"):
         model.learn(80)
+
+
+def test_sb3_check_env_passes_on_every_id():
+    import gymnasium as gym
+    from stable_baselines3.common.env_checker import check_env
+
+    import lcsrl
+
+    for eid in [*lcsrl.ENV_IDS, "lcsrl/TriFinger-v0"]:
+        for reward_type in ("dense", "sparse"):
+            env = gym.make(eid, reward_type=reward_type)
+            check_env(env.unwrapped, warn=True)  # raises on a violation
+            env.close()
+
+
+def test_her_with_sb3_defaults_on_the_sparse_reward_logs_a_success_rate():
+    env = VecMonitor(TriFingerSB3VecEnv("cube", num_envs=2, workers=1, reward_type="sparse"))
+    model = SAC("MultiInputPolicy", env, replay_buffer_class=HerReplayBuffer,
+                learning_starts=60, batch_size=32, seed=1, verbose=0)
+    model.learn(160)
+    assert len(model.ep_success_buffer) > 0
+    assert all(s in (0.0, 1.0) for s in model.ep_success_buffer)
