@@ -48,6 +48,44 @@ pub fn goal_cost(w: &CostWeights, goal: &[f64; 3]) -> QuadCost {
     quad_cost(w, x_ref_for_goal([goal[0], goal[1]], goal[2]))
 }
 
+/// One weight of eq. 13, by its key in a task's `[cost]` (and in `[mpc.plan_cost]`,
+/// `ppo.learn_cost`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Weight {
+    TipObj,
+    ObjPos,
+    ObjYaw,
+    U,
+    FinalTipObj,
+    FinalObjPos,
+    FinalObjYaw,
+}
+
+impl Weight {
+    /// Every weight, in the order of a task's `[cost]`.
+    pub const ALL: [Weight; 7] = [
+        Weight::TipObj,
+        Weight::ObjPos,
+        Weight::ObjYaw,
+        Weight::U,
+        Weight::FinalTipObj,
+        Weight::FinalObjPos,
+        Weight::FinalObjYaw,
+    ];
+
+    /// Its key.
+    pub fn key(self) -> &'static str {
+        WEIGHT_KEYS[Self::ALL.iter().position(|w| *w == self).expect("in ALL")]
+    }
+}
+
+impl std::fmt::Display for Weight {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.key())
+    }
+}
+
 /// The keys of a task's `[cost]` (and of `[mpc.plan_cost]`, `ppo.learn_cost`), in order.
 pub const WEIGHT_KEYS: [&str; 7] = [
     "tip_obj",
@@ -59,30 +97,29 @@ pub const WEIGHT_KEYS: [&str; 7] = [
     "final_obj_yaw",
 ];
 
-/// The weight named `key` (one of [`WEIGHT_KEYS`]).
-pub fn weight_mut<'a>(w: &'a mut CostWeights, key: &str) -> Option<&'a mut f64> {
-    Some(match key {
-        "tip_obj" => &mut w.tip_obj,
-        "obj_pos" => &mut w.obj_pos,
-        "obj_yaw" => &mut w.obj_yaw,
-        "u" => &mut w.u,
-        "final_tip_obj" => &mut w.final_tip_obj,
-        "final_obj_pos" => &mut w.final_obj_pos,
-        "final_obj_yaw" => &mut w.final_obj_yaw,
-        _ => return None,
-    })
+/// The weight `key` of `w`.
+pub fn weight_mut(w: &mut CostWeights, key: Weight) -> &mut f64 {
+    match key {
+        Weight::TipObj => &mut w.tip_obj,
+        Weight::ObjPos => &mut w.obj_pos,
+        Weight::ObjYaw => &mut w.obj_yaw,
+        Weight::U => &mut w.u,
+        Weight::FinalTipObj => &mut w.final_tip_obj,
+        Weight::FinalObjPos => &mut w.final_obj_pos,
+        Weight::FinalObjYaw => &mut w.final_obj_yaw,
+    }
 }
 
-/// The weight named `key`.
-pub fn weight(w: &CostWeights, key: &str) -> Option<f64> {
-    weight_mut(&mut w.clone(), key).map(|v| *v)
+/// The weight `key` of `w`.
+pub fn weight(w: &CostWeights, key: Weight) -> f64 {
+    *weight_mut(&mut w.clone(), key)
 }
 
 /// dℓ/dw for each weight named in `keys`, from ℓ's gradients with respect to the cost's
 /// matrices (`mpc::VjpParts::q`, `r`, `q_f`, along symmetric perturbations). Q, R and Q_f are
 /// linear in the weights, so dℓ/dw = ⟨G_Q, Q(e_w)⟩ + ⟨G_R, R(e_w)⟩ + ⟨G_Qf, Q_f(e_w)⟩ with
 /// e_w the weights that are 1 for `w` and 0 elsewhere.
-pub fn weight_grads(parts: &mpc::sens::VjpParts, keys: &[String]) -> Vec<f64> {
+pub fn weight_grads(parts: &mpc::sens::VjpParts, keys: &[Weight]) -> Vec<f64> {
     let zero = CostWeights {
         tip_obj: 0.0,
         obj_pos: 0.0,
@@ -95,7 +132,7 @@ pub fn weight_grads(parts: &mpc::sens::VjpParts, keys: &[String]) -> Vec<f64> {
     keys.iter()
         .map(|k| {
             let mut e = zero.clone();
-            *weight_mut(&mut e, k).expect("keys checked by the configuration") = 1.0;
+            *weight_mut(&mut e, *k) = 1.0;
             let unit = quad_cost(&e, DVector::zeros(9));
             parts.q.dot(&unit.q) + parts.r.dot(&unit.r) + parts.q_f.dot(&unit.q_f)
         })

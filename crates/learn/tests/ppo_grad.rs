@@ -389,10 +389,7 @@ fn ppo_cost_weight_gradient_matches_central_differences() {
         lo: vec![-0.008, -0.006, -0.01, -0.008, -0.006, -0.008],
         hi: vec![0.006, 0.008, 0.008, 0.01, 0.008, 0.006],
     };
-    let keys: Vec<String> = learn::cost::WEIGHT_KEYS
-        .iter()
-        .map(|k| k.to_string())
-        .collect();
+    let keys: Vec<learn::cost::Weight> = learn::cost::Weight::ALL.to_vec();
     let ctx = MpcContext {
         grad_cost: &keys,
         ..context(&bounds)
@@ -413,11 +410,11 @@ fn ppo_cost_weight_gradient_matches_central_differences() {
     assert_eq!(r0.d_theta, r.d_theta);
     assert!(r0.d_cost.is_empty());
     for (key, &an) in keys.iter().zip(&r.d_cost) {
-        let w0 = learn::cost::weight(&ctx.weights, key).unwrap();
+        let w0 = learn::cost::weight(&ctx.weights, *key);
         let h = 1e-6 * w0;
         let at = |d: f64| {
             let mut w = ctx.weights.clone();
-            *learn::cost::weight_mut(&mut w, key).unwrap() += d;
+            *learn::cost::weight_mut(&mut w, *key) += d;
             let c = MpcContext {
                 weights: w,
                 grad_cost: &[],

@@ -3,6 +3,7 @@
 //! and a run resumed from a checkpoint after every iteration matches an uninterrupted one.
 
 use learn::config::{Method, TrainConfig};
+use learn::cost::Weight;
 use learn::rl::RlRun;
 use learn::run::Checkpoint;
 use learn::run::IterMetrics;
@@ -227,7 +228,7 @@ fn learned_cost_weights_move_and_survive_a_resume() {
     let task = cube();
     let mut cfg = tiny(Method::LcsRl);
     cfg.mpc.plan_cost.obj_yaw = Some(0.6);
-    cfg.ppo.learn_cost = vec!["obj_yaw".into(), "final_obj_yaw".into()];
+    cfg.ppo.learn_cost = vec![Weight::ObjYaw, Weight::FinalObjYaw];
     cfg.ppo.cost_lr = 0.1;
     let mut a = RlRun::new(cfg.clone(), &task).unwrap();
     let start = a.planner_weights(&task);
@@ -266,10 +267,12 @@ fn learned_cost_weights_move_and_survive_a_resume() {
     bad.mpc.plan_cost.obj_yaw = Some(0.0);
     let e = RlRun::new(bad, &task).err().unwrap().to_string();
     assert!(e.contains("ppo.learn_cost") && e.contains("obj_yaw"), "{e}");
-    let mut bad = cfg;
-    bad.ppo.learn_cost = vec!["yaw".into()];
-    let e = RlRun::new(bad, &task).err().unwrap().to_string();
-    assert!(e.contains("ppo.learn_cost") && e.contains("\"yaw\""), "{e}");
+    // An unknown weight is refused when the configuration is read, naming the key.
+    let e = TrainConfig::from_toml_str("[ppo]\nlearn_cost = [\"yaw\"]\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("ppo.learn_cost") && e.contains("yaw"), "{e}");
+    drop(cfg);
 }
 
 /// A horizon that shrinks towards the episode's end (`mpc.shrink_horizon`): step t of a

@@ -47,7 +47,7 @@ pub struct MpcContext<'a> {
     pub grad_bounds: bool,
     /// Also differentiate L_PPO with respect to these weights of the MPC's cost
     /// (`ppo.learn_cost`; [`PpoLoss::d_cost`]); needs `grad_barrier = 0`.
-    pub grad_cost: &'a [String],
+    pub grad_cost: &'a [crate::cost::Weight],
 }
 
 impl MpcContext<'_> {

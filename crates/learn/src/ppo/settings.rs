@@ -138,7 +138,7 @@ pub struct PpoSettings {
     /// planner's weights at the main phase's start (the task's, or `[mpc.plan_cost]`'s). The
     /// reward keeps the task's weights: PPO tunes what the planner optimises for the return it
     /// is judged by (`mpc::VjpParts::q`). Empty: none.
-    pub learn_cost: Vec<String>,
+    pub learn_cost: Vec<crate::cost::Weight>,
     /// `learn_cost`: Adam's rate for the log-weights (per update).
     #[option(default = 0.02, range = "(0.0, 1.0]")]
     pub cost_lr: f64,
@@ -303,17 +303,8 @@ impl PpoSettings {
             }
         }
         for (i, key) in self.learn_cost.iter().enumerate() {
-            if !crate::cost::WEIGHT_KEYS.contains(&key.as_str()) {
-                return bad(
-                    "learn_cost",
-                    &format!(
-                        "unknown cost weight {key:?} (known: {})",
-                        crate::cost::WEIGHT_KEYS.join(", ")
-                    ),
-                );
-            }
             if self.learn_cost[..i].contains(key) {
-                return bad("learn_cost", &format!("{key:?} is listed twice"));
+                return bad("learn_cost", &format!("{:?} is listed twice", key.key()));
             }
         }
         if !self.learn_cost.is_empty() {

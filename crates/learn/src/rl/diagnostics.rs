@@ -68,10 +68,11 @@ pub(super) fn diagnostics(
     }
     if let Some(w) = &update.cost {
         // `ppo.learn_cost`: the weights PPO moved.
-        for key in crate::cost::WEIGHT_KEYS {
-            if let Some(v) = crate::cost::weight(w, key) {
-                put(&format!("plan_cost_{key}"), v);
-            }
+        for key in crate::cost::Weight::ALL {
+            put(
+                &format!("plan_cost_{}", key.key()),
+                crate::cost::weight(w, key),
+            );
         }
     }
     diagnostics

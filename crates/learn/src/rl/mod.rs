@@ -118,15 +118,13 @@ impl RlRun {
         // VioRun draws the same initial Θ from the seed for both methods.
         let vio = VioRun::new(cfg.clone(), task)?;
         let start = cfg.mpc.plan_cost.apply(&task.cost);
-        for key in &cfg.ppo.learn_cost {
-            match crate::cost::weight(&start, key) {
-                Some(w) if w > 0.0 => {}
-                _ => {
-                    return Err(LearnError::Config(format!(
-                        "ppo.learn_cost: the planner's weight {key} is 0 (the task's [cost] or \
-                         [mpc.plan_cost]); it is learned in log space and must start above 0"
-                    )))
-                }
+        for &key in &cfg.ppo.learn_cost {
+            if crate::cost::weight(&start, key) <= 0.0 {
+                return Err(LearnError::Config(format!(
+                    "ppo.learn_cost: the planner's weight {} is 0 (the task's [cost] or \
+                     [mpc.plan_cost]); it is learned in log space and must start above 0",
+                    key.key()
+                )));
             }
         }
         let clock = vio.clock;

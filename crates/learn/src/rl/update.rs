@@ -301,7 +301,7 @@ fn step_cost(
     let mut logw: Vec<f64> = s
         .learn_cost
         .iter()
-        .map(|k| crate::cost::weight(&st.weights, k).expect("checked").ln())
+        .map(|&k| crate::cost::weight(&st.weights, k).ln())
         .collect();
     let g: Vec<f64> = r
         .d_cost
@@ -311,7 +311,7 @@ fn step_cost(
         .collect();
     adam.step(&mut logw, &g)?;
     for (k, l) in s.learn_cost.iter().zip(&logw) {
-        *crate::cost::weight_mut(&mut st.weights, k).expect("checked") =
+        *crate::cost::weight_mut(&mut st.weights, *k) =
             l.clamp(MIN_LOG_WEIGHT, MAX_LOG_WEIGHT).exp();
     }
     st.up.cost = Some(st.weights.clone());
