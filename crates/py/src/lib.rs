@@ -30,6 +30,7 @@ fn _lcsrl(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<mpc::PySolution>()?;
     m.add_function(wrap_pyfunction!(train::train, m)?)?;
     m.add_function(wrap_pyfunction!(train::evaluate, m)?)?;
+    m.add_function(wrap_pyfunction!(train::evaluation_set, m)?)?;
     m.add_function(wrap_pyfunction!(bench::env_steps_ms, m)?)?;
     m.add_function(wrap_pyfunction!(bench::vec_steps_s, m)?)?;
     m.add_function(wrap_pyfunction!(bench::mpc_solves_ms, m)?)?;

@@ -180,3 +180,27 @@ fn keyword_names(msg: &str) -> String {
     }
     out
 }
+
+/// `lcsrl eval`'s goal set: `n` (episode seed, goal [x, y, yaw]) pairs of `task`'s goal range
+/// for `seed` (the CLI's `--seed`, 100 for the paper's evaluation), so that a policy of
+/// another library is evaluated on the same episodes as `lcsrl eval --goals n --seed seed`
+/// (`TriFingerEnv.reset(seed=s, options={"goal": g})`).
+#[pyfunction]
+#[pyo3(signature = (task=None, n=1000, seed=100))]
+pub fn evaluation_set(
+    task: Option<&Bound<'_, PyAny>>,
+    n: usize,
+    seed: u64,
+) -> PyResult<Vec<(u64, [f64; 3])>> {
+    if n == 0 || n > learn::config::MAX_COUNT {
+        return Err(value_err(format!(
+            "n = {n}: must be in [1, {}]",
+            learn::config::MAX_COUNT
+        )));
+    }
+    let task = crate::task::task_or_cube(task)?;
+    Ok(learn::eval::eval_specs(seed, n, &task.task.goal)
+        .into_iter()
+        .map(|s| (s.seed, s.goal.expect("an evaluation goal").to_array()))
+        .collect())
+}

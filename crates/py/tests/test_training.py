@@ -103,3 +103,22 @@ def test_evaluate_is_quiet_unless_asked(model_path, capfd):
     assert capfd.readouterr().out == ""
     lcsrl.evaluate(model_path, task="cube", goals=2, seed=1, verbose=True)
     assert "success" in capfd.readouterr().out
+
+
+def test_evaluation_set_is_lcsrl_evals_episodes(tmp_path, model_path):
+    """lcsrl.evaluation_set gives `lcsrl eval --seed`'s episodes: the same goals, and the
+    same starts through TriFingerEnv.reset (what another library's policy is evaluated on)."""
+    import json
+
+    eps = tmp_path / "eps.jsonl"
+    lcsrl.evaluate(str(model_path), task="cube", goals=3, seed=100, episodes=str(eps))
+    rows = [json.loads(line) for line in eps.read_text().splitlines()]
+    env = lcsrl.TriFingerEnv("cube")
+    pairs = lcsrl.evaluation_set("cube", 3, 100)
+    assert len(pairs) == len(rows) == 3
+    for (s, g), row in zip(pairs, rows):
+        assert list(g) == row["goal"]
+        obs, _ = env.reset(seed=s, options={"goal": g})
+        assert obs["observation"].tolist() == row["states"][0]
+    with pytest.raises(ValueError, match="n = 0"):
+        lcsrl.evaluation_set("cube", 0)

@@ -52,6 +52,7 @@ from ._lcsrl import (  # noqa: E402
     SolveError,
     Task,
     __version__,
+    evaluation_set,
 )
 from .envs import ENV_IDS, TriFingerEnv, TriFingerVectorEnv, env_id, register_envs  # noqa: E402
 from .training import RunResult, evaluate, train  # noqa: E402
@@ -78,6 +79,7 @@ __all__ = [
     "__version__",
     "env_id",
     "evaluate",
+    "evaluation_set",
     "register_envs",
     "train",
 ]

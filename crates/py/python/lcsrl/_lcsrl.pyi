@@ -189,6 +189,10 @@ def train(
     config: _Path | None = None, resume: bool = False, init_model: _Path | None = None,
     quiet: bool = False, on_iteration: Callable[[str], None] | None = None,
 ) -> None: ...
+def evaluation_set(task: Task | str | None = None, n: int = 1000, seed: int = 100) -> list[tuple[int, tuple[float, float, float]]]:
+    """``lcsrl eval --goals n --seed seed``'s episodes: (episode seed, goal) pairs."""
+    ...
+
 def evaluate(
     model: _Path, *, task: str | None = None, other_task: bool = False, goals: int = 1000,
     seed: int = 0, bounds: _Path | None = None, config: _Path | None = None,
