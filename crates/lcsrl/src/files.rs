@@ -420,7 +420,17 @@ mod tests {
         let e = format!("{:#}", RunLock::acquire(&d).unwrap_err());
         assert!(e.contains(&format!("pid {}", std::process::id())), "{e}");
         drop(a);
-        RunLock::acquire(&d).unwrap();
+        // A child that another test of this process forks holds the lock's descriptor until
+        // its exec closes it (close-on-exec): the lock is free again within moments.
+        let mut again = RunLock::acquire(&d);
+        for _ in 0..100 {
+            if again.is_ok() {
+                break;
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+            again = RunLock::acquire(&d);
+        }
+        again.unwrap();
         std::fs::remove_dir_all(&d).ok();
     }
 
