@@ -6,6 +6,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::LearnError;
 
+pub mod legacy;
+
 /// Which training method a run uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
@@ -241,41 +243,15 @@ pub struct MpcSettings {
     /// The MPC's solver: `"native"` (this crate's interior point) or `"ipopt"`.
     #[option(default = Solver::Native)]
     pub solver: Solver,
-    /// The native solver's barrier parameter when warm-started from the previous plan: with
-    /// `native_warm = "recentre"` the τ at which λ∘s is re-centred, with `"path"` the μ at
-    /// which the barrier path is re-entered (IPOPT restarts at 0.1).
-    #[option(default = 1e-3, range = "(0.0, 1e3]")]
-    pub native_mu_warm: f64,
-    /// How the native solver's warm start re-enters: `"recentre"` (contact variables
-    /// re-centred at `native_mu_warm`, bound duals centred, the barrier lowered fast; 7–11
-    /// Newton steps) or `"path"` (the monotone barrier path from `native_mu_warm`; the
-    /// behaviour before issue 15, with 0.1 about 20 steps). See `mpc::WarmEntry`.
-    #[option(default = mpc::WarmEntry::Recentre)]
-    pub native_warm: mpc::WarmEntry,
-    /// The native solver's convergence test: every KKT residual of the exact NLP (λ∘s = ε)
-    /// below this (`mpc::NativeOptions::tol`).
-    #[option(default = 1e-9, range = "[1e-14, 1e-6]")]
-    pub native_tol: f64,
-    /// The native solver's second-order (Mehrotra-type) correction of each Newton step
-    /// (`mpc::NativeOptions::corrector`; off by default, measured by `lcsrl bench mpc
-    /// --corrector`).
-    #[option(default = false)]
-    pub native_corrector: bool,
-    /// The native solver's warm starts try the input bounds by a primal-dual active set
-    /// first, the interior point after it if that does not converge
-    /// (`mpc::NativeOptions::active_set`; measured by `lcsrl bench mpc --active-set`).
-    #[option(default = false)]
-    pub native_active_set: bool,
-    /// With `native_active_set`: after the active set fails on n warm starts in a row, the
-    /// next 2^n − 1 skip it (`mpc::NativeOptions::active_set_backoff`; off by default, so that
-    /// runs made with the active set before it existed evaluate as they were trained).
-    #[option(default = false)]
-    pub native_active_set_backoff: bool,
     /// Plan min(H, steps left in the episode) steps ahead, so that the final cost C_f falls
     /// on the episode's last state, where success is judged (eq. 12), instead of beyond it.
     /// Off by default (the paper's MPC plans H steps ahead at every step).
     #[option(default = false)]
     pub shrink_horizon: bool,
+    /// The native solver's options (`[mpc.native]`, [`mpc::NativeOptions`]; before issue 40
+    /// the `mpc.native_*` keys, which still load: [`legacy`]).
+    #[option(section)]
+    pub native: mpc::NativeOptions,
     /// The planner's own cost weights (`[mpc.plan_cost]`): each key given replaces the
     /// task's `[cost]` weight of that name in the MPC's C and C_f (eq. 3) only. The reward
     /// (eq. 14) and the success test keep the task's weights. Empty by default: the MPC plans
@@ -289,7 +265,7 @@ pub struct MpcSettings {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Solver {
-    /// The native interior point (`mpc::NativeSolver`, the `native_*` options).
+    /// The native interior point (`mpc::NativeSolver`, the `[mpc.native]` options).
     #[default]
     Native,
     /// IPOPT through `mpc::ipopt` (its default options).
@@ -482,6 +458,10 @@ fn key_at(text: &str, offset: usize) -> Option<(String, usize)> {
 impl TrainConfig {
     /// Parses a TOML configuration; an unknown or mistyped key is named in the error.
     pub fn from_toml_str(text: &str) -> Result<Self, LearnError> {
+        if let Some(cfg) = legacy::from_old_toml(text)? {
+            cfg.validate()?;
+            return Ok(cfg);
+        }
         let cfg: TrainConfig = toml::from_str(text).map_err(|e| {
             let msg = e
                 .message()
@@ -575,6 +555,15 @@ impl TrainConfig {
             MAX_COUNT,
         )?;
         let m = &self.mpc;
+        if m.native.acceptable_tol < m.native.tol {
+            return bad(
+                "mpc.native.acceptable_tol",
+                &format!(
+                    "{} is below mpc.native.tol = {}",
+                    m.native.acceptable_tol, m.native.tol
+                ),
+            );
+        }
         self.ppo.validate()?;
         if m.shrink_horizon && self.ppo.resolve == crate::ppo::Resolve::Cold {
             // Cold re-solves take no horizon from the rollout's solution.

@@ -28,15 +28,7 @@ pub fn make_solver(name: &str) -> Result<Box<dyn MpcSolver>, LearnError> {
 /// The solver `settings` names, with its options.
 pub fn solver_for(settings: &MpcSettings) -> Result<Box<dyn MpcSolver>, LearnError> {
     match settings.solver {
-        Solver::Native => Ok(Box::new(mpc::NativeSolver::new(mpc::NativeOptions {
-            mu_init_warm: settings.native_mu_warm,
-            warm_entry: settings.native_warm,
-            tol: settings.native_tol,
-            corrector: settings.native_corrector,
-            active_set: settings.native_active_set,
-            active_set_backoff: settings.native_active_set_backoff,
-            ..mpc::NativeOptions::default()
-        }))),
+        Solver::Native => Ok(Box::new(mpc::NativeSolver::new(settings.native.clone()))),
         #[cfg(feature = "ipopt")]
         Solver::Ipopt => Ok(Box::new(mpc::ipopt::IpoptSolver::new(
             mpc::ipopt::IpoptOptions::default(),

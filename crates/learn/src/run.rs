@@ -192,6 +192,9 @@ pub trait Checkpoint: Serialize + DeserializeOwned {
 
     /// Restores a run from [`Checkpoint::to_checkpoint`]'s output.
     fn from_checkpoint(text: &str) -> Result<Self, LearnError> {
+        // A checkpoint from before `[mpc.native]`: its configuration's keys moved.
+        let upgraded = crate::config::legacy::upgrade_checkpoint(text)?;
+        let text = upgraded.as_deref().unwrap_or(text);
         let run: Self = serde_json::from_str(text)
             .map_err(|e| LearnError::Checkpoint(format!("malformed checkpoint: {e}")))?;
         run.check_restored().map_err(LearnError::Checkpoint)?;

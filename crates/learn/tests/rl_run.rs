@@ -603,7 +603,7 @@ fn cube() -> trifinger::Task {
     trifinger::Task::builtin("cube").unwrap()
 }
 
-/// `ppo.resolve_tol`: with the plans converged only to 1e-6 (`mpc.native_tol`), PPO's
+/// `ppo.resolve_tol`: with the plans converged only to 1e-6 (`mpc.native.tol`), PPO's
 /// re-solves still converge to 1e-9 by default: the rollouts (and the warm-up) are those of
 /// the same plans either way, the re-solved μ_Θ that PPO differentiates are not.
 #[test]
@@ -611,7 +611,7 @@ fn ppo_re_solves_converge_to_their_own_tolerance() {
     let task = trifinger::Task::builtin("cube").unwrap();
     let run = |resolve_tol: f64| {
         let mut c = tiny(Method::LcsRl);
-        c.mpc.native_tol = 1e-6;
+        c.mpc.native.tol = 1e-6;
         c.ppo.resolve_tol = resolve_tol;
         let mut r = RlRun::new(c, &cube()).unwrap();
         while !r.is_done() {
@@ -620,7 +620,7 @@ fn ppo_re_solves_converge_to_their_own_tolerance() {
         r
     };
     let (tight, loose) = (run(1e-9), run(1e-6));
-    // The warm-up plans with mpc.native_tol alone: the same numbers.
+    // The warm-up plans with mpc.native.tol alone: the same numbers.
     assert_eq!(
         strip_wall(&tight.metrics[..2]),
         strip_wall(&loose.metrics[..2])

@@ -333,7 +333,7 @@ fn bad_native_settings_are_rejected() {
                 acceptable_tol: 1e-8,
                 ..Default::default()
             },
-            "acceptable_tol = 0.00000001 is below tol",
+            "acceptable_tol = 0.00000001 is below mpc.native.tol",
         ),
     ] {
         let e = NativeSolver::new(opts)

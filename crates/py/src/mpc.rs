@@ -317,10 +317,10 @@ impl PyMpc {
             settings.solver = s.parse().map_err(value_err)?;
         }
         if let Some(m) = native_mu_warm {
-            settings.native_mu_warm = m;
+            settings.native.mu_init_warm = m;
         }
         if let Some(w) = native_warm {
-            settings.native_warm = match w.as_str() {
+            settings.native.warm_entry = match w.as_str() {
                 "recentre" => mpc::WarmEntry::Recentre,
                 "path" => mpc::WarmEntry::Path,
                 other => {
@@ -331,9 +331,11 @@ impl PyMpc {
             };
         }
         // The configuration's own ranges (`[mpc]`, docs/options.md), named by keyword.
-        settings
-            .check_ranges()
-            .map_err(|e| value_err(e.0.trim_start_matches("mpc.").to_string()))?;
+        settings.check_ranges().map_err(|e| {
+            // Named by keyword: `native_mu_warm` is `[mpc.native] mu_init_warm`.
+            let msg = e.0.replace("mpc.native.mu_init_warm", "native_mu_warm");
+            value_err(msg.trim_start_matches("mpc.").to_string())
+        })?;
         let (bounds, plan_cost) = bounds_arg(bounds, task.task.action_bound)?;
         let weights = plan_cost.unwrap_or_else(|| task.task.cost.clone());
         let policy = MpcPolicy::new(model.params.to_lcs(), &weights, &settings, &bounds)
@@ -410,16 +412,17 @@ impl PyMpc {
     fn horizon(&self) -> usize {
         self.shared.settings.horizon
     }
-    /// The settings as a dict (the keys of a run's `[mpc]`) with the `bounds`.
+    /// The settings as a dict (the keys of a run's `[mpc]`, `native_mu_warm` and `native_warm`
+    /// for `[mpc.native]`'s `mu_init_warm` and `warm_entry`, as the keywords) with the `bounds`.
     fn settings<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
         d.set_item("horizon", self.shared.settings.horizon)?;
         d.set_item("epsilon", self.shared.settings.epsilon)?;
         d.set_item("solver", self.shared.settings.solver.name())?;
-        d.set_item("native_mu_warm", self.shared.settings.native_mu_warm)?;
+        d.set_item("native_mu_warm", self.shared.settings.native.mu_init_warm)?;
         d.set_item(
             "native_warm",
-            match self.shared.settings.native_warm {
+            match self.shared.settings.native.warm_entry {
                 mpc::WarmEntry::Recentre => "recentre",
                 mpc::WarmEntry::Path => "path",
             },

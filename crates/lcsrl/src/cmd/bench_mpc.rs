@@ -54,16 +54,16 @@ pub struct MpcArgs {
     #[arg(long, value_name = "MU")]
     pub mu_warm: Vec<f64>,
     /// Also a native row converged to this KKT tolerance instead of 1e-9 (repeatable;
-    /// `mpc.native_tol`).
+    /// `mpc.native.tol`).
     #[arg(long, value_name = "TOL")]
     pub tol: Vec<f64>,
     /// Also a native row with the second-order correction of each Newton step
-    /// (`mpc.native_corrector`).
+    /// (`mpc.native.corrector`).
     #[arg(long)]
     pub corrector: bool,
     /// Also native rows whose warm starts try the bounds by a primal-dual active set first,
-    /// without and with its backoff after failures (`mpc.native_active_set`,
-    /// `native_active_set_backoff`).
+    /// without and with its backoff after failures (`mpc.native.active_set`,
+    /// `active_set_backoff`).
     #[arg(long)]
     pub active_set: bool,
     /// Skip the learned models (only the synthetic LCS).
@@ -143,71 +143,40 @@ fn loop_solvers(a: &MpcArgs) -> anyhow::Result<(Vec<learn::mpcbench::LoopSolver>
     use learn::config::MpcSettings;
     use learn::mpcbench::LoopSolver;
     let base = MpcSettings::default();
+    // A native row: the default options with `f` applied, checked as a configuration's are.
+    let native = |label: String, f: &dyn Fn(&mut mpc::NativeOptions)| {
+        let mut settings = base.clone();
+        f(&mut settings.native);
+        settings
+            .native
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{label}: {e}"))?;
+        anyhow::Ok(LoopSolver { label, settings })
+    };
     let mut out = vec![
-        LoopSolver {
-            label: "native default".into(),
-            settings: base.clone(),
-        },
-        LoopSolver {
-            label: "native path 0.1".into(),
-            settings: MpcSettings {
-                native_mu_warm: 0.1,
-                native_warm: mpc::WarmEntry::Path,
-                ..base.clone()
-            },
-        },
+        native("native default".into(), &|_| {})?,
+        native("native path 0.1".into(), &|o| {
+            o.mu_init_warm = 0.1;
+            o.warm_entry = mpc::WarmEntry::Path;
+        })?,
     ];
     for &mu in &a.mu_warm {
-        anyhow::ensure!(
-            mu.is_finite() && mu > 0.0 && mu <= 10.0,
-            "--mu-warm {mu}: must be in (0, 10]"
-        );
-        out.push(LoopSolver {
-            label: format!("native τw={mu:e}"),
-            settings: MpcSettings {
-                native_mu_warm: mu,
-                ..base.clone()
-            },
-        });
+        out.push(native(format!("native τw={mu:e}"), &|o| {
+            o.mu_init_warm = mu
+        })?);
     }
     for &tol in &a.tol {
-        anyhow::ensure!(
-            tol.is_finite() && (1e-14..=1e-6).contains(&tol),
-            "--tol {tol}: must be in [1e-14, 1e-6]"
-        );
-        out.push(LoopSolver {
-            label: format!("native tol={tol:e}"),
-            settings: MpcSettings {
-                native_tol: tol,
-                ..base.clone()
-            },
-        });
+        out.push(native(format!("native tol={tol:e}"), &|o| o.tol = tol)?);
     }
     if a.active_set {
-        out.push(LoopSolver {
-            label: "native AS".into(),
-            settings: MpcSettings {
-                native_active_set: true,
-                ..base.clone()
-            },
-        });
-        out.push(LoopSolver {
-            label: "native AS+backoff".into(),
-            settings: MpcSettings {
-                native_active_set: true,
-                native_active_set_backoff: true,
-                ..base.clone()
-            },
-        });
+        out.push(native("native AS".into(), &|o| o.active_set = true)?);
+        out.push(native("native AS+backoff".into(), &|o| {
+            o.active_set = true;
+            o.active_set_backoff = true;
+        })?);
     }
     if a.corrector {
-        out.push(LoopSolver {
-            label: "native corrector".into(),
-            settings: MpcSettings {
-                native_corrector: true,
-                ..base.clone()
-            },
-        });
+        out.push(native("native corrector".into(), &|o| o.corrector = true)?);
     }
     let mut reference = 0;
     if !a.no_ipopt && learn::synthbench::BenchConfig::default().ipopt {

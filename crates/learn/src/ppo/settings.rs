@@ -146,11 +146,11 @@ pub struct PpoSettings {
     #[option(default = Resolve::Rollout)]
     pub resolve: Resolve,
     /// The barrier parameter at which the native solver re-enters a `resolve = "rollout"`
-    /// warm start (0: the MPC's own `mpc.native_mu_warm`).
+    /// warm start (0: the MPC's own `mpc.native.mu_init_warm`).
     #[option(default = 1e-7, range = "[0.0, 1e3]")]
     pub resolve_mu_warm: f64,
     /// The native solver's convergence test for those re-solves, whose solutions PPO
-    /// differentiates: the tighter of this and `mpc.native_tol` (which the rollouts and the
+    /// differentiates: the tighter of this and `mpc.native.tol` (which the rollouts and the
     /// evaluations plan with).
     #[option(default = 1e-9, range = "[1e-14, 1e-6]")]
     pub resolve_tol: f64,

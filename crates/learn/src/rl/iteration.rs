@@ -40,10 +40,10 @@ impl RlRun {
         // solution (`resolve = "rollout"`) or cold (`"cold"`).
         let mut settings = self.cfg.mpc.clone();
         if s.resolve == Resolve::Rollout && s.resolve_mu_warm > 0.0 {
-            settings.native_mu_warm = s.resolve_mu_warm;
+            settings.native.mu_init_warm = s.resolve_mu_warm;
         }
         // The solutions PPO differentiates are converged at least to `ppo.resolve_tol`.
-        settings.native_tol = settings.native_tol.min(s.resolve_tol);
+        settings.native.tol = settings.native.tol.min(s.resolve_tol);
         solver_for(&settings)?; // an unknown name fails here, not in a worker
         let make = move || solver_for(&settings).expect("checked above");
         let ctx = MpcContext {

@@ -20,7 +20,8 @@
 //!
 //! The run's parts, one file each: `rollouts` (Algorithm 2 line 2), `samples` (line 3:
 //! PPO samples and advantages), `mirror` and `replay` (reflected and reused samples),
-//! `update` (lines 4–7: the policy-improvement steps), `natural` (the natural step),
+//! `update` (lines 4–7: the policy-improvement steps), `optimizer` (one Adam over the
+//! policy's parameter groups), `natural` (the natural step),
 //! `iteration` (one main-phase iteration, end to end), `handover` (from the warm-up to
 //! the main phase), `diagnostics` (what an iteration records), `bounds` (learned bounds).
 
@@ -30,6 +31,7 @@ mod handover;
 mod iteration;
 mod mirror;
 mod natural;
+mod optimizer;
 mod replay;
 mod rollouts;
 mod samples;
@@ -56,7 +58,7 @@ use crate::seeds::{self, Purpose};
 use crate::value::{value_features, ValueNet};
 use crate::vio::VioRun;
 use crate::LearnError;
-use lcs::Adam;
+use optimizer::PolicyOptimizer;
 
 /// The whole state of an LCS-RL or PPO-only run between iterations.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -71,8 +73,10 @@ pub struct RlRun {
     pub theta: Vec<f64>,
     /// log σ per action component (θ = [Θ, log σ]).
     pub log_std: Vec<f64>,
-    pub theta_adam: Adam,
-    pub log_std_adam: Adam,
+    /// Adam's state for each parameter group of the policy (Θ, log σ, and the bounds and
+    /// cost weights where PPO trains them).
+    #[serde(flatten)]
+    pub opt: PolicyOptimizer,
     pub value: ValueNet,
     /// The MPC's input bounds at the start of the main phase (set at its first iteration):
     /// the robot's, or the warm-up's trust region (`keep_warmup_bounds`, `bounds_widen_iters`).
@@ -86,17 +90,10 @@ pub struct RlRun {
     /// The last `ppo.reuse_iters` main-phase iterations' episodes, oldest first.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub replay: Vec<Vec<ReplayEpisode>>,
-    /// `ppo.learn_bounds`: Adam's state for the bounds [u_lo; u_hi] (which `main_bounds`
-    /// holds), from the main phase's first update.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bounds_adam: Option<Adam>,
     /// `ppo.learn_cost`: the MPC's cost weights PPO trained, from its first update (`None`:
     /// the configuration's, [`MpcSettings::plan_cost`] on the task's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan_cost: Option<trifinger::CostWeights>,
-    /// `ppo.learn_cost`: Adam's state for the learned weights' logarithms.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub cost_adam: Option<Adam>,
     #[serde(skip)]
     params: Option<LcsParams>,
     /// The hand-over's diagnostics ([`RlRun::handover_model`]), for the first main-phase
@@ -138,8 +135,7 @@ impl RlRun {
             main_iter: 0,
             theta,
             log_std: vec![s.sigma0.ln(); nu],
-            theta_adam: Adam::with(n_theta, s.lr, 1.0, 0.9, 0.999, s.adam_eps),
-            log_std_adam: Adam::new(nu, s.log_std_lr),
+            opt: PolicyOptimizer::new(n_theta, nu, s),
             value: ValueNet::new(
                 trifinger::NX + 1,
                 s.value_lr,
@@ -151,9 +147,7 @@ impl RlRun {
             metrics: Vec::new(),
             wall_s: 0.0,
             replay: Vec::new(),
-            bounds_adam: None,
             plan_cost: None,
-            cost_adam: None,
             params: None,
             handover_diag: BTreeMap::new(),
             cfg,
@@ -337,7 +331,7 @@ impl RlRun {
 impl crate::run::Checkpoint for RlRun {
     fn check_restored(&self) -> Result<(), String> {
         crate::run::check_theta_len(&self.cfg, self.theta.len())?;
-        crate::run::check_theta_len(&self.cfg, self.theta_adam.m.len())
+        crate::run::check_theta_len(&self.cfg, self.opt.theta.m.len())
             .map_err(|e| format!("{e} (Adam's moments of Θ)"))?;
         if self.log_std.len() != trifinger::NU {
             return Err(format!(

@@ -2,7 +2,6 @@
 
 use rand::seq::SliceRandom;
 
-use lcs::Adam;
 use lcs::LcsParams;
 
 use crate::config::Method;
@@ -15,6 +14,7 @@ use crate::LearnError;
 use super::bounds::admissible_bounds;
 use super::diagnostics::block_norms;
 use super::natural::natural_update;
+use super::optimizer;
 use super::samples::Batch;
 use super::RlRun;
 
@@ -104,12 +104,6 @@ impl RlRun {
             // `learn_cost`: likewise the cost weights.
             weights: ctx.weights.clone(),
         };
-        if s.learn_bounds && self.bounds_adam.is_none() {
-            self.bounds_adam = Some(Adam::new(2 * st.bounds.lo.len(), s.bounds_lr));
-        }
-        if !s.learn_cost.is_empty() && self.cost_adam.is_none() {
-            self.cost_adam = Some(Adam::new(s.learn_cost.len(), s.cost_lr));
-        }
         if s.optimizer == Optimizer::Natural {
             let fresh: Vec<&Sample> = samples[..batch.n_fresh].iter().collect();
             let up = &mut st.up;
@@ -169,10 +163,12 @@ impl RlRun {
         Ok(st.up)
     }
 
-    /// One minibatch's step: L_PPO and its gradient at the current θ, β-mixed with L_vio's,
-    /// norm-clipped; Adam on Θ (then the mirror tie), on the bounds (`learn_bounds`), the cost
-    /// weights (`learn_cost`) and log σ (`sigma_mode = "learned"`). Returns the minibatch's
-    /// approximate KL (for `target_kl`).
+    /// One minibatch's step, as CleanRL's: the clipped objective L_PPO at the current θ
+    /// (ratio, clip fraction, approximate KL) and its gradient (eq. 8), β-mixed with L_vio's
+    /// (eq. 7) and norm-clipped; one optimiser step over the parameter groups (Θ, and the
+    /// bounds, cost weights and log σ where PPO trains them); each group then put back in
+    /// its set (the mirror tie, admissible bounds, the weights' and σ's limits). Returns the
+    /// minibatch's approximate KL (for `target_kl`).
     fn minibatch_step(
         &mut self,
         st: &mut Steps,
@@ -181,9 +177,11 @@ impl RlRun {
         minibatch: &[&Sample],
     ) -> Result<f64, LearnError> {
         let s = inp.s;
-        let cur_ls = match s.sigma_mode {
-            SigmaMode::Schedule => inp.log_std.to_vec(),
-            SigmaMode::Learned => st.up.log_std.clone(),
+        let learned_sigma = s.sigma_mode == SigmaMode::Learned;
+        let cur_ls = if learned_sigma {
+            st.up.log_std.clone()
+        } else {
+            inp.log_std.to_vec()
         };
         let ctx_now = MpcContext {
             weights: st.weights.clone(),
@@ -191,19 +189,8 @@ impl RlRun {
             ..*inp.ctx
         };
         let r = ppo::ppo_loss(&ctx_now, params, &cur_ls, minibatch, s.clip, true)?;
-        let up = &mut st.up;
-        up.failures += r.failures;
-        up.clip_fracs.push(r.clip_fraction);
-        up.kls.push(r.approx_kl);
-        up.ppo_losses.push(r.loss);
-        for (gn, b) in st
-            .grad_norms
-            .iter_mut()
-            .zip(block_norms(&r.d_theta, inp.blocks))
-        {
-            *gn += b;
-        }
-        st.n_grads += 1;
+        st.record(&r, inp.blocks);
+
         // eq. 7: ∇L_c = β ∇L_PPO + (1 − β) ∇L_vio.
         let mut g_theta: Vec<f64> = r.d_theta.iter().map(|g| s.beta * g).collect();
         if s.beta < 1.0 {
@@ -212,26 +199,66 @@ impl RlRun {
                 *g += (1.0 - s.beta) * gv;
             }
         }
-        let mut g_ls: Vec<f64> = match s.sigma_mode {
-            SigmaMode::Schedule => vec![0.0; up.log_std.len()],
-            SigmaMode::Learned => r.d_log_std.iter().map(|g| s.beta * g).collect(),
+        let mut g_ls: Vec<f64> = if learned_sigma {
+            r.d_log_std.iter().map(|g| s.beta * g).collect()
+        } else {
+            vec![0.0; st.up.log_std.len()]
         };
         ppo::clip_grad_norm(&mut [&mut g_theta, &mut g_ls], s.max_grad_norm);
-        self.theta_adam
-            .step_with(&mut up.theta, &g_theta, inp.lr_theta)?;
-        params.set_theta(&up.theta)?;
+        // `learn_bounds`: [u_lo; u_hi] and its gradient.
+        let mut bounds: Option<Vec<f64>> = s
+            .learn_bounds
+            .then(|| st.bounds.lo.iter().chain(&st.bounds.hi).copied().collect());
+        let g_bounds: Vec<f64> = r.d_lo.iter().chain(&r.d_hi).map(|g| s.beta * g).collect();
+        // `learn_cost`: in log space, dL/d log w = w dL/dw.
+        let mut log_cost: Option<Vec<f64>> = (!s.learn_cost.is_empty()).then(|| {
+            s.learn_cost
+                .iter()
+                .map(|&k| crate::cost::weight(&st.weights, k).ln())
+                .collect()
+        });
+        let g_cost: Vec<f64> = r
+            .d_cost
+            .iter()
+            .zip(log_cost.iter().flatten())
+            .map(|(g, l)| s.beta * g * l.exp())
+            .collect();
+
+        self.opt.step(
+            s,
+            optimizer::Params {
+                theta: &mut st.up.theta,
+                log_std: learned_sigma.then_some(&mut st.up.log_std[..]),
+                bounds: bounds.as_deref_mut(),
+                log_cost: log_cost.as_deref_mut(),
+            },
+            &optimizer::Grads {
+                theta: &g_theta,
+                theta_lr: inp.lr_theta,
+                log_std: &g_ls,
+                bounds: &g_bounds,
+                log_cost: &g_cost,
+            },
+        )?;
+
+        params.set_theta(&st.up.theta)?;
         if let Some(m) = inp.tie {
             m.symmetrize(params)?;
-            up.theta = params.theta();
+            st.up.theta = params.theta();
         }
-        if let (true, Some(adam)) = (s.learn_bounds, self.bounds_adam.as_mut()) {
-            step_bounds(adam, st, &r, inp)?;
+        if let Some(b) = bounds {
+            let nu = st.bounds.lo.len();
+            st.bounds = admissible_bounds(&b[..nu], &b[nu..], inp.action_bound, inp.tie.is_some());
+            st.up.bounds = Some(st.bounds.clone());
         }
-        if let (false, Some(adam)) = (s.learn_cost.is_empty(), self.cost_adam.as_mut()) {
-            step_cost(adam, st, &r, s)?;
+        if let Some(logw) = log_cost {
+            for (k, l) in s.learn_cost.iter().zip(&logw) {
+                *crate::cost::weight_mut(&mut st.weights, *k) =
+                    l.clamp(MIN_LOG_WEIGHT, MAX_LOG_WEIGHT).exp();
+            }
+            st.up.cost = Some(st.weights.clone());
         }
-        if s.sigma_mode == SigmaMode::Learned {
-            self.log_std_adam.step(&mut st.up.log_std, &g_ls)?;
+        if learned_sigma {
             let floor = s.sigma_floor.ln();
             for l in &mut st.up.log_std {
                 *l = l.max(floor);
@@ -252,6 +279,26 @@ struct Steps {
     weights: trifinger::CostWeights,
 }
 
+impl Steps {
+    /// A minibatch's figures: its clip fraction, approximate KL, loss and failures, and the
+    /// gradient's norm per block of Θ.
+    fn record(&mut self, r: &ppo::PpoLoss, blocks: &[(&'static str, usize)]) {
+        let up = &mut self.up;
+        up.failures += r.failures;
+        up.clip_fracs.push(r.clip_fraction);
+        up.kls.push(r.approx_kl);
+        up.ppo_losses.push(r.loss);
+        for (gn, b) in self
+            .grad_norms
+            .iter_mut()
+            .zip(block_norms(&r.d_theta, blocks))
+        {
+            *gn += b;
+        }
+        self.n_grads += 1;
+    }
+}
+
 /// What every minibatch step of one update shares.
 struct StepInputs<'a> {
     s: &'a PpoSettings,
@@ -265,55 +312,4 @@ struct StepInputs<'a> {
     action_bound: f64,
     tie: Option<&'a lcs::LcsMirror>,
     blocks: &'a [(&'static str, usize)],
-}
-
-/// `ppo.learn_bounds`: Adam on [u_lo; u_hi], the result made admissible.
-fn step_bounds(
-    adam: &mut Adam,
-    st: &mut Steps,
-    r: &ppo::PpoLoss,
-    inp: &StepInputs<'_>,
-) -> Result<(), LearnError> {
-    let cur = &st.bounds;
-    let mut b: Vec<f64> = cur.lo.iter().chain(&cur.hi).copied().collect();
-    let g: Vec<f64> = r
-        .d_lo
-        .iter()
-        .chain(&r.d_hi)
-        .map(|g| inp.s.beta * g)
-        .collect();
-    adam.step(&mut b, &g)?;
-    let nu = cur.lo.len();
-    st.bounds = admissible_bounds(&b[..nu], &b[nu..], inp.action_bound, inp.tie.is_some());
-    st.up.bounds = Some(st.bounds.clone());
-    Ok(())
-}
-
-/// `ppo.learn_cost`: Adam on the learned weights' logarithms, kept within
-/// [e^MIN_LOG_WEIGHT, e^MAX_LOG_WEIGHT].
-fn step_cost(
-    adam: &mut Adam,
-    st: &mut Steps,
-    r: &ppo::PpoLoss,
-    s: &PpoSettings,
-) -> Result<(), LearnError> {
-    // In log space: dL/d log w = w dL/dw.
-    let mut logw: Vec<f64> = s
-        .learn_cost
-        .iter()
-        .map(|&k| crate::cost::weight(&st.weights, k).ln())
-        .collect();
-    let g: Vec<f64> = r
-        .d_cost
-        .iter()
-        .zip(&logw)
-        .map(|(g, l)| s.beta * g * l.exp())
-        .collect();
-    adam.step(&mut logw, &g)?;
-    for (k, l) in s.learn_cost.iter().zip(&logw) {
-        *crate::cost::weight_mut(&mut st.weights, *k) =
-            l.clamp(MIN_LOG_WEIGHT, MAX_LOG_WEIGHT).exp();
-    }
-    st.up.cost = Some(st.weights.clone());
-    Ok(())
 }

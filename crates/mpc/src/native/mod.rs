@@ -3,7 +3,7 @@
 //! Newton steps on the KKT conditions of the barrier problem
 //! min f − μ Σ log(u − u_lo) − μ Σ log(u_hi − u) s.t. dynamics, s-definition, λ∘s = τ,
 //! each solved stage by stage by the Riccati recursion of [`crate::kkt`] (O(H)), with
-//! - a homotopy τ = max(ε, μ) on the relaxed complementarity (cold starts; warm starts re-enter at τ = max(ε, `native_mu_warm`)),
+//! - a homotopy τ = max(ε, μ) on the relaxed complementarity (cold starts; warm starts re-enter at τ = max(ε, `mu_init_warm`)),
 //!   μ decreased as in IPOPT's monotone strategy (μ ← min(κ μ, μ^1.5) once the barrier
 //!   problem is solved to 10 μ);
 //! - inertia correction: δ·I added to the u-block until every Riccati Q_uu is positive

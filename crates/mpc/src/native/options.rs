@@ -3,41 +3,57 @@
 
 use crate::MpcError;
 
-/// Options of [`NativeSolver`].
+/// Options of [`NativeSolver`]: also the training configuration's `[mpc.native]` section
+/// (each option's doc, default and range declared here once, `#[derive(Options)]`).
 ///
 /// [`NativeSolver`]: super::NativeSolver
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize, options::Options)]
+#[serde(deny_unknown_fields, default)]
+#[options(section = "mpc.native")]
 pub struct NativeOptions {
-    /// Converged when every KKT residual of the exact NLP is below this.
+    /// The convergence test: every KKT residual of the exact NLP (λ∘s = ε) below this.
+    #[option(default = 1e-9, range = "[1e-14, 1e-6]")]
     pub tol: f64,
-    /// Reported as [`SolveStatus::Acceptable`] if the solve stalls below this.
-    ///
-    /// [`SolveStatus::Acceptable`]: crate::SolveStatus::Acceptable
+    /// A solve that stalls with every residual below this is reported as acceptable
+    /// (`SolveStatus::Acceptable`); at least `tol`.
+    #[option(default = 1e-6, range = "(0.0, 1.0]")]
     pub acceptable_tol: f64,
+    /// Newton steps at most per solve.
+    #[option(default = 100, range = "[1, 100_000]")]
     pub max_iter: usize,
-    /// Initial barrier parameter for cold starts.
+    /// The barrier parameter of a cold start.
+    #[option(default = 0.1, range = "(0.0, 1e3]")]
     pub mu_init: f64,
-    /// Initial barrier parameter for warm starts (with [`WarmEntry::Recentre`]: the target
-    /// τ at which λ∘s is re-centred).
+    /// The barrier parameter of a warm start from the previous plan: with `warm_entry =
+    /// "recentre"` the τ at which λ∘s is re-centred, with `"path"` the μ at which the barrier
+    /// path is re-entered (IPOPT restarts at 0.1).
+    #[option(default = 1e-3, range = "(0.0, 1e3]")]
     pub mu_init_warm: f64,
-    /// How a warm start re-enters the barrier path.
+    /// How a warm start re-enters: `"recentre"` (contact variables re-centred at
+    /// `mu_init_warm`, bound duals centred, the barrier lowered fast; 7–11 Newton steps) or
+    /// `"path"` (the monotone barrier path from `mu_init_warm`; with 0.1 about 20 steps). See
+    /// [`WarmEntry`].
+    #[option(default = WarmEntry::Recentre)]
     pub warm_entry: WarmEntry,
     /// A second-order (Mehrotra-type) correction of each Newton step: the bilinear terms
     /// Δλ∘Δs of λ∘s = τ and Δz·Δu of the bound complementarity, predicted by the step, are
     /// added to its right-hand side and the system solved again with the same factorisation;
-    /// the corrected step is kept when the fraction to the boundary lets it go at least as far.
+    /// the corrected step is kept when the fraction to the boundary lets it go at least as far
+    /// (measured by `lcsrl bench mpc --corrector`).
+    #[option(default = false)]
     pub corrector: bool,
-    /// Warm starts first try the input bounds by a primal-dual active set (the previous
-    /// plan's active set, updated after each Newton step) instead of the barrier, up to
-    /// [`ACTIVE_SET_STEPS`] Newton steps with the set settled by step [`ACTIVE_SET_SETTLE`];
-    /// the interior point from the same warm start if that does not converge
-    /// (`native::active_set`).
+    /// Warm starts first try the input bounds by a primal-dual active set (the previous plan's
+    /// active set, updated after each Newton step) instead of the barrier, up to
+    /// `ACTIVE_SET_STEPS` Newton steps with the set settled by step `ACTIVE_SET_SETTLE`; the
+    /// interior point from the same warm start if that does not converge (measured by `lcsrl
+    /// bench mpc --active-set`).
+    #[option(default = false)]
     pub active_set: bool,
     /// With `active_set`: after the active set fails on n warm starts in a row, the next
-    /// 2^n − 1 (at most 2^[`ACTIVE_SET_MAX_BACKOFF`] − 1) go to the interior point directly,
-    /// counted along the closed loop in the solutions ([`ActiveSetRecord`]).
-    ///
-    /// [`ActiveSetRecord`]: crate::ActiveSetRecord
+    /// 2^n − 1 (at most 2^`ACTIVE_SET_MAX_BACKOFF` − 1) go to the interior point directly,
+    /// counted along the closed loop in the solutions (`ActiveSetRecord`; off by default, so
+    /// that runs made with the active set before it existed evaluate as they were trained).
+    #[option(default = false)]
     pub active_set_backoff: bool,
 }
 
@@ -86,48 +102,16 @@ pub(super) const FAST: Schedule = Schedule {
     theta_mu: 2.0,
 };
 
-impl Default for NativeOptions {
-    fn default() -> Self {
-        Self {
-            tol: 1e-9,
-            acceptable_tol: 1e-6,
-            max_iter: 100,
-            mu_init: 0.1,
-            mu_init_warm: 1e-7,
-            warm_entry: WarmEntry::default(),
-            corrector: false,
-            active_set: false,
-            active_set_backoff: false,
-        }
-    }
-}
-
 impl NativeOptions {
-    /// Every option in its range (checked before each solve).
+    /// Every option in its range and `acceptable_tol` at least `tol` (checked before each
+    /// solve).
     pub fn validate(&self) -> Result<(), MpcError> {
-        let pos = |name: &str, v: f64, hi: f64| {
-            if v.is_finite() && v > 0.0 && v <= hi {
-                Ok(())
-            } else {
-                Err(MpcError::Settings(format!(
-                    "{name} = {v}: must be in (0, {hi}]"
-                )))
-            }
-        };
-        pos("tol", self.tol, 1.0)?;
-        pos("acceptable_tol", self.acceptable_tol, 1.0)?;
-        pos("mu_init", self.mu_init, 1e3)?;
-        pos("mu_init_warm", self.mu_init_warm, 1e3)?;
+        self.check_ranges()
+            .map_err(|e| MpcError::Settings(e.to_string()))?;
         if self.acceptable_tol < self.tol {
             return Err(MpcError::Settings(format!(
-                "acceptable_tol = {} is below tol = {}",
+                "mpc.native.acceptable_tol = {} is below mpc.native.tol = {}",
                 self.acceptable_tol, self.tol
-            )));
-        }
-        if self.max_iter == 0 || self.max_iter > 100_000 {
-            return Err(MpcError::Settings(format!(
-                "max_iter = {}: must be in [1, 100000]",
-                self.max_iter
             )));
         }
         Ok(())
