@@ -217,59 +217,29 @@ impl PyVecEnv {
                 }
             })
         });
-        let mut obs = Vec::with_capacity(n * NX);
-        let mut rew = vec![0.0; n];
-        let mut done = vec![false; n];
-        let mut success = vec![false; n];
-        let mut pos_err = vec![0.0; n];
-        let mut yaw_err = vec![0.0; n];
-        let mut cost = vec![0.0; n];
-        let mut goal_free = vec![0.0; n];
-        let mut tip_obj = vec![0.0; n];
-        let mut u_term = vec![0.0; n];
-        let mut prev = Vec::with_capacity(n * 3);
-        let mut reset = vec![false; n];
-        // Same-step autoreset: the last state and goal of each episode that ended (NaN
-        // elsewhere).
-        let mut final_obs = vec![f64::NAN; n * NX];
-        let mut final_goal = vec![f64::NAN; n * 3];
+        let mut o = StepArrays::new(n);
         let mut first_err = None;
         for (i, r) in out.into_iter().enumerate() {
             match r {
                 Ok(Slot::Reset(x)) => {
                     inner.seeds[i] = seeds[i].wrapping_add(n as u64);
                     inner.needs_reset[i] = false;
-                    reset[i] = true;
-                    obs.extend_from_slice(&x);
-                    prev.extend_from_slice(&x[..3]);
+                    o.reset[i] = true;
+                    o.obs.extend_from_slice(&x);
+                    o.prev.extend_from_slice(&x[..3]);
                 }
                 Ok(Slot::Step(s, next)) => {
-                    let (x, r, d, su, pe, ye, c, gf, p, terms) = *s;
-                    tip_obj[i] = terms[0];
-                    u_term[i] = terms[1];
-                    match next {
-                        Some((x0, goal)) => {
-                            final_obs[NX * i..NX * i + NX].copy_from_slice(&x);
-                            final_goal[3 * i..3 * i + 3].copy_from_slice(&goal);
-                            obs.extend_from_slice(&x0);
-                            inner.seeds[i] = seeds[i].wrapping_add(n as u64);
-                        }
-                        None => obs.extend_from_slice(&x),
+                    let done = s.2;
+                    if next.is_some() {
+                        inner.seeds[i] = seeds[i].wrapping_add(n as u64);
                     }
-                    rew[i] = r;
-                    done[i] = d;
-                    inner.needs_reset[i] = d && !same_step;
-                    success[i] = su;
-                    pos_err[i] = pe;
-                    yaw_err[i] = ye;
-                    cost[i] = c;
-                    goal_free[i] = gf;
-                    prev.extend_from_slice(&p);
+                    inner.needs_reset[i] = done && !same_step;
+                    o.record(i, *s, next);
                 }
                 Err(e) => {
                     let x = inner.envs[i].state();
-                    obs.extend_from_slice(&x);
-                    prev.extend_from_slice(&x[..3]);
+                    o.obs.extend_from_slice(&x);
+                    o.prev.extend_from_slice(&x[..3]);
                     if first_err.is_none() {
                         first_err = Some((i, e));
                     }
@@ -286,27 +256,7 @@ impl PyVecEnv {
             .iter()
             .flat_map(|e| e.goal().to_array())
             .collect();
-        let info = PyDict::new(py);
-        info.set_item("success", vec1_bool(py, success))?;
-        info.set_item("pos_err", vec1(py, pos_err))?;
-        info.set_item("yaw_err", vec1(py, yaw_err))?;
-        info.set_item("cost", vec1(py, cost))?;
-        info.set_item("cost_goal_free", vec1(py, goal_free))?;
-        info.set_item("cost_tip_obj", vec1(py, tip_obj))?;
-        info.set_item("cost_u", vec1(py, u_term))?;
-        info.set_item("prev_achieved_goal", vec2(py, prev, n, 3))?;
-        info.set_item("goal", vec2(py, goals, n, 3))?;
-        info.set_item("reset", vec1_bool(py, reset))?;
-        if self.same_step {
-            info.set_item("final_obs", vec2(py, final_obs, n, NX))?;
-            info.set_item("final_goal", vec2(py, final_goal, n, 3))?;
-        }
-        Ok((
-            vec2(py, obs, n, NX),
-            vec1(py, rew),
-            vec1_bool(py, done),
-            info,
-        ))
+        o.into_py(py, goals, self.same_step)
     }
 
     /// The goals (N, 3).
@@ -336,4 +286,102 @@ impl PyVecEnv {
 
 fn vec1_bool(py: Python<'_>, v: Vec<bool>) -> Bound<'_, PyArray1<bool>> {
     numpy::IntoPyArray::into_pyarray(v, py)
+}
+
+/// One `step`'s output arrays, filled environment by environment.
+struct StepArrays {
+    n: usize,
+    obs: Vec<f64>,
+    rew: Vec<f64>,
+    done: Vec<bool>,
+    success: Vec<bool>,
+    pos_err: Vec<f64>,
+    yaw_err: Vec<f64>,
+    cost: Vec<f64>,
+    goal_free: Vec<f64>,
+    tip_obj: Vec<f64>,
+    u_term: Vec<f64>,
+    prev: Vec<f64>,
+    reset: Vec<bool>,
+    /// Same-step autoreset: the last state and goal of each episode that ended (NaN
+    /// elsewhere).
+    final_obs: Vec<f64>,
+    final_goal: Vec<f64>,
+}
+
+impl StepArrays {
+    fn new(n: usize) -> Self {
+        Self {
+            n,
+            obs: Vec::with_capacity(n * NX),
+            rew: vec![0.0; n],
+            done: vec![false; n],
+            success: vec![false; n],
+            pos_err: vec![0.0; n],
+            yaw_err: vec![0.0; n],
+            cost: vec![0.0; n],
+            goal_free: vec![0.0; n],
+            tip_obj: vec![0.0; n],
+            u_term: vec![0.0; n],
+            prev: Vec::with_capacity(n * 3),
+            reset: vec![false; n],
+            final_obs: vec![f64::NAN; n * NX],
+            final_goal: vec![f64::NAN; n * 3],
+        }
+    }
+
+    /// Environment `i`'s step; `next` the first state of the episode a same-step autoreset
+    /// began, and the goal of the one that ended.
+    fn record(&mut self, i: usize, s: StepOut, next: Option<([f64; NX], [f64; 3])>) {
+        let (x, r, d, su, pe, ye, c, gf, p, terms) = s;
+        self.tip_obj[i] = terms[0];
+        self.u_term[i] = terms[1];
+        match next {
+            Some((x0, goal)) => {
+                self.final_obs[NX * i..NX * i + NX].copy_from_slice(&x);
+                self.final_goal[3 * i..3 * i + 3].copy_from_slice(&goal);
+                self.obs.extend_from_slice(&x0);
+            }
+            None => self.obs.extend_from_slice(&x),
+        }
+        self.rew[i] = r;
+        self.done[i] = d;
+        self.success[i] = su;
+        self.pos_err[i] = pe;
+        self.yaw_err[i] = ye;
+        self.cost[i] = c;
+        self.goal_free[i] = gf;
+        self.prev.extend_from_slice(&p);
+    }
+
+    /// `(obs (N, 9), rewards (N,), dones (N,), info)`.
+    fn into_py<'py>(
+        self,
+        py: Python<'py>,
+        goals: Vec<f64>,
+        same_step: bool,
+    ) -> PyResult<VecStepOut<'py>> {
+        let n = self.n;
+        let info = PyDict::new(py);
+        info.set_item("success", vec1_bool(py, self.success))?;
+        info.set_item("pos_err", vec1(py, self.pos_err))?;
+        info.set_item("yaw_err", vec1(py, self.yaw_err))?;
+        info.set_item("cost", vec1(py, self.cost))?;
+        info.set_item("cost_goal_free", vec1(py, self.goal_free))?;
+        info.set_item("cost_tip_obj", vec1(py, self.tip_obj))?;
+        info.set_item("cost_u", vec1(py, self.u_term))?;
+        info.set_item("prev_achieved_goal", vec2(py, self.prev, n, 3))?;
+        info.set_item("goal", vec2(py, goals, n, 3))?;
+        info.set_item("reset", vec1_bool(py, self.reset))?;
+        if same_step {
+            info.set_item("final_obs", vec2(py, self.final_obs, n, NX))?;
+            info.set_item("final_goal", vec2(py, self.final_goal, n, 3))?;
+        }
+        Ok((
+            vec2(py, self.obs, n, NX),
+            vec1(py, self.rew),
+            vec1_bool(py, self.done),
+            info,
+        ))
+    }
 }
