@@ -238,6 +238,50 @@ fn a_pddm_run_trains_and_its_ensemble_evaluates_to_the_runs_own_figures() {
             r[key], last[key]
         );
     }
+    // MPPI's samples: the run's own (40) repeat it; fewer plan the same goals otherwise
+    // (seeded alike, a different number of candidates); `--samples` is refused for an LCS
+    // model.
+    let with = |n: &str, json: &str| {
+        let o = Command::new(BIN)
+            .args([
+                "eval",
+                "--goals",
+                "4",
+                "--seed",
+                "77",
+                "--samples",
+                n,
+                "--model",
+            ])
+            .arg(&ensemble)
+            .arg("--json")
+            .arg(d.join(json))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(d.join(json)).unwrap()).unwrap();
+        v
+    };
+    let own = with("40", "own.json");
+    assert_eq!(own["mean_pos_err"], last["mean_pos_err"]);
+    let few = with("3", "few.json");
+    assert_ne!(few["mean_pos_err"], last["mean_pos_err"]);
+    let o = Command::new(BIN)
+        .args(["eval", "--goals", "1", "--samples", "3", "--model"])
+        .arg(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("fixtures/bench/cube-lcsrl-seed1.model.json"),
+        )
+        .args(["--task", "cube"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--samples is MPPI's"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     // LCS-only options are refused for an ensemble.
     let o = Command::new(BIN)
         .args(["eval", "--goals", "1", "--solver", "ipopt", "--model"])

@@ -73,6 +73,10 @@ pub struct EvalArgs {
     /// MPC horizon H, overriding the configuration's (for an ensemble: MPPI's horizon).
     #[arg(long, value_name = "H", value_parser = crate::opts::count(1, 200))]
     pub horizon: Option<usize>,
+    /// MPPI's samples N for an ensemble, overriding the run's `pddm.samples` (PDDM only; the
+    /// planning-time front, issue 42).
+    #[arg(long, value_name = "N", value_parser = crate::opts::count(1, 1_000_000))]
+    pub samples: Option<usize>,
     /// Plan min(H, steps left) steps ahead (`mpc.shrink_horizon = true`), overriding the
     /// configuration's (LCS models only).
     #[arg(long)]
@@ -131,6 +135,10 @@ pub fn run(args: EvalArgs) -> Result<()> {
         );
         return run_pddm(&args, &prov);
     }
+    anyhow::ensure!(
+        args.samples.is_none(),
+        "--samples is MPPI's, for an ensemble (a .safetensors file), not an LCS model"
+    );
     let task = &prov.task;
     let params = lcs::LcsParams::load(&args.model)?;
     let (bounds_path, bounds_note) = bounds_file(&args, &prov);
@@ -241,6 +249,9 @@ fn run_pddm(args: &EvalArgs, prov: &Provenance) -> Result<()> {
         .unwrap_or_default();
     if let Some(h) = args.horizon {
         settings.horizon = h;
+    }
+    if let Some(n) = args.samples {
+        settings.samples = n;
     }
     settings.validate()?;
     let started = std::time::Instant::now();
