@@ -38,6 +38,9 @@ pub enum Command {
     /// The paper's grid (methods × tasks × seeds, in parallel, resumable) and its report.
     #[command(subcommand)]
     Experiment(cmd::experiment::ExperimentCmd),
+    /// Success against planning time per step (LCS-MPC's horizons, MPPI's samples) of a
+    /// grid's final models: evaluated, tabulated and drawn.
+    Front(cmd::front::FrontArgs),
     // (subcommands: one variant per command, its code in src/cmd/<name>.rs)
 }
 
@@ -51,5 +54,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Compare(a) => cmd::compare::run(a),
         Command::Experiment(c) => cmd::experiment::run(c),
+        Command::Front(a) => cmd::front::run(a),
     }
 }

@@ -48,6 +48,21 @@ const COLOURS: [RGBColor; 6] = [
     RGBColor(140, 86, 75),
 ];
 
+/// The series' labels in a framed box at `pos`.
+fn legend<'a, CT: CoordTranslate>(
+    chart: &mut ChartContext<'a, BitMapBackend<'a>, CT>,
+    pos: SeriesLabelPosition,
+) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 15))
+        .position(pos)
+        .draw()?;
+    Ok(())
+}
+
 /// The x axis's end: the curves' largest minutes of data (at least 1) plus 2%.
 fn minutes_axis_end(curves: &[Curve]) -> f64 {
     curves
@@ -100,13 +115,7 @@ pub fn success_curves(path: &Path, title: &str, curves: &[Curve]) -> Result<()> 
                     .map(|&(x, y)| Circle::new((x, 100.0 * y), 3, col.filled())),
             )?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .position(SeriesLabelPosition::LowerRight)
-            .draw()?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         root.present()?;
     }
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
@@ -175,13 +184,81 @@ pub fn metric_curves(
                     PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
                 });
         }
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        root.present()?;
+    }
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// One method's points on a front: (planning ms per step, mean success, 95% half-width,
+/// budget label), in budget order.
+pub struct FrontSeries {
+    pub label: String,
+    pub points: Vec<(f64, f64, f64, String)>,
+}
+
+/// Success rate (%) against the planner's CPU per step (ms, log axis), one line with 95%
+/// error bars per method, each point labelled with its budget (H5, N100).
+pub fn front(path: &Path, task: &str, series: &[FrontSeries]) -> Result<()> {
+    register_font()?;
+    let xs = series.iter().flat_map(|s| s.points.iter().map(|p| p.0));
+    let (lo, hi) = xs.fold((f64::INFINITY, 0.0_f64), |(l, h), x| (l.min(x), h.max(x)));
+    anyhow::ensure!(
+        lo.is_finite() && lo > 0.0,
+        "front {task}: no positive planning time"
+    );
+    let tmp = path.with_extension("tmp.png");
+    {
+        let root = BitMapBackend::new(&tmp, (900, 560)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(
+                format!("{task}: success against planning time per step"),
+                ("sans-serif", 22),
+            )
+            .margin(14)
+            .x_label_area_size(44)
+            .y_label_area_size(56)
+            .build_cartesian_2d((lo / 1.6..hi * 1.6).log_scale(), 0.0..100.0)?;
         chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 15))
-            .position(SeriesLabelPosition::UpperRight)
+            .configure_mesh()
+            .x_desc("planner CPU per closed-loop step (ms, log scale)")
+            .y_desc("success rate on 1000 goals (%)")
+            .label_style(("sans-serif", 15))
             .draw()?;
+        for (i, s) in series.iter().enumerate() {
+            let col = COLOURS[i % COLOURS.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    s.points.iter().map(|p| (p.0, 100.0 * p.1)),
+                    col.stroke_width(2),
+                ))?
+                .label(s.label.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 18, y)], col.stroke_width(2))
+                });
+            // The 95% intervals as vertical bars, the means as dots.
+            chart.draw_series(s.points.iter().map(|p| {
+                PathElement::new(
+                    vec![(p.0, 100.0 * (p.1 - p.2)), (p.0, 100.0 * (p.1 + p.2))],
+                    col.stroke_width(2),
+                )
+            }))?;
+            chart.draw_series(
+                s.points
+                    .iter()
+                    .map(|p| Circle::new((p.0, 100.0 * p.1), 4, col.filled())),
+            )?;
+            chart.draw_series(s.points.iter().map(|p| {
+                Text::new(
+                    p.3.clone(),
+                    (p.0, (100.0 * p.1 + 2.5).min(98.0)),
+                    ("sans-serif", 13).into_font().color(&col),
+                )
+            }))?;
+        }
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         root.present()?;
     }
     std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;

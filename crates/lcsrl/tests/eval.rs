@@ -234,3 +234,87 @@ fn evaluation_goals_come_from_the_tasks_goal_range() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// `lcsrl front`: every point of a grid's models evaluated once (a second run evaluates
+/// nothing and rewrites the same table), each point's figures those of `lcsrl eval` with the
+/// same budget, and the table, JSON and picture written.
+#[test]
+fn the_front_evaluates_each_point_once_and_agrees_with_eval() {
+    let d = tmpdir("front");
+    let fixture =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/bench/cube-lcsrl-seed1.model.json");
+    for s in [1, 2] {
+        let run = d.join(format!("grid/cube/lcs-rl/seed{s}"));
+        std::fs::create_dir_all(&run).unwrap();
+        std::fs::copy(&fixture, run.join("model.json")).unwrap();
+    }
+    let front = |extra: &[&str]| {
+        let o = Command::new(BIN)
+            .args([
+                "front",
+                "--tasks",
+                "cube",
+                "--seeds",
+                "1-2",
+                "--horizons",
+                "2,4",
+            ])
+            .args(["--goals", "3", "--grid"])
+            .arg(d.join("grid"))
+            .arg("--out")
+            .arg(d.join("out"))
+            .args(extra)
+            .output()
+            .unwrap();
+        ok(&o)
+    };
+    let first = front(&[]);
+    assert!(first.contains("4 points to evaluate"), "{first}");
+    let point = d.join("out/cube/lcs-rl/seed2/H4.json");
+    let table = json(&d.join("out/front.json"));
+    let second = front(&[]);
+    assert!(second.contains("0 points to evaluate"), "{second}");
+    assert_eq!(json(&d.join("out/front.json")), table);
+    assert!(d.join("out/front-cube.png").is_file() && d.join("out/front.md").is_file());
+    let rows = table.as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    for r in rows {
+        assert_eq!(r["seeds"], 2);
+        // The two seeds are the same model: the interval is a point.
+        assert_eq!(r["success_ci95"], 0.0);
+        assert!(r["plan_cpu_ms_median"].as_f64().unwrap() > 0.0);
+    }
+    // H = 4 as `lcsrl eval --horizon 4` gives it.
+    let e = d.join("e.json");
+    ok(&Command::new(BIN)
+        .args([
+            "eval",
+            "--task",
+            "cube",
+            "--goals",
+            "3",
+            "--seed",
+            "100",
+            "--horizon",
+            "4",
+        ])
+        .arg("--model")
+        .arg(&fixture)
+        .arg("--json")
+        .arg(&e)
+        .output()
+        .unwrap());
+    for k in ["success_rate", "mean_pos_err", "mean_yaw_err"] {
+        assert_eq!(json(&point)[k], json(&e)[k], "{k}");
+    }
+    assert_eq!(rows[1]["success_mean"], json(&e)["success_rate"]);
+    // A grid that does not exist is named.
+    let o = Command::new(BIN)
+        .args(["front", "--grid", "no/such/grid", "--out"])
+        .arg(d.join("x"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no/such/grid"));
+    std::fs::remove_dir_all(&d).ok();
+}

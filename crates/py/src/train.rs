@@ -81,7 +81,7 @@ pub fn train(
 /// Runs `lcsrl eval` (same arguments as the CLI's options) and returns its JSON record (the
 /// text of `--json`, written to `json` when given).
 #[pyfunction]
-#[pyo3(signature = (model, *, task=None, other_task=false, goals=1000, seed=0, bounds=None, config=None, solver=None, horizon=None, shrink_horizon=false, json=None, episodes=None, verbose=false))]
+#[pyo3(signature = (model, *, task=None, other_task=false, goals=1000, seed=0, bounds=None, config=None, solver=None, horizon=None, samples=None, shrink_horizon=false, json=None, episodes=None, verbose=false))]
 #[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     py: Python<'_>,
@@ -94,6 +94,7 @@ pub fn evaluate(
     config: Option<PathBuf>,
     solver: Option<String>,
     horizon: Option<usize>,
+    samples: Option<usize>,
     shrink_horizon: bool,
     json: Option<PathBuf>,
     episodes: Option<PathBuf>,
@@ -135,6 +136,8 @@ pub fn evaluate(
         config,
         solver,
         horizon,
+        // MPPI's candidates for a PDDM ensemble.
+        samples,
         // Or a configuration with `mpc.shrink_horizon = true` (`config=`).
         shrink_horizon,
         json: Some(path.clone()),
@@ -173,6 +176,7 @@ fn keyword_names(msg: &str) -> String {
         ("--config", "config"),
         ("--solver", "solver"),
         ("--horizon", "horizon"),
+        ("--samples", "samples"),
         ("--json", "json_path"),
         ("--episodes", "episodes"),
     ] {

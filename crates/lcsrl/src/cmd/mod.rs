@@ -8,6 +8,7 @@ pub mod bench_pddm;
 pub mod compare;
 pub mod eval;
 pub mod experiment;
+pub mod front;
 pub mod rollout;
 pub mod task;
 pub mod train;

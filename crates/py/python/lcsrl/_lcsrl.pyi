@@ -196,8 +196,9 @@ def evaluation_set(task: Task | str | None = None, n: int = 1000, seed: int = 10
 def evaluate(
     model: _Path, *, task: str | None = None, other_task: bool = False, goals: int = 1000,
     seed: int = 0, bounds: _Path | None = None, config: _Path | None = None,
-    solver: str | None = None, horizon: int | None = None, shrink_horizon: bool = False,
-    json: _Path | None = None, episodes: _Path | None = None, verbose: bool = False,
+    solver: str | None = None, horizon: int | None = None, samples: int | None = None,
+    shrink_horizon: bool = False, json: _Path | None = None, episodes: _Path | None = None,
+    verbose: bool = False,
 ) -> str: ...
 def env_steps_ms(task: Task | str, seed: int, actions: ArrayLike) -> F64: ...
 def vec_steps_s(

@@ -126,6 +126,7 @@ def evaluate(
     config: PathLike | None = None,
     solver: str | None = None,
     horizon: int | None = None,
+    samples: int | None = None,
     shrink_horizon: bool = False,
     json_path: PathLike | None = None,
     episodes: PathLike | None = None,
@@ -137,7 +138,8 @@ def evaluate(
     (``success_rate``, ``ci95``, ``mean_pos_err``, ``mean_yaw_err``, ``n_goals``,
     ``mpc_failures``, and where each setting came from); also written to ``json_path``.
     ``shrink_horizon=True`` is the CLI's ``--shrink-horizon`` (step t plans min(H, T − t)
-    steps ahead). ``verbose=True`` also prints the CLI's summary. Errors name these keywords."""
+    steps ahead); ``samples`` is MPPI's candidates for a PDDM ensemble (``--samples``).
+    ``verbose=True`` also prints the CLI's summary. Errors name these keywords."""
     text = _lcsrl.evaluate(
         os.fspath(model),
         task=task,
@@ -148,6 +150,7 @@ def evaluate(
         config=None if config is None else os.fspath(config),
         solver=solver,
         horizon=horizon,
+        samples=samples,
         shrink_horizon=shrink_horizon,
         json=None if json_path is None else os.fspath(json_path),
         episodes=None if episodes is None else os.fspath(episodes),
