@@ -377,7 +377,13 @@ fn stable_metrics(p: &Path) -> Vec<serde_json::Value> {
         .map(|l| {
             let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
             let o = v.as_object_mut().unwrap();
-            for k in ["wall_s", "iter_wall_s", "plan_cpu_ms", "env_cpu_ms"] {
+            for k in [
+                "wall_s",
+                "iter_wall_s",
+                "cpu_s",
+                "plan_cpu_ms",
+                "env_cpu_ms",
+            ] {
                 o.remove(k);
             }
             v

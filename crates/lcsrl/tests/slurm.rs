@@ -99,6 +99,7 @@ fn metrics(dir: &Path) -> Vec<serde_json::Value> {
             let o = v.as_object_mut().unwrap();
             o.remove("wall_s");
             o.remove("iter_wall_s");
+            o.remove("cpu_s");
             o.remove("plan_cpu_ms");
             o.remove("env_cpu_ms");
             v

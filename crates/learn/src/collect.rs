@@ -68,15 +68,25 @@ pub struct Act {
 
 use serde::Serialize;
 
+/// The process's CPU time, seconds (`CLOCK_PROCESS_CPUTIME_ID`: every thread's, user and
+/// system).
+pub fn process_cpu_s() -> f64 {
+    clock_s(libc::CLOCK_PROCESS_CPUTIME_ID)
+}
+
 /// The calling thread's CPU time, seconds (`CLOCK_THREAD_CPUTIME_ID`): what a step costs this
 /// thread, whatever else the machine runs (the wall clock counts the other rollouts too).
 pub fn thread_cpu_s() -> f64 {
+    clock_s(libc::CLOCK_THREAD_CPUTIME_ID)
+}
+
+fn clock_s(clock: libc::clockid_t) -> f64 {
     let mut t = libc::timespec {
         tv_sec: 0,
         tv_nsec: 0,
     };
     // SAFETY: clock_gettime writes the timespec it is given; the clock id is a constant.
-    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    let rc = unsafe { libc::clock_gettime(clock, &mut t) };
     if rc != 0 {
         return f64::NAN;
     }

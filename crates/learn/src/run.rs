@@ -50,6 +50,11 @@ pub struct IterMetrics {
     pub rollout_success: f64,
     /// Wall time since the run started (summed over resumed sessions), seconds.
     pub wall_s: f64,
+    /// The process's CPU time (every thread) spent on the run so far, its evaluations
+    /// included, summed over resumed sessions, seconds (absent in runs made before it was
+    /// recorded). Like the wall times, it varies from run to run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cpu_s: Option<f64>,
     /// PPO's own figures (main phase of `lcs-rl`/`ppo`; absent otherwise), over the last
     /// epoch's minibatches: the loss of eq. 4, the fraction of clipped ratios, the mean
     /// approximate KL; the value network's MSE after fitting; the policy's mean σ.
@@ -97,6 +102,7 @@ impl IterMetrics {
             sim_failures: 0,
             rollout_success: 0.0,
             wall_s: 0.0,
+            cpu_s: None,
             ppo_loss: None,
             clip_fraction: None,
             approx_kl: None,
@@ -110,11 +116,36 @@ impl IterMetrics {
     }
 }
 
+/// What a run has spent so far, summed over its resumed sessions: wall and process CPU time
+/// (a run's checkpoint keeps both; one made before the CPU was recorded has 0).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Spent {
+    pub wall_s: f64,
+    #[serde(default)]
+    pub cpu_s: f64,
+}
+
+/// When an iteration started: the wall clock and the process's CPU time.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Started {
+    pub at: Instant,
+    pub cpu_s: f64,
+}
+
+impl Started {
+    pub(crate) fn now() -> Self {
+        Self {
+            at: Instant::now(),
+            cpu_s: crate::collect::process_cpu_s(),
+        }
+    }
+}
+
 /// What an iteration tallies for its metrics, the same way for every method
 /// ([`Tally::metrics`]).
 pub(crate) struct Tally {
     /// When the iteration started.
-    pub started: Instant,
+    pub started: Started,
     /// The method's training loss (the violation loss's last epoch, L_vio at the new Θ, the
     /// ensemble's fit).
     pub train_loss: f64,
@@ -131,7 +162,7 @@ pub(crate) struct Tally {
 impl Tally {
     /// The collected `episodes` (their simulation failures already dropped, `sim_failures`
     /// of them): their failed solves and success rate (NaN when none is left).
-    pub(crate) fn of(episodes: &[Episode], sim_failures: usize, started: Instant) -> Self {
+    pub(crate) fn of(episodes: &[Episode], sim_failures: usize, started: Started) -> Self {
         let rollout_success = if episodes.is_empty() {
             f64::NAN
         } else {
@@ -149,26 +180,30 @@ impl Tally {
 
     /// The end of every method's iteration: iteration `iter`'s metrics after `env_steps`
     /// steps, this tally with the fixed-goal evaluation's failures added, and the wall times
-    /// (this iteration's, added to the run's `wall_s`). PPO's own figures are set by LCS-RL.
+    /// and CPU times (this iteration's, added to the run's `spent`). PPO's own figures are
+    /// set by LCS-RL.
     pub(crate) fn metrics(
         self,
         iter: usize,
         clock: &TaskClock,
         env_steps: usize,
         eval: Option<EvalResult>,
-        wall_s: &mut f64,
+        spent: &mut Spent,
     ) -> IterMetrics {
         let (eval_mpc, eval_sim) = eval
             .as_ref()
             .map_or((0, 0), |e| (e.mpc_failures, e.sim_failures));
-        *wall_s += self.started.elapsed().as_secs_f64();
+        let iter_wall_s = self.started.at.elapsed().as_secs_f64();
+        spent.wall_s += iter_wall_s;
+        spent.cpu_s += crate::collect::process_cpu_s() - self.started.cpu_s;
         IterMetrics {
             train_loss: self.train_loss,
             mpc_failures: self.mpc_failures + eval_mpc,
             sim_failures: self.sim_failures + eval_sim,
             rollout_success: self.rollout_success,
-            wall_s: *wall_s,
-            iter_wall_s: self.started.elapsed().as_secs_f64(),
+            wall_s: spent.wall_s,
+            cpu_s: Some(spent.cpu_s),
+            iter_wall_s,
             plan_cpu_ms: self.cpu.plan_ms(),
             env_cpu_ms: self.cpu.env_ms(),
             ..IterMetrics::new(iter, env_steps, clock.minutes(env_steps), eval.as_ref())

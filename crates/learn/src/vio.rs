@@ -12,8 +12,6 @@
 //! state between iterations is exactly [`VioRun`]'s fields, so a run resumed from a
 //! checkpoint continues with the same numbers as one that was never interrupted.
 
-use std::time::Instant;
-
 use serde::{Deserialize, Serialize};
 
 use lcs::LcsParams;
@@ -39,7 +37,9 @@ pub struct VioRun {
     pub buffer: Buffer,
     pub env_steps: usize,
     pub metrics: Vec<IterMetrics>,
-    pub wall_s: f64,
+    /// Wall and CPU time spent so far (`wall_s`, `cpu_s` in the checkpoint).
+    #[serde(flatten)]
+    pub spent: crate::run::Spent,
     /// The task's control step and episode length, from the task the run was made for.
     #[serde(flatten)]
     pub clock: TaskClock,
@@ -76,7 +76,7 @@ impl VioRun {
             buffer: Buffer::new(cfg.warmup.buffer_rollouts),
             env_steps: 0,
             metrics: Vec::new(),
-            wall_s: 0.0,
+            spent: crate::run::Spent::default(),
             clock,
             params: Some(params),
             cfg,
@@ -159,7 +159,7 @@ impl VioRun {
     /// Runs the next iteration and returns its metrics.
     pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
         self.clock.check(task)?;
-        let started = Instant::now();
+        let started = crate::run::Started::now();
         let i = self.iter;
         let w = self.cfg.warmup.clone();
         let lcs_now = self.params().to_lcs();
@@ -230,7 +230,7 @@ impl VioRun {
             last,
         )?;
         tally.train_loss = train_loss;
-        let m = tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.wall_s);
+        let m = tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.spent);
         self.metrics.push(m.clone());
         Ok(m)
     }

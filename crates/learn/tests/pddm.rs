@@ -170,6 +170,7 @@ fn strip_wall(run: &PddmRun) -> Vec<String> {
             let mut m = m.clone();
             m.wall_s = 0.0;
             m.iter_wall_s = 0.0;
+            m.cpu_s = None;
             m.plan_cpu_ms = None;
             m.env_cpu_ms = None;
             serde_json::to_string(&m).unwrap()

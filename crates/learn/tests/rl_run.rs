@@ -37,6 +37,7 @@ fn strip_wall(ms: &[IterMetrics]) -> Vec<IterMetrics> {
         .map(|m| IterMetrics {
             wall_s: 0.0,
             iter_wall_s: 0.0,
+            cpu_s: None,
             plan_cpu_ms: None,
             env_cpu_ms: None,
             ..m.clone()

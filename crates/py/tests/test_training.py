@@ -23,7 +23,7 @@ epochs_per_iter = 3
 n_goals = 4
 """
 
-VOLATILE = ("wall_s", "iter_wall_s", "plan_cpu_ms", "env_cpu_ms")
+VOLATILE = ("wall_s", "iter_wall_s", "cpu_s", "plan_cpu_ms", "env_cpu_ms")
 
 
 def _metrics(path):

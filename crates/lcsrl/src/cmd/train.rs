@@ -497,7 +497,13 @@ fn print_summary(out: &Path, state: &Run) {
             l.env_steps,
             l.minutes_of_data
         );
-        outln!("wall            {:.1} s", l.wall_s);
+        match l.cpu_s {
+            Some(c) => outln!(
+                "wall, CPU       {:.1} s, {c:.1} s (the process's, every thread)",
+                l.wall_s
+            ),
+            None => outln!("wall            {:.1} s", l.wall_s),
+        }
         outln!("train loss      {:.4e}", l.train_loss);
     }
     if let Some(f) = evald.last() {

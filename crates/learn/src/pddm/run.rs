@@ -176,7 +176,9 @@ pub struct PddmRun {
     pub data: Buffer,
     pub env_steps: usize,
     pub metrics: Vec<IterMetrics>,
-    pub wall_s: f64,
+    /// Wall and CPU time spent so far (`wall_s`, `cpu_s` in the checkpoint).
+    #[serde(flatten)]
+    pub spent: crate::run::Spent,
     /// Seconds of the last iteration's fit.
     pub last_fit_s: Option<f64>,
     /// Median planning time per step of the last iteration's rollouts (s; none for random).
@@ -221,7 +223,7 @@ impl PddmRun {
             data: Buffer::new(usize::MAX),
             env_steps: 0,
             metrics: Vec::new(),
-            wall_s: 0.0,
+            spent: crate::run::Spent::default(),
             last_fit_s: None,
             last_plan_s: None,
             clock: TaskClock::of(task),
@@ -241,7 +243,7 @@ impl PddmRun {
     /// Runs the next iteration and returns its metrics.
     pub fn step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
         self.clock.check(task)?;
-        let started = Instant::now();
+        let started = crate::run::Started::now();
         let i = self.iter;
         let w = self.cfg.warmup.clone();
         let p = self.cfg.pddm.clone();
@@ -298,7 +300,7 @@ impl PddmRun {
             None
         };
         tally.train_loss = train_loss;
-        let m = tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.wall_s);
+        let m = tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.spent);
         self.metrics.push(m.clone());
         Ok(m)
     }

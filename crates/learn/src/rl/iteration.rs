@@ -1,7 +1,5 @@
 //! One main-phase iteration (Algorithm 2), end to end.
 
-use std::time::Instant;
-
 use lcs::LcsParams;
 use trifinger::Task;
 
@@ -24,7 +22,7 @@ impl RlRun {
     /// One main-phase iteration (Algorithm 2): rollouts of π_θk, advantages, the
     /// policy-improvement steps on Θ (and log σ), V_φ's fit, the scheduled evaluation.
     pub(super) fn main_step(&mut self, task: &Task) -> Result<IterMetrics, LearnError> {
-        let started = Instant::now();
+        let started = crate::run::Started::now();
         let s = self.cfg.ppo.clone();
         let bounds = self.main_phase_bounds(task, self.main_iter + 1);
         let mut params = self.params().clone();
@@ -114,7 +112,7 @@ impl RlRun {
                 d.append(&mut self.handover_diag);
                 d
             },
-            ..tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.wall_s)
+            ..tally.metrics(i, &self.clock, self.env_steps, eval, &mut self.spent)
         };
         self.metrics.push(m.clone());
         Ok(m)

@@ -86,7 +86,9 @@ pub struct RlRun {
     #[serde(flatten)]
     pub clock: TaskClock,
     pub metrics: Vec<IterMetrics>,
-    pub wall_s: f64,
+    /// Wall and CPU time spent so far (`wall_s`, `cpu_s` in the checkpoint).
+    #[serde(flatten)]
+    pub spent: crate::run::Spent,
     /// The last `ppo.reuse_iters` main-phase iterations' episodes, oldest first.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub replay: Vec<Vec<ReplayEpisode>>,
@@ -145,7 +147,7 @@ impl RlRun {
             env_steps: 0,
             clock,
             metrics: Vec::new(),
-            wall_s: 0.0,
+            spent: crate::run::Spent::default(),
             replay: Vec::new(),
             plan_cost: None,
             params: None,
@@ -290,7 +292,7 @@ impl RlRun {
             self.iter += 1;
             self.env_steps = v.env_steps;
             self.theta = v.theta.clone();
-            self.wall_s = v.wall_s;
+            self.spent = v.spent;
             self.metrics.push(m.clone());
             return Ok(m);
         }
