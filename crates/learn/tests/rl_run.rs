@@ -710,6 +710,58 @@ fn the_handover_starts_the_main_phase_from_the_best_fit_on_the_fixed_goals() {
     assert_eq!(b.theta, a.theta);
 }
 
+/// `ppo.handover_best`: the warm-up's models at its evaluations join the hand-over's
+/// candidates (the last warm-up model's copy skipped), the best on the fixed goals within the
+/// main phase's bounds is chosen (the last on a tie), and a resume keeps the candidates.
+#[test]
+fn the_handover_can_start_from_the_warm_ups_best_evaluated_model() {
+    let task = cube();
+    let mut cfg = tiny(Method::LcsRl);
+    cfg.eval.n_goals = 6;
+    cfg.eval.every = 1;
+    let mut plain = from_learned(cfg.clone(), &task);
+    cfg.ppo.handover_best = true;
+    let mut a = from_learned(cfg.clone(), &task);
+    for r in [&mut a, &mut plain] {
+        while !r.is_done() {
+            r.step(&task).unwrap();
+        }
+    }
+    // Both warm-up iterations were evaluated: two snapshots, the second the last model.
+    assert_eq!(a.warmup_snapshots.len(), 2);
+    assert!(plain.warmup_snapshots.is_empty());
+    let m = &a.metrics[2];
+    let succ: Vec<f64> = (0..2)
+        .map(|k| m.diagnostics[&format!("handover_success_{k}")])
+        .collect();
+    assert!(
+        !m.diagnostics.contains_key("handover_success_2"),
+        "the last model once"
+    );
+    let chosen = m.diagnostics["handover_chosen"] as usize;
+    let best = succ.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    assert_eq!(succ[chosen], best, "{succ:?}");
+    assert!(succ[..chosen].iter().all(|&s| s < best), "{succ:?}");
+    assert_eq!(
+        m.diagnostics.get("handover_iter").copied(),
+        (chosen == 1).then_some(0.0)
+    );
+    // The warm-up is the same run; the main phase as without the option iff the last
+    // model was chosen.
+    assert_eq!(strip_wall(&plain.metrics[..2]), strip_wall(&a.metrics[..2]));
+    assert_eq!(chosen == 0, plain.theta == a.theta);
+    // A resume just before the hand-over has the snapshots and makes the same choice.
+    let mut b = from_learned(cfg, &task);
+    b.step(&task).unwrap();
+    b.step(&task).unwrap();
+    let mut b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
+    while !b.is_done() {
+        b.step(&task).unwrap();
+    }
+    assert_eq!(strip_wall(&b.metrics), strip_wall(&a.metrics));
+    assert_eq!(b.theta, a.theta);
+}
+
 #[test]
 fn an_initial_model_of_another_s_or_learn_c_is_refused_naming_the_setting() {
     // A run rebuilds its model from Θ with the configuration's s and learn_c; a model that

@@ -109,6 +109,13 @@ pub struct PpoSettings {
     /// data. 0: the warm-up's model.
     #[option(default = 0, range = "[0, 64]")]
     pub handover_fits: usize,
+    /// `lcs-rl`: the hand-over's candidates also include the warm-up's model at each of its
+    /// scheduled evaluations (`eval.every`), each evaluated again on the fixed goals within
+    /// the main phase's bounds; the main phase starts from the best of them and the warm-up's
+    /// last (the last on a tie). No new data (the violation loss alone can decline over the
+    /// warm-up's last minutes, Fig. 3); `false`: the warm-up's last model.
+    #[option(default = false)]
+    pub handover_best: bool,
     /// Main phase: keep the warm-up's final trust-region bounds for the MPC (`lcs-rl`);
     /// `false` uses the robot's bounds. The PPO-only baseline always uses the robot's. (On
     /// `cube`, seed 1, the trust region pinned many MPC actions to its narrow bounds, where

@@ -96,6 +96,10 @@ pub struct RlRun {
     /// the configuration's, [`MpcSettings::plan_cost`] on the task's).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan_cost: Option<trifinger::CostWeights>,
+    /// `ppo.handover_best`: the warm-up's Θ at each of its evaluations, with the iteration,
+    /// candidates for the hand-over.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub warmup_snapshots: Vec<(usize, Vec<f64>)>,
     #[serde(skip)]
     params: Option<LcsParams>,
     /// The hand-over's diagnostics ([`RlRun::handover_model`]), for the first main-phase
@@ -149,6 +153,7 @@ impl RlRun {
             metrics: Vec::new(),
             spent: crate::run::Spent::default(),
             replay: Vec::new(),
+            warmup_snapshots: Vec::new(),
             plan_cost: None,
             params: None,
             handover_diag: BTreeMap::new(),
@@ -293,6 +298,9 @@ impl RlRun {
             self.env_steps = v.env_steps;
             self.theta = v.theta.clone();
             self.spent = v.spent;
+            if self.cfg.ppo.handover_best && m.success_rate.is_some() {
+                self.warmup_snapshots.push((m.iter, v.theta.clone()));
+            }
             self.metrics.push(m.clone());
             return Ok(m);
         }
