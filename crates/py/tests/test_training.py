@@ -54,6 +54,9 @@ def test_train_and_evaluate_match_the_cli(tmp_path, lcsrl_bin):
         lcsrl.train(py_dir, config=cfg, seed=3, quiet=True)
 
     r = lcsrl.evaluate(run.model_path, goals=3, seed=5)
+    # MPPI's samples are for an ensemble; the error names the keyword, not the CLI's flag.
+    with pytest.raises(lcsrl.LcsrlError, match="^samples is MPPI's"):
+        lcsrl.evaluate(run.model_path, goals=1, samples=10)
     out = subprocess.run([str(lcsrl_bin), "eval", "--model", str(cli_dir / "model.json"), "--goals",
                           "3", "--seed", "5", "--json", str(tmp_path / "eval.json")],
                          check=True, capture_output=True)
