@@ -198,6 +198,20 @@ pub struct FrontSeries {
     pub points: Vec<(f64, f64, f64, String)>,
 }
 
+/// The power of ten at or below (`f64::floor`) or above (`f64::ceil`) `x > 0`.
+fn decade(x: f64, round: fn(f64) -> f64) -> f64 {
+    10f64.powf(round(x.log10()))
+}
+
+/// 1, 2 and 5 times the powers of ten from the decade of `lo` to that of `hi`.
+fn ticks_125(lo: f64, hi: f64) -> Vec<f64> {
+    let (a, b) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    (a..=b)
+        .flat_map(|e| [1.0, 2.0, 5.0].map(|m| m * 10f64.powi(e)))
+        .filter(|&t| t <= 10f64.powi(b) * 1.0001)
+        .collect()
+}
+
 /// Success rate (%) against the planner's CPU per step (ms, log axis), one line with 95%
 /// error bars per method, each point labelled with its budget (H5, N100).
 pub fn front(path: &Path, task: &str, series: &[FrontSeries]) -> Result<()> {
@@ -220,9 +234,16 @@ pub fn front(path: &Path, task: &str, series: &[FrontSeries]) -> Result<()> {
             .margin(14)
             .x_label_area_size(44)
             .y_label_area_size(56)
-            .build_cartesian_2d((lo / 1.6..hi * 1.6).log_scale(), 0.0..100.0)?;
+            // Whole decades, ticks at 1, 2 and 5 times each power of ten.
+            .build_cartesian_2d(
+                (decade(lo / 1.2, f64::floor)..decade(hi * 1.2, f64::ceil))
+                    .log_scale()
+                    .with_key_points(ticks_125(lo / 1.2, hi * 1.2)),
+                0.0..100.0,
+            )?;
         chart
             .configure_mesh()
+            .x_label_formatter(&|x| format!("{x}"))
             .x_desc("planner CPU per closed-loop step (ms, log scale)")
             .y_desc("success rate on 1000 goals (%)")
             .label_style(("sans-serif", 15))
