@@ -60,11 +60,21 @@ const BUILTIN_CONFIGS: [(&str, &str); 5] = [
 
 /// Built-in configurations of one (method, task), before the method's own: the settings a task
 /// needs beyond the method's defaults (docs/results.md says why each one).
-const BUILTIN_TASK_CONFIGS: [(&str, &str, &str); 3] = [
+const BUILTIN_TASK_CONFIGS: [(&str, &str, &str); 5] = [
     (
         "lcs-rl",
         "sugar-box",
         include_str!("../../../../configs/paper/lcs-rl-sugar-box.toml"),
+    ),
+    (
+        "lcs-rl",
+        "fish-can",
+        include_str!("../../../../configs/paper/lcs-rl-fish-can.toml"),
+    ),
+    (
+        "lcs-rl",
+        "banana",
+        include_str!("../../../../configs/paper/lcs-rl-banana.toml"),
     ),
     (
         "lcs-rl",
