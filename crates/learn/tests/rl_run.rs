@@ -699,12 +699,18 @@ fn the_handover_starts_the_main_phase_from_the_best_fit_on_the_fixed_goals() {
         assert_ne!(plain.theta, a.theta);
     }
     // Deterministic, and a resume just before the hand-over redoes the same choice.
-    let mut b = from_learned(cfg, &task);
-    b.step(&task).unwrap();
-    b.step(&task).unwrap();
+    resumed_before_the_handover_ends_as(cfg, &task, &a);
+}
+
+/// A run of `cfg` checkpointed after its two warm-up iterations and resumed ends as `a` did:
+/// the same hand-over, the same metrics and Θ.
+fn resumed_before_the_handover_ends_as(cfg: TrainConfig, task: &trifinger::Task, a: &RlRun) {
+    let mut b = from_learned(cfg, task);
+    b.step(task).unwrap();
+    b.step(task).unwrap();
     let mut b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
     while !b.is_done() {
-        b.step(&task).unwrap();
+        b.step(task).unwrap();
     }
     assert_eq!(strip_wall(&b.metrics), strip_wall(&a.metrics));
     assert_eq!(b.theta, a.theta);
@@ -751,15 +757,7 @@ fn the_handover_can_start_from_the_warm_ups_best_evaluated_model() {
     assert_eq!(strip_wall(&plain.metrics[..2]), strip_wall(&a.metrics[..2]));
     assert_eq!(chosen == 0, plain.theta == a.theta);
     // A resume just before the hand-over has the snapshots and makes the same choice.
-    let mut b = from_learned(cfg, &task);
-    b.step(&task).unwrap();
-    b.step(&task).unwrap();
-    let mut b = RlRun::from_checkpoint(&b.to_checkpoint()).unwrap();
-    while !b.is_done() {
-        b.step(&task).unwrap();
-    }
-    assert_eq!(strip_wall(&b.metrics), strip_wall(&a.metrics));
-    assert_eq!(b.theta, a.theta);
+    resumed_before_the_handover_ends_as(cfg, &task, &a);
 }
 
 #[test]
