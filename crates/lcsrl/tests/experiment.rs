@@ -186,6 +186,34 @@ fn grid_runs_in_parallel_resumes_a_killed_cell_skips_finished_ones_and_reports()
         let s = f["seeds"][0][1].as_f64().unwrap();
         assert!((0.0..=1.0).contains(&s) && f["worst"] == f["mean"], "{f}");
     }
+    // What each method cost: Θ's entries, the run's CPU and the planner's per step, read from
+    // the cells' own files (a killed and resumed cell's CPU summed over its processes).
+    assert!(table.contains("## What each method costs"), "{table}");
+    let costs = summary["costs"].as_array().unwrap();
+    assert_eq!(costs.len(), 2, "{summary}");
+    for c in costs {
+        let model = lcs::model::LcsParams::load(&out.join(format!(
+            "cube/{}/seed1/model.json",
+            c["method"].as_str().unwrap()
+        )))
+        .unwrap();
+        assert_eq!(c["cost"]["params"], model.n_params(), "{c}");
+        let cpu = c["cost"]["cpu_s"].as_f64().unwrap();
+        let plan = c["cost"]["plan_ms"].as_f64().unwrap();
+        assert!(cpu > 0.0 && plan > 0.0 && plan < 1e3 * cpu, "{c}");
+        assert!(
+            table.contains(&format!(
+                "| {} | 1 | {} | ",
+                if c["method"] == "vio" {
+                    "L_vio only"
+                } else {
+                    "LCS-RL"
+                },
+                model.n_params()
+            )),
+            "{table}"
+        );
+    }
     for g in summary["curves"].as_array().unwrap() {
         assert_eq!(g["seeds"], 1);
         let (p, f) = (

@@ -3,7 +3,8 @@
 //! of Fig. 4 beside the paper's figures (DIR/table1.md, DIR/summary.json, DIR/*.png).
 //!
 //! The parts: `scan` reads the finished cells, `aggregate` makes the statistics over seeds,
-//! `tables` and `paper` write the tables beside the paper's numbers, `pictures` the curves.
+//! `tables` and `paper` write the tables beside the paper's numbers, `costs` what each method
+//! costs per task, `pictures` the curves.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -13,6 +14,7 @@ use anyhow::{bail, Result};
 use crate::experiment::grid::CUBE;
 
 mod aggregate;
+mod costs;
 mod paper;
 mod pictures;
 mod scan;
@@ -75,6 +77,7 @@ pub fn report(dir: &Path) -> Result<Report> {
         md.push_str(&table_cube(&groups));
     }
     md.push_str(&table_transfer(&groups));
+    md.push_str(&costs::table_costs(&tasks, &groups, &finals, &cells));
     if !unfinished.is_empty() {
         md.push_str(&format!(
             "Not included (unfinished): {}\n\n",
@@ -90,7 +93,11 @@ pub fn report(dir: &Path) -> Result<Report> {
         full.push_str(&format!("![{f}]({f})\n\n"));
     }
     lcs::io::write_atomic(&dir.join("table1.md"), full.as_bytes())?;
-    let json = serde_json::json!({ "curves": &groups, "final": &finals });
+    let costs: Vec<serde_json::Value> = cells
+        .iter()
+        .map(|c| serde_json::json!({"task": c.task, "method": c.label, "seed": c.seed, "cost": c.cost}))
+        .collect();
+    let json = serde_json::json!({ "curves": &groups, "final": &finals, "costs": costs });
     lcs::io::write_atomic(
         &dir.join("summary.json"),
         serde_json::to_string_pretty(&json)?.as_bytes(),

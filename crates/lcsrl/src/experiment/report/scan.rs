@@ -17,6 +17,7 @@ pub(super) struct CellCurve {
     pub(super) seed: String,
     pub(super) points: Vec<(i64, f64, f64)>,
     pub(super) final_eval: Option<crate::experiment::final_eval::Cached>,
+    pub(super) cost: super::costs::CellCost,
 }
 
 pub(super) fn sorted_subdirs(d: &Path) -> Vec<PathBuf> {
@@ -62,6 +63,7 @@ pub(super) fn scan(dir: &Path) -> Result<(Vec<CellCurve>, Vec<String>)> {
                     seed: name(&s).trim_start_matches("seed").to_string(),
                     points,
                     final_eval: crate::experiment::final_eval::cached(&s, None),
+                    cost: super::costs::cell_cost(&s),
                 });
             }
         }
