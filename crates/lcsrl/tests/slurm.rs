@@ -111,6 +111,20 @@ fn json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
+/// A report's summary.json with each cell's measured CPU and planning time removed (checked
+/// present and positive first).
+fn summary_without_timings(p: &Path) -> serde_json::Value {
+    let mut v = json(p);
+    for c in v["costs"].as_array_mut().unwrap() {
+        let cost = c["cost"].as_object_mut().unwrap();
+        for k in ["cpu_s", "plan_ms"] {
+            let t = cost.remove(k).and_then(|t| t.as_f64());
+            assert!(t.is_some_and(|t| t > 0.0), "{}: {k} missing", p.display());
+        }
+    }
+    v
+}
+
 /// The grid's Slurm jobs that are still queued or running.
 fn active_jobs(conf: &str, out: &Path) -> Vec<String> {
     let jobs = json(&out.join("slurm/jobs.json"));
@@ -295,9 +309,10 @@ fn a_grid_on_slurm_gives_the_local_numbers_and_a_cancelled_cell_resumes() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", text(&o));
+    // The same results; the costs' timings are measurements, their parameter counts equal.
     assert_eq!(
-        json(&out.join("summary.json")),
-        json(&local.join("summary.json"))
+        summary_without_timings(&out.join("summary.json")),
+        summary_without_timings(&local.join("summary.json"))
     );
     let _ = std::fs::remove_dir_all(&d);
 }
