@@ -1,5 +1,5 @@
 //! The statistics of evaluations and reports, in one place: the Wilson interval of a success
-//! rate, the mean and Student-t interval over seeds, and curves of several runs aligned by
+//! rate, the median, the mean and Student-t interval over seeds, and curves of several runs aligned by
 //! iteration.
 
 use statrs::distribution::{ContinuousCDF, StudentsT};
@@ -16,6 +16,15 @@ pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
     let centre = (p + z * z / (2.0 * n_f)) / denom;
     let half = z * (p * (1.0 - p) / n_f + z * z / (4.0 * n_f * n_f)).sqrt() / denom;
     [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+/// The median, the upper of the two middle values for an even count (NaN for none; sorts `v`).
+pub fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
 /// The 97.5% quantile of Student's t with `df` degrees of freedom (NaN for df = 0).
@@ -89,6 +98,13 @@ mod tests {
         let [lo, hi] = wilson95(0, 10);
         assert_eq!(lo, 0.0);
         assert!((hi - 0.2775).abs() < 5e-4, "{hi}");
+    }
+
+    #[test]
+    fn median_is_the_middle_or_the_upper_middle() {
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 2.0, 3.0]), 3.0);
+        assert!(median(&mut []).is_nan());
     }
 
     #[test]

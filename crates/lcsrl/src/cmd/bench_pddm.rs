@@ -15,8 +15,9 @@ use clap::Args;
 use serde::Serialize;
 
 use learn::collect::{collect, Behaviour, EpisodeSpec};
-use learn::pddm::run::{median, run_mppi_episode, samples_of};
+use learn::pddm::run::{run_mppi_episode, samples_of};
 use learn::pddm::{Ensemble, Forward, PddmSettings};
+use learn::stats::median;
 use trifinger::Env;
 
 use super::bench::percentile;

@@ -247,7 +247,7 @@ fn aggregate(points: &[Point]) -> Vec<Row> {
                 size,
                 seeds: ps.len(),
                 success: learn::stats::mean_ci(&success),
-                plan_ms: learn::pddm::run::median(&mut ms),
+                plan_ms: learn::stats::median(&mut ms),
             }
         })
         .collect()

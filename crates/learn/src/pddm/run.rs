@@ -188,15 +188,6 @@ pub struct PddmRun {
     pub clock: TaskClock,
 }
 
-/// The median (NaN for none).
-pub fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    v[v.len() / 2]
-}
-
 impl PddmRun {
     /// A new run of `cfg` on `task`.
     pub fn new(mut cfg: TrainConfig, task: &Task) -> Result<Self, LearnError> {
@@ -264,7 +255,7 @@ impl PddmRun {
             collect_timed(task, Behaviour::Random, &specs)?
         } else {
             let (eps, mut times, cpu) = collect_mppi(task, &self.ensemble, &p, &specs)?;
-            self.last_plan_s = Some(median(&mut times));
+            self.last_plan_s = Some(crate::stats::median(&mut times));
             (eps, cpu)
         };
         let (episodes, sim_failures) = drop_sim_failures(eps);

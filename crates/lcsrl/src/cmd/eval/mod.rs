@@ -277,7 +277,7 @@ fn run_pddm(args: &EvalArgs, prov: &Provenance) -> Result<()> {
     );
     outln!(
         "planning      {:.1} ms median per step",
-        1e3 * learn::pddm::run::median(&mut times)
+        1e3 * learn::stats::median(&mut times)
     );
     print_cpu(&cpu);
     outln!("wall          {wall:.1} s");

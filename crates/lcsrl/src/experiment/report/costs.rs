@@ -58,28 +58,15 @@ pub(super) fn cell_cost(dir: &Path) -> CellCost {
     }
 }
 
-fn median(mut v: Vec<f64>) -> Option<f64> {
-    if v.is_empty() {
-        return None;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    Some(if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    })
-}
-
 /// "median (k of n seeds)" of the present values, "—" when none has it.
 fn summary(values: Vec<Option<f64>>, fmt: impl Fn(f64) -> String) -> String {
     let n = values.len();
-    let present: Vec<f64> = values.into_iter().flatten().collect();
+    let mut present: Vec<f64> = values.into_iter().flatten().collect();
     let k = present.len();
-    match median(present) {
-        None => "—".into(),
-        Some(m) if k == n => fmt(m),
-        Some(m) => format!("{} ({k} of {n} seeds)", fmt(m)),
+    match learn::stats::median(&mut present) {
+        _ if k == 0 => "—".into(),
+        m if k == n => fmt(m),
+        m => format!("{} ({k} of {n} seeds)", fmt(m)),
     }
 }
 
@@ -147,15 +134,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn median_and_summary_name_missing_seeds() {
-        assert_eq!(median(vec![3.0, 1.0, 2.0]), Some(2.0));
-        assert_eq!(median(vec![4.0, 1.0, 2.0, 3.0]), Some(2.5));
-        assert_eq!(median(vec![]), None);
+    fn summary_is_the_median_and_names_missing_seeds() {
         let f = |x: f64| format!("{x:.0}");
-        assert_eq!(summary(vec![Some(1.0), Some(3.0)], f), "2");
+        assert_eq!(summary(vec![Some(3.0), Some(1.0), Some(2.0)], f), "2");
         assert_eq!(
-            summary(vec![Some(1.0), None, Some(3.0)], f),
-            "2 (2 of 3 seeds)"
+            summary(vec![Some(1.0), None, Some(3.0), Some(2.0)], f),
+            "2 (3 of 4 seeds)"
         );
         assert_eq!(summary(vec![None, None], f), "—");
     }
