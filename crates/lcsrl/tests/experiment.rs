@@ -440,23 +440,35 @@ fn an_experiment_killed_at_random_moments_resumes_to_the_uninterrupted_numbers()
         state ^= state << 17;
         (state >> 11) as f64 / (1u64 << 53) as f64
     };
-    let cut = d.join("cut");
-    let mut hits = 0;
-    for _ in 0..3 {
-        let at = wall.mul_f64(0.15 + 0.7 * uniform());
-        let mut child = experiment_seeds(&cfg, &cut, "cube", "vio,lcs-rl", "1-2")
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        std::thread::sleep(at);
-        if let Ok(None) = child.try_wait() {
-            let _ = child.kill();
-            hits += 1;
-        }
-        let _ = child.wait();
-    }
-    assert!(hits >= 1, "no kill hit a running experiment");
+    let cuts: Vec<Duration> = (0..3)
+        .map(|_| wall.mul_f64(0.15 + 0.7 * uniform()))
+        .collect();
+    // A run can end sooner than the timed one (a warm cache, a quieter machine): when every
+    // kill came after the end, the same moments, halved, are tried again in a fresh directory,
+    // so that the comparison below always follows at least one real kill.
+    let mut tried = vec![];
+    let cut = (0..4)
+        .find_map(|attempt| {
+            let cut = d.join(format!("cut{attempt}"));
+            let mut hits = 0;
+            for c in &cuts {
+                let at = c.mul_f64(0.5f64.powi(attempt));
+                let mut child = experiment_seeds(&cfg, &cut, "cube", "vio,lcs-rl", "1-2")
+                    .stdout(Stdio::null())
+                    .stderr(Stdio::null())
+                    .spawn()
+                    .unwrap();
+                std::thread::sleep(at);
+                if let Ok(None) = child.try_wait() {
+                    let _ = child.kill();
+                    hits += 1;
+                }
+                let _ = child.wait();
+                tried.push(at);
+            }
+            (hits >= 1).then_some(cut)
+        })
+        .unwrap_or_else(|| panic!("no kill hit a running experiment ({tried:?})"));
     let o = experiment_seeds(&cfg, &cut, "cube", "vio,lcs-rl", "1-2")
         .output()
         .unwrap();

@@ -370,9 +370,22 @@ fn kills_at_random_moments_resume_to_the_uninterrupted_numbers() {
         let cuts: Vec<Duration> = (0..4)
             .map(|_| wall.mul_f64(0.1 + 0.8 * uniform()))
             .collect();
-        let cut = d.join(format!("{name}-cut"));
-        let hits = train_with_kills(cfg, &cut, 4, &cuts);
-        assert!(hits >= 1, "{name}: no kill hit a live run ({cuts:?})");
+        // A run can end sooner than the timed one (a warm cache, a quieter machine): when
+        // every kill came after the end, the same moments, halved, are tried again on a fresh
+        // directory, so that the comparison below always follows at least one real kill.
+        let mut tried = vec![];
+        let cut = (0..4)
+            .find_map(|attempt| {
+                let scaled: Vec<Duration> = cuts
+                    .iter()
+                    .map(|c| c.mul_f64(0.5f64.powi(attempt)))
+                    .collect();
+                let cut = d.join(format!("{name}-cut{attempt}"));
+                let hits = train_with_kills(cfg, &cut, 4, &scaled);
+                tried.push(scaled);
+                (hits >= 1).then_some(cut)
+            })
+            .unwrap_or_else(|| panic!("{name}: no kill hit a live run ({tried:?})"));
         assert_eq!(metrics(&cut), metrics(&full), "{name}");
         for f in ["model.json", "policy.json"] {
             assert_eq!(
