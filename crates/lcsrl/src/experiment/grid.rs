@@ -596,9 +596,8 @@ mod tests {
             assert_eq!(cfg.mpc.plan_cost.obj_yaw, Some(3.0), "{cell}");
             assert_eq!(cfg.mpc.plan_cost.final_obj_yaw, Some(15.0), "{cell}");
             assert!(cfg.ppo.keep_warmup_bounds && cfg.ppo.learn_bounds, "{cell}");
-            // The transfer's main phase starts from the cube's model at once.
-            let transfer = cell.contains("from-cube");
-            assert_eq!(cfg.ppo.warmup_minutes == 0.0, transfer, "{cell}");
+            // The box's transfer keeps its own warm-up (from the cube's LCS; issue 38).
+            assert_eq!(cfg.ppo.warmup_minutes, 6.0, "{cell}");
         }
         for cell in ["mug/lcs-rl/seed1", "cube/lcs-rl/seed1"] {
             assert_eq!(config(cell).0, "lcs-rl.toml", "{cell}");
@@ -608,7 +607,7 @@ mod tests {
         let c = &cells[find_cell(&cells, "wrench/lcs-rl/seed1").unwrap()];
         let cfg = learn::config::TrainConfig::from_file(c.config.as_ref().unwrap()).unwrap();
         assert_eq!(cfg.warmup.random_policy, learn::config::RandomPolicy::Push);
-        assert_eq!(cfg.ppo.warmup_minutes, 3.0);
+        assert_eq!((cfg.ppo.warmup_minutes, cfg.ppo.clip), (3.0, 0.3));
         let c = &cells[find_cell(&cells, "wrench/lcs-rl-from-cube/seed1").unwrap()];
         assert!(c
             .config
