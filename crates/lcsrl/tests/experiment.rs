@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant, SystemTime};
 
+mod common;
+
 const BIN: &str = env!("CARGO_BIN_EXE_lcsrl");
 
 fn tmpdir(name: &str) -> PathBuf {
@@ -433,42 +435,19 @@ fn an_experiment_killed_at_random_moments_resumes_to_the_uninterrupted_numbers()
         .unwrap();
     assert!(o.status.success(), "{}", text(&o));
     let wall = t.elapsed();
-    let mut state: u64 = 0x2545_f491_4f6c_dd1d;
-    let mut uniform = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut uniform = common::uniform(0x2545_f491_4f6c_dd1d);
     let cuts: Vec<Duration> = (0..3)
         .map(|_| wall.mul_f64(0.15 + 0.7 * uniform()))
         .collect();
-    // A run can end sooner than the timed one (a warm cache, a quieter machine): when every
-    // kill came after the end, the same moments, halved, are tried again in a fresh directory,
-    // so that the comparison below always follows at least one real kill.
-    let mut tried = vec![];
-    let cut = (0..4)
-        .find_map(|attempt| {
-            let cut = d.join(format!("cut{attempt}"));
-            let mut hits = 0;
-            for c in &cuts {
-                let at = c.mul_f64(0.5f64.powi(attempt));
-                let mut child = experiment_seeds(&cfg, &cut, "cube", "vio,lcs-rl", "1-2")
-                    .stdout(Stdio::null())
-                    .stderr(Stdio::null())
-                    .spawn()
-                    .unwrap();
-                std::thread::sleep(at);
-                if let Ok(None) = child.try_wait() {
-                    let _ = child.kill();
-                    hits += 1;
-                }
-                let _ = child.wait();
-                tried.push(at);
-            }
-            (hits >= 1).then_some(cut)
-        })
-        .unwrap_or_else(|| panic!("no kill hit a running experiment ({tried:?})"));
+    let cut = common::until_a_kill_hits(&cuts, "experiment", |k, moments| {
+        let cut = d.join(format!("cut{k}"));
+        let mut hits = 0;
+        for &at in moments {
+            let mut c = experiment_seeds(&cfg, &cut, "cube", "vio,lcs-rl", "1-2");
+            hits += usize::from(common::kill_after(&mut c, at));
+        }
+        (hits >= 1).then_some(cut)
+    });
     let o = experiment_seeds(&cfg, &cut, "cube", "vio,lcs-rl", "1-2")
         .output()
         .unwrap();

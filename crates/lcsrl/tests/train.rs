@@ -5,6 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+mod common;
+
 const BIN: &str = env!("CARGO_BIN_EXE_lcsrl");
 
 /// A short schedule: 2 random rollouts, then `iters` iterations of 2 MPC rollouts.
@@ -312,17 +314,9 @@ fn train_with_kills(cfg: &Path, out: &Path, seed: u64, cuts: &[Duration]) -> usi
         if !first {
             c.arg("--resume");
         }
-        let mut child = c
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap();
-        std::thread::sleep(at);
-        if let Ok(None) = child.try_wait() {
-            let _ = child.kill();
+        if common::kill_after(&mut c, at) {
             hits += 1;
         }
-        let _ = child.wait();
         // A kill before the first checkpoint leaves nothing to resume: start again.
         first = !out.join("checkpoint.json").is_file();
     }
@@ -354,13 +348,7 @@ fn kills_at_random_moments_resume_to_the_uninterrupted_numbers() {
         ),
     )
     .unwrap();
-    let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
-    let mut uniform = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut uniform = common::uniform(0x9e37_79b9_7f4a_7c15);
     for (name, cfg) in [("vio", &vio), ("lcs-rl", &rl)] {
         let full = d.join(format!("{name}-full"));
         let t = Instant::now();
@@ -370,22 +358,10 @@ fn kills_at_random_moments_resume_to_the_uninterrupted_numbers() {
         let cuts: Vec<Duration> = (0..4)
             .map(|_| wall.mul_f64(0.1 + 0.8 * uniform()))
             .collect();
-        // A run can end sooner than the timed one (a warm cache, a quieter machine): when
-        // every kill came after the end, the same moments, halved, are tried again on a fresh
-        // directory, so that the comparison below always follows at least one real kill.
-        let mut tried = vec![];
-        let cut = (0..4)
-            .find_map(|attempt| {
-                let scaled: Vec<Duration> = cuts
-                    .iter()
-                    .map(|c| c.mul_f64(0.5f64.powi(attempt)))
-                    .collect();
-                let cut = d.join(format!("{name}-cut{attempt}"));
-                let hits = train_with_kills(cfg, &cut, 4, &scaled);
-                tried.push(scaled);
-                (hits >= 1).then_some(cut)
-            })
-            .unwrap_or_else(|| panic!("{name}: no kill hit a live run ({tried:?})"));
+        let cut = common::until_a_kill_hits(&cuts, name, |k, moments| {
+            let cut = d.join(format!("{name}-cut{k}"));
+            (train_with_kills(cfg, &cut, 4, moments) >= 1).then_some(cut)
+        });
         assert_eq!(metrics(&cut), metrics(&full), "{name}");
         for f in ["model.json", "policy.json"] {
             assert_eq!(
