@@ -237,7 +237,8 @@ fn evaluation_goals_come_from_the_tasks_goal_range() {
 
 /// `lcsrl front`: every point of a grid's models evaluated once (a second run evaluates
 /// nothing and rewrites the same table), each point's figures those of `lcsrl eval` with the
-/// same budget, and the table, JSON and picture written.
+/// same budget, the run's own budget taken from its final evaluation, a run still training
+/// left out, and the table, JSON and picture written.
 #[test]
 fn the_front_evaluates_each_point_once_and_agrees_with_eval() {
     let d = tmpdir("front");
@@ -248,6 +249,51 @@ fn the_front_evaluates_each_point_once_and_agrees_with_eval() {
         std::fs::create_dir_all(&run).unwrap();
         std::fs::copy(&fixture, run.join("model.json")).unwrap();
     }
+    // Seed 1 is a run (its config.toml: the defaults, H = 5) with its final evaluation.
+    let run1 = d.join("grid/cube/lcs-rl/seed1");
+    std::fs::write(
+        run1.join("config.toml"),
+        "task = \"cube\"\nmethod = \"lcs-rl\"\n",
+    )
+    .unwrap();
+    ok(&Command::new(BIN)
+        .args([
+            "eval", "--goals", "3", "--seed", "100", "--quiet", "--model",
+        ])
+        .arg(run1.join("model.json"))
+        .arg("--json")
+        .arg(run1.join("final_eval.json"))
+        .output()
+        .unwrap());
+    // Seed 3 is still training: a real run's checkpoint with more minutes to go.
+    let run3 = d.join("grid/cube/lcs-rl/seed3");
+    let cfg = d.join("tiny.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "[warmup]\nrandom_rollouts = 2\nrandom_epochs = 20\nrollouts_per_iter = 2\n\
+             epochs_per_iter = 5\niterations = 1\n[ppo]\nrollouts_per_iter = 2\nepochs = 2\n\
+             minibatch = 20\nvalue_epochs = 3\nwarmup_minutes = {}\ntotal_minutes = {}\n\
+             [eval]\nn_goals = 3\n",
+            80.0 / 600.0,
+            120.0 / 600.0
+        ),
+    )
+    .unwrap();
+    ok(&Command::new(BIN)
+        .args([
+            "train", "--task", "cube", "--method", "lcs-rl", "--seed", "3", "--quiet",
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&run3)
+        .output()
+        .unwrap());
+    let ckpt = run3.join("checkpoint.json");
+    let mut c = json(&ckpt);
+    c["cfg"]["ppo"]["total_minutes"] = serde_json::json!(1.0);
+    std::fs::write(&ckpt, serde_json::to_string(&c).unwrap()).unwrap();
     let front = |extra: &[&str]| {
         let o = Command::new(BIN)
             .args([
@@ -255,9 +301,9 @@ fn the_front_evaluates_each_point_once_and_agrees_with_eval() {
                 "--tasks",
                 "cube",
                 "--seeds",
-                "1-2",
+                "1-3",
                 "--horizons",
-                "2,4",
+                "2,4,5",
             ])
             .args(["--goals", "3", "--grid"])
             .arg(d.join("grid"))
@@ -269,7 +315,25 @@ fn the_front_evaluates_each_point_once_and_agrees_with_eval() {
         ok(&o)
     };
     let first = front(&[]);
-    assert!(first.contains("4 points to evaluate"), "{first}");
+    assert!(first.contains("6 points to evaluate"), "{first}");
+    assert!(first.contains("seed3 (still training"), "{first}");
+    assert!(!d.join("out/cube/lcs-rl/seed3").exists());
+    // Seed 1's H = 5 is its final evaluation; seed 2's (the same model) evaluated agrees.
+    assert!(
+        first.contains("seed1/H5.json (the run's final_eval.json)"),
+        "{first}"
+    );
+    assert_eq!(
+        json(&d.join("out/cube/lcs-rl/seed1/H5.json")),
+        json(&run1.join("final_eval.json"))
+    );
+    for k in ["success_rate", "mean_pos_err", "mean_yaw_err"] {
+        assert_eq!(
+            json(&d.join("out/cube/lcs-rl/seed1/H5.json"))[k],
+            json(&d.join("out/cube/lcs-rl/seed2/H5.json"))[k],
+            "{k}"
+        );
+    }
     let point = d.join("out/cube/lcs-rl/seed2/H4.json");
     let table = json(&d.join("out/front.json"));
     let second = front(&[]);
@@ -277,7 +341,7 @@ fn the_front_evaluates_each_point_once_and_agrees_with_eval() {
     assert_eq!(json(&d.join("out/front.json")), table);
     assert!(d.join("out/front-cube.png").is_file() && d.join("out/front.md").is_file());
     let rows = table.as_array().unwrap();
-    assert_eq!(rows.len(), 2);
+    assert_eq!(rows.len(), 3);
     for r in rows {
         assert_eq!(r["seeds"], 2);
         // The two seeds are the same model: the interval is a point.

@@ -5,7 +5,8 @@
 //! (per-thread CPU measured in the loop; the median over seeds).
 //!
 //! ```text
-//! OUT/TASK/METHOD/seedS/H5.json   one `lcsrl eval --json` per point (resumable: kept)
+//! OUT/TASK/METHOD/seedS/H5.json   one `lcsrl eval --json` per point (resumable: kept; the
+//!                                  run's own budget copied from its final_eval.json)
 //! OUT/front.md, OUT/front.json    the table
 //! OUT/front-TASK.png              the picture, planning time on a log axis
 //! ```
@@ -16,7 +17,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::{Args, Parser};
 
+use learn::config::TrainConfig;
+
 use crate::cmd::eval::{self, EvalArgs};
+use crate::experiment::cell::{cell_state, CellState};
+use crate::experiment::final_eval;
 use crate::opts::Seeds;
 use crate::outln;
 
@@ -74,10 +79,11 @@ pub fn run(a: FrontArgs) -> Result<()> {
         "--grid {}: no such folder",
         a.grid.display()
     );
+    let planned = planned(&a)?;
     if !a.report_only {
-        evaluate(&a)?;
+        evaluate(&a, &planned)?;
     }
-    let points = read_points(&a)?;
+    let points = read_points(&planned)?;
     anyhow::ensure!(
         !points.is_empty(),
         "no point evaluated under {} (is {} a grid with final models?)",
@@ -104,16 +110,38 @@ pub fn run(a: FrontArgs) -> Result<()> {
     Ok(())
 }
 
+/// A run folder's final model, unless its run is still training (a checkpoint of an
+/// unfinished run: its model.json or ensemble is an intermediate one). A folder with a model and
+/// no checkpoint (a model copied in) is taken as it is.
+fn final_model(dir: &Path, file: &str) -> Result<Option<PathBuf>> {
+    let model = dir.join(file);
+    if !model.is_file() {
+        return Ok(None);
+    }
+    Ok(match cell_state(dir, None)? {
+        CellState::Partial { iter, total } => {
+            outln!(
+                "skipped       {} (still training: iteration {iter}/{total})",
+                dir.display()
+            );
+            None
+        }
+        CellState::Fresh | CellState::Finished => Some(model),
+    })
+}
+
+/// A point to evaluate: the model, the point's file, and `lcsrl eval`'s budget flag and value.
+type Planned = (PathBuf, PathBuf, &'static str, usize);
+
 /// The model file and the points of each (task, method, seed) of the grid.
-fn planned(a: &FrontArgs) -> Vec<(PathBuf, PathBuf, &'static str, usize)> {
+fn planned(a: &FrontArgs) -> Result<Vec<Planned>> {
     let mut v = Vec::new();
     for task in &a.tasks {
         for &s in &a.seeds.0 {
             let run = |m: &str| a.grid.join(task).join(m).join(format!("seed{s}"));
             let out =
                 |m: &str, b: String| a.out.join(task).join(m).join(format!("seed{s}")).join(b);
-            let model = run("lcs-rl").join("model.json");
-            if model.is_file() {
+            if let Some(model) = final_model(&run("lcs-rl"), "model.json")? {
                 for &h in &a.horizons {
                     v.push((
                         model.clone(),
@@ -123,8 +151,7 @@ fn planned(a: &FrontArgs) -> Vec<(PathBuf, PathBuf, &'static str, usize)> {
                     ));
                 }
             }
-            let ens = run("pddm").join("ensemble.safetensors");
-            if ens.is_file() {
+            if let Some(ens) = final_model(&run("pddm"), "ensemble.safetensors")? {
                 for &n in &a.samples {
                     v.push((
                         ens.clone(),
@@ -136,16 +163,57 @@ fn planned(a: &FrontArgs) -> Vec<(PathBuf, PathBuf, &'static str, usize)> {
             }
         }
     }
-    v
+    Ok(v)
+}
+
+/// The run's own final evaluation (CELL/final_eval.json, `lcsrl experiment`'s), if it is this
+/// point: of the same model on the same goals, with the planner settings the point's
+/// evaluation would use (the run's configuration at this horizon or sample count).
+fn same_as_final_eval(model: &Path, flag: &str, value: usize, goals: usize) -> Option<PathBuf> {
+    let dir = model.parent()?;
+    let c = final_eval::cached(dir, Some(goals))?;
+    debug_assert_eq!(c.goals, goals);
+    let file = dir.join(final_eval::FILE);
+    let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).ok()?).ok()?;
+    r["plan_cpu_ms"].as_f64()?;
+    let cfg = TrainConfig::from_file(&dir.join("config.toml")).ok()?;
+    let same = if flag == "--horizon" {
+        // The cost weights come from the run's policy file in both evaluations.
+        let mut mpc = cfg.mpc.clone();
+        mpc.horizon = value;
+        let mut want = serde_json::to_value(&mpc).ok()?;
+        let mut got = r["mpc"].clone();
+        for v in [&mut want, &mut got] {
+            v.as_object_mut()?.remove("plan_cost");
+        }
+        r["planner"] == "lcs-mpc" && got == want
+    } else {
+        let mut pddm = cfg.pddm.clone();
+        pddm.samples = value;
+        r["planner"] == "mppi" && r["pddm"] == serde_json::to_value(&pddm).ok()?
+    };
+    same.then_some(file)
 }
 
 /// Evaluates every point not yet on disk (in this process, one after another; each
-/// evaluation is parallel over its episodes).
-fn evaluate(a: &FrontArgs) -> Result<()> {
-    let todo: Vec<_> = planned(a).into_iter().filter(|p| !p.1.is_file()).collect();
+/// evaluation is parallel over its episodes); a point that is its run's final evaluation is
+/// copied from it.
+fn evaluate(a: &FrontArgs, planned: &[Planned]) -> Result<()> {
+    let todo: Vec<_> = planned.iter().filter(|p| !p.1.is_file()).collect();
     outln!("front         {} points to evaluate", todo.len());
     for (i, (model, json, flag, value)) in todo.iter().enumerate() {
         std::fs::create_dir_all(json.parent().expect("a point's folder"))?;
+        if let Some(fe) = same_as_final_eval(model, flag, *value, a.goals) {
+            std::fs::copy(&fe, json)?;
+            outln!(
+                "[{}/{}]        {} (the run's {})",
+                i + 1,
+                todo.len(),
+                json.display(),
+                final_eval::FILE
+            );
+            continue;
+        }
         let part = json.with_extension("part.json");
         let mut args = EvalOnly::try_parse_from([
             "eval".into(),
@@ -174,13 +242,14 @@ fn evaluate(a: &FrontArgs) -> Result<()> {
     Ok(())
 }
 
-fn read_points(a: &FrontArgs) -> Result<Vec<Point>> {
+fn read_points(planned: &[Planned]) -> Result<Vec<Point>> {
     let mut v = Vec::new();
-    for (_, json, flag, size) in planned(a) {
+    for (_, json, flag, size) in planned {
+        let (flag, size) = (*flag, *size);
         if !json.is_file() {
             continue;
         }
-        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json)?)
+        let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(json)?)
             .with_context(|| format!("{}: not an evaluation", json.display()))?;
         let num = |k: &str| {
             r[k].as_f64()
