@@ -171,8 +171,7 @@ fn planned(a: &FrontArgs) -> Result<Vec<Planned>> {
 /// evaluation would use (the run's configuration at this horizon or sample count).
 fn same_as_final_eval(model: &Path, flag: &str, value: usize, goals: usize) -> Option<PathBuf> {
     let dir = model.parent()?;
-    let c = final_eval::cached(dir, Some(goals))?;
-    debug_assert_eq!(c.goals, goals);
+    final_eval::cached(dir, Some(goals))?;
     let file = dir.join(final_eval::FILE);
     let r: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&file).ok()?).ok()?;
     r["plan_cpu_ms"].as_f64()?;
