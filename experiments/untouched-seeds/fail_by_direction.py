@@ -1,9 +1,18 @@
 """Success of an evaluation by goal direction, from `lcsrl eval ... --episodes FILE.jsonl`
-(one episode per line: goal [x, y, yaw], success): per goal quadrant, sign of the yaw and
-distance. Usage: python3 experiments/untouched-seeds/fail_by_direction.py FILE.jsonl [FILE.jsonl ...]"""
-import json, math, sys
+(one episode per line: goal [x, y, yaw], success, final_pos_err, final_yaw_err): per goal
+quadrant, sign and size of the goal's yaw and distance, and how the failures miss (the
+position beyond success_pos, the yaw beyond success_yaw, or both; the paper's 2 cm and 0.2 rad
+unless given). Usage: python3 experiments/untouched-seeds/fail_by_direction.py
+[--pos 0.02] [--yaw 0.2] FILE.jsonl [FILE.jsonl ...]"""
+import argparse, json, math
 
-for path in sys.argv[1:]:
+ap = argparse.ArgumentParser()
+ap.add_argument("--pos", type=float, default=0.02)
+ap.add_argument("--yaw", type=float, default=0.2)
+ap.add_argument("files", nargs="+")
+args = ap.parse_args()
+
+for path in args.files:
     eps = [json.loads(l) for l in open(path)]
 
     def rate(f):
@@ -17,5 +26,15 @@ for path in sys.argv[1:]:
           rate(lambda e: g(e)[0] > 0 and g(e)[1] > 0), rate(lambda e: g(e)[0] < 0 and g(e)[1] > 0),
           rate(lambda e: g(e)[0] < 0 and g(e)[1] < 0), rate(lambda e: g(e)[0] > 0 and g(e)[1] < 0))
     print("  yaw > 0 / < 0:", rate(lambda e: g(e)[2] > 0), rate(lambda e: g(e)[2] < 0))
+    print("  |yaw| < 0.2 / 0.2-0.35 / >= 0.35 rad:", rate(lambda e: abs(g(e)[2]) < 0.2),
+          rate(lambda e: 0.2 <= abs(g(e)[2]) < 0.35), rate(lambda e: abs(g(e)[2]) >= 0.35))
     print("  distance < 3 / 3-6 / >= 6 cm:", rate(lambda e: r(e) < 0.03),
           rate(lambda e: 0.03 <= r(e) < 0.06), rate(lambda e: r(e) >= 0.06))
+    if eps and "final_pos_err" in eps[0]:
+        fails = [e for e in eps if not e["success"]]
+        pos = lambda e: e["final_pos_err"] > args.pos
+        yaw = lambda e: abs(e["final_yaw_err"]) > args.yaw
+        print("  failures: position only / yaw only / both:",
+              sum(1 for e in fails if pos(e) and not yaw(e)),
+              sum(1 for e in fails if yaw(e) and not pos(e)),
+              sum(1 for e in fails if pos(e) and yaw(e)))
