@@ -2,9 +2,11 @@
 (one episode per line: goal [x, y, yaw], success, final_pos_err, final_yaw_err): per goal
 quadrant, sign and size of the goal's yaw and distance, and how the failures miss (the
 position beyond success_pos, the yaw beyond success_yaw, or both; the paper's 2 cm and 0.2 rad
-unless given). Usage: python3 experiments/untouched-seeds/fail_by_direction.py
+unless given), and how far the object turns toward large yaw goals (|yaw| >= 0.35 rad): the
+median over those episodes of (yaw_T - yaw_0) / (goal yaw - yaw_0), 0 for an object that does
+not turn, 1 for a turn completed. Usage: python3 experiments/untouched-seeds/fail_by_direction.py
 [--pos 0.02] [--yaw 0.2] FILE.jsonl [FILE.jsonl ...]"""
-import argparse, json, math
+import argparse, json, math, statistics
 
 ap = argparse.ArgumentParser()
 ap.add_argument("--pos", type=float, default=0.02)
@@ -38,3 +40,7 @@ for path in args.files:
               sum(1 for e in fails if pos(e) and not yaw(e)),
               sum(1 for e in fails if yaw(e) and not pos(e)),
               sum(1 for e in fails if pos(e) and yaw(e)))
+        big = [e for e in eps if abs(g(e)[2]) >= 0.35 and "states" in e]
+        if big:
+            frac = [(e["states"][-1][2] - e["states"][0][2]) / (g(e)[2] - e["states"][0][2]) for e in big]
+            print(f"  turn toward |yaw| >= 0.35 rad goals: median fraction {statistics.median(frac):.2f} ({len(big)})")
