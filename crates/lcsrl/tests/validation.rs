@@ -74,6 +74,11 @@ fn every_bad_configuration_value_is_refused_naming_key_file_and_range() {
             "[1, ",
         ),
         (
+            "[warmup]\ncollect_yaw_scale = 0",
+            "warmup.collect_yaw_scale",
+            "(0, 100]",
+        ),
+        (
             "[warmup]\nexplore_std = -0.1",
             "warmup.explore_std",
             "[0, 1]",

@@ -186,6 +186,13 @@ pub struct Warmup {
     /// Std of the Gaussian exploration noise added to MPC actions during collection (m).
     #[option(default = 0.0, range = "[0.0, 1.0]")]
     pub explore_std: f64,
+    /// The MPC that collects the warm-up's rollouts weighs the object's yaw (`obj_yaw` and
+    /// `final_obj_yaw` of the planner's weights, `[mpc.plan_cost]` on the task's) this many
+    /// times, so that it attempts the goals' turns and its data hold them. Only the
+    /// collection: the evaluations, the main phase and the saved model plan with the weights
+    /// unscaled (issue 38).
+    #[option(default = 1.0, range = "(0.0, 100.0]")]
+    pub collect_yaw_scale: f64,
     /// Trust-region input bounds: mean ± k_std·growth^iter × std of the buffer's actions,
     /// intersected with the robot's bounds. `false` uses the robot's bounds alone.
     #[option(default = true)]

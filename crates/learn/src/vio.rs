@@ -178,6 +178,9 @@ impl VioRun {
                 noise_seed: None,
             })
             .collect();
+        // The collecting planner's yaw weights (warmup.collect_yaw_scale; none: the planner's).
+        let collect_mpc = (w.collect_yaw_scale != 1.0)
+            .then(|| collect_settings(&self.cfg.mpc, task, w.collect_yaw_scale));
         let behaviour = if i == 0 {
             match w.random_policy {
                 crate::config::RandomPolicy::Uniform => Behaviour::Random,
@@ -186,7 +189,7 @@ impl VioRun {
         } else {
             Behaviour::Mpc {
                 lcs: &lcs_now,
-                settings: &self.cfg.mpc,
+                settings: collect_mpc.as_ref().unwrap_or(&self.cfg.mpc),
                 bounds: &bounds,
                 explore_std: w.explore_std,
             }
@@ -239,5 +242,38 @@ impl VioRun {
 impl crate::run::Checkpoint for VioRun {
     fn check_restored(&self) -> Result<(), String> {
         crate::run::check_theta_len(&self.cfg, self.theta.len())
+    }
+}
+
+/// `mpc` with the planner's yaw weights (`[mpc.plan_cost]` on the task's) times `scale`.
+fn collect_settings(
+    mpc: &crate::config::MpcSettings,
+    task: &Task,
+    scale: f64,
+) -> crate::config::MpcSettings {
+    let mut m = mpc.clone();
+    let w = m.plan_cost.apply(&task.cost);
+    m.plan_cost.obj_yaw = Some(w.obj_yaw * scale);
+    m.plan_cost.final_obj_yaw = Some(w.final_obj_yaw * scale);
+    m
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn collecting_planner_scales_the_yaw_weights_alone() {
+        let task = Task::builtin("wrench").unwrap();
+        let mut mpc = crate::config::MpcSettings::default();
+        mpc.plan_cost.obj_yaw = Some(0.5);
+        let base = mpc.plan_cost.apply(&task.cost);
+        let scaled = collect_settings(&mpc, &task, 3.0).plan_cost.apply(&task.cost);
+        assert_eq!(scaled.obj_yaw, 1.5);
+        assert_eq!(scaled.final_obj_yaw, 3.0 * task.cost.final_obj_yaw);
+        let unyaw = |w: &trifinger::CostWeights| {
+            [w.tip_obj, w.obj_pos, w.u, w.final_tip_obj, w.final_obj_pos]
+        };
+        assert_eq!(unyaw(&scaled), unyaw(&base));
     }
 }
