@@ -268,7 +268,9 @@ mod tests {
         let mut mpc = crate::config::MpcSettings::default();
         mpc.plan_cost.obj_yaw = Some(0.5);
         let base = mpc.plan_cost.apply(&task.cost);
-        let scaled = collect_settings(&mpc, &task, 3.0).plan_cost.apply(&task.cost);
+        let scaled = collect_settings(&mpc, &task, 3.0)
+            .plan_cost
+            .apply(&task.cost);
         assert_eq!(scaled.obj_yaw, 1.5);
         assert_eq!(scaled.final_obj_yaw, 3.0 * task.cost.final_obj_yaw);
         let unyaw = |w: &trifinger::CostWeights| {

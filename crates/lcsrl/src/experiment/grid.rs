@@ -608,6 +608,7 @@ mod tests {
         let cfg = learn::config::TrainConfig::from_file(c.config.as_ref().unwrap()).unwrap();
         assert_eq!(cfg.warmup.random_policy, learn::config::RandomPolicy::Push);
         assert_eq!((cfg.ppo.warmup_minutes, cfg.ppo.clip), (3.0, 0.3));
+        assert_eq!(cfg.warmup.collect_yaw_scale, 3.0);
         let c = &cells[find_cell(&cells, "wrench/lcs-rl-from-cube/seed1").unwrap()];
         assert!(c
             .config
