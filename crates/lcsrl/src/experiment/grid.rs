@@ -609,6 +609,7 @@ mod tests {
         assert_eq!(cfg.warmup.random_policy, learn::config::RandomPolicy::Push);
         assert_eq!((cfg.ppo.warmup_minutes, cfg.ppo.clip), (3.0, 0.3));
         assert_eq!(cfg.warmup.collect_yaw_scale, 3.0);
+        assert_eq!(cfg.warmup.explore_std, 0.002);
         let c = &cells[find_cell(&cells, "wrench/lcs-rl-from-cube/seed1").unwrap()];
         assert!(c
             .config
