@@ -121,7 +121,7 @@ pub fn violation_throughput(cfg: &ThroughputConfig) -> Result<ThroughputReport, 
         })?;
         let mut sorted = times.clone();
         sorted.sort_by(f64::total_cmp);
-        let median = sorted[sorted.len() / 2];
+        let median = median_of_sorted(&sorted);
         rows.push(ThroughputRow {
             model: name.into(),
             transitions_per_s: cfg.batch as f64 / median,
@@ -143,7 +143,7 @@ pub fn violation_throughput(cfg: &ThroughputConfig) -> Result<ThroughputReport, 
             }
         }
         times.sort_by(f64::total_cmp);
-        Ok(times[times.len() / 2])
+        Ok(median_of_sorted(&times))
     })?;
     Ok(ThroughputReport {
         epoch_ms,
@@ -160,6 +160,16 @@ pub fn violation_throughput(cfg: &ThroughputConfig) -> Result<ThroughputReport, 
 
 fn models_first(dims: LcsDims, seed: u64) -> LcsParams {
     LcsParams::random(dims, 0.1, false, 0.3, seed + 2)
+}
+
+/// The median of a sorted, non-empty sample (the mean of the two middles for an even count).
+fn median_of_sorted(v: &[f64]) -> f64 {
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    }
 }
 
 #[cfg(test)]

@@ -24,6 +24,7 @@ use trifinger::{Goal, Task};
 use crate::config::MpcSettings;
 use crate::eval::evaluate_episodes;
 use crate::policy::{Bounds, MpcPolicy};
+use crate::stats::percentile;
 use crate::LearnError;
 
 /// A learned model to benchmark on.
@@ -103,11 +104,6 @@ pub struct LoopReport {
     pub rows: Vec<LoopRow>,
     pub vjp: Vec<VjpRow>,
     pub config: LoopBenchConfig,
-}
-
-/// Nearest-rank percentile (NaN for an empty sample).
-fn percentile(xs: &[f64], p: f64) -> f64 {
-    crate::synthbench::percentile(xs, p)
 }
 
 /// An episode's goal and its states x_0 .. x_T.

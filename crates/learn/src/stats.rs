@@ -18,13 +18,32 @@ pub fn wilson95(k: usize, n: usize) -> [f64; 2] {
     [(centre - half).max(0.0), (centre + half).min(1.0)]
 }
 
-/// The median, the upper of the two middle values for an even count (NaN for none; sorts `v`).
+/// The median, the mean of the two middle values for an even count (NaN for none; sorts `v`).
 pub fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    quantile_of_sorted(v, 0.5)
+}
+
+/// The p-th percentile (p in 0..=100) with linear interpolation between the closest ranks,
+/// numpy's default: p = 50 is the median (NaN for an empty sample).
+pub fn percentile(xs: &[f64], p: f64) -> f64 {
+    let mut v = xs.to_vec();
+    v.sort_by(f64::total_cmp);
+    quantile_of_sorted(&v, p / 100.0)
+}
+
+/// The q-quantile (q in 0..=1) of a sorted sample, interpolated between the closest ranks.
+fn quantile_of_sorted(v: &[f64], q: f64) -> f64 {
     if v.is_empty() {
         return f64::NAN;
     }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    let h = q.clamp(0.0, 1.0) * (v.len() - 1) as f64;
+    let (lo, hi) = (h.floor() as usize, h.ceil() as usize);
+    if lo == hi {
+        v[lo]
+    } else {
+        v[lo] + (h - lo as f64) * (v[hi] - v[lo])
+    }
 }
 
 /// The 97.5% quantile of Student's t with `df` degrees of freedom (NaN for df = 0).
@@ -101,9 +120,23 @@ mod tests {
     }
 
     #[test]
-    fn median_is_the_middle_or_the_upper_middle() {
+    fn median_is_the_middle_or_the_mean_of_the_two_middles() {
         assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&mut [4.0, 1.0, 2.0, 3.0]), 3.0);
+        assert_eq!(median(&mut [4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert_eq!(median(&mut [7.0]), 7.0);
+        assert_eq!(median(&mut [0.6, 0.2]), 0.4);
+    }
+
+    #[test]
+    fn percentile_interpolates_between_ranks_as_numpy() {
+        // numpy.percentile([1, 2, 3, 4, 10], [0, 50, 90, 100]) = [1, 3, 7.6, 10].
+        let xs = [10.0, 1.0, 3.0, 2.0, 4.0];
+        assert_eq!(percentile(&xs, 0.0), 1.0);
+        assert_eq!(percentile(&xs, 50.0), 3.0);
+        assert!((percentile(&xs, 90.0) - 7.6).abs() < 1e-12);
+        assert_eq!(percentile(&xs, 100.0), 10.0);
+        assert_eq!(percentile(&[4.0, 1.0], 50.0), 2.5);
+        assert!(percentile(&[], 50.0).is_nan());
         assert!(median(&mut []).is_nan());
     }
 

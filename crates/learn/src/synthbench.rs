@@ -21,6 +21,7 @@ use mpc::{MpcError, MpcSolution, MpcSolver, NativeSolver};
 use mpc::instances::{pusher_initial_state, pusher_params};
 
 use crate::fixtures::trifinger_problem;
+use crate::stats::percentile;
 
 /// Benchmark settings.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -75,17 +76,6 @@ pub struct Report {
     /// Share of the states where the two agree within 1e-6.
     pub agree_fraction: f64,
     pub config: BenchConfig,
-}
-
-/// Nearest-rank percentile of a sample (p in 0..=100).
-pub fn percentile(xs: &[f64], p: f64) -> f64 {
-    if xs.is_empty() {
-        return f64::NAN;
-    }
-    let mut v = xs.to_vec();
-    v.sort_by(|a, b| a.total_cmp(b));
-    let k = ((p / 100.0) * (v.len() - 1) as f64).round() as usize;
-    v[k.min(v.len() - 1)]
 }
 
 fn stats(times: &[f64], iters: &[f64], failures: usize) -> SolverStats {

@@ -23,12 +23,3 @@ pub fn run(b: Bench) -> anyhow::Result<()> {
         Bench::Pddm(a) => super::bench_pddm::run(a),
     }
 }
-
-/// Median and p-th percentile (nearest rank) of a sample, in the sample's units.
-pub fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let k = ((p / 100.0) * (sorted.len() - 1) as f64).round() as usize;
-    sorted[k.min(sorted.len() - 1)]
-}

@@ -11,10 +11,10 @@ use trifinger::Env;
 
 use lcs::io::write_atomic;
 
-use super::bench::percentile;
 use super::rollout::{PolicyKind, Scripted};
 use super::train::load_task;
 use crate::files::check_writable_file;
+use learn::stats::percentile;
 
 #[derive(Args, Debug)]
 pub struct EnvArgs {

@@ -20,8 +20,8 @@ use learn::pddm::{Ensemble, Forward, PddmSettings};
 use learn::stats::median;
 use trifinger::Env;
 
-use super::bench::percentile;
 use super::train::load_task;
+use learn::stats::percentile;
 
 #[derive(Args, Debug)]
 pub struct PddmArgs {
