@@ -145,6 +145,60 @@ impl Mlp {
         h
     }
 
+    /// The forward pass on `n` rows through candle's own matrix kernel (`gemm`, one thread),
+    /// without candle's tensors: the products, bias additions and ReLUs of candle's `matmul`,
+    /// `broadcast_add` and `relu` on one thread, hence the same bits (a test checks against
+    /// candle), without a tensor per call and without candle's thread pools, whose spinning
+    /// workers compete with the evaluation's own parallel episodes (docs/benchmarks.md).
+    pub fn forward_gemm(&self, input: &[f32], n: usize) -> Vec<f32> {
+        let mut h = input[..n * self.n_in()].to_vec();
+        let layers = self.weights.len();
+        for l in 0..layers {
+            let (k, fo) = (self.sizes[l], self.sizes[l + 1]);
+            let mut out = vec![0f32; n * fo];
+            if n > 0 {
+                // SAFETY: `out` is n × fo, `h` n × k and the weights k × fo, all row-major and
+                // contiguous (checked by `Ensemble::validate` and the lengths above); `out` is
+                // written, not read (read_dst = false), as candle calls it.
+                unsafe {
+                    gemm::gemm(
+                        n,
+                        fo,
+                        k,
+                        out.as_mut_ptr(),
+                        1,
+                        fo as isize,
+                        false,
+                        h.as_ptr(),
+                        1,
+                        k as isize,
+                        self.weights[l].as_ptr(),
+                        1,
+                        fo as isize,
+                        0.0,
+                        1.0,
+                        false,
+                        false,
+                        false,
+                        gemm::Parallelism::None,
+                    )
+                }
+            }
+            for row in out.chunks_exact_mut(fo) {
+                for (o, b) in row.iter_mut().zip(&self.biases[l]) {
+                    *o += *b;
+                }
+            }
+            if l + 1 < layers {
+                for v in &mut out {
+                    *v = v.max(0.0);
+                }
+            }
+            h = out;
+        }
+        h
+    }
+
     /// The layers as candle variables (for training) .
     fn to_vars(&self, dev: &Device) -> Result<Vec<(Var, Var)>, LearnError> {
         (0..self.weights.len())
@@ -171,7 +225,9 @@ impl Mlp {
     }
 }
 
-/// One member's raw (normalised) output by candle.
+/// One member's raw (normalised) output by candle's tensors: the reference of
+/// [`Mlp::forward_gemm`].
+#[cfg(test)]
 fn forward_member_candle(m: &Mlp, inp: Vec<f32>, n: usize) -> candle_core::Result<Vec<f32>> {
     let dev = Device::Cpu;
     let input = Tensor::from_vec(inp, (n, m.n_in()), &dev)?;
@@ -400,7 +456,8 @@ impl Ensemble {
     /// The next states predicted by every member for `n` rows, member m starting from its own
     /// states `xs[m]` (`n × nx`, row-major, physical units) under the common actions `u`
     /// (`n × nu`): `out[m]` is member m's `n × nx`. `candle` selects the backend of the matrix
-    /// products (same weights; results agree to f32 rounding).
+    /// products: candle's kernel ([`Mlp::forward_gemm`]) or the plain loop (same weights;
+    /// results agree to f32 rounding).
     pub fn predict_members(
         &self,
         xs: &[&[f64]],
@@ -420,7 +477,7 @@ impl Ensemble {
                     self.push_input(&x[r * nx..(r + 1) * nx], &u[r * nu..(r + 1) * nu], &mut inp);
                 }
                 let raw = if candle {
-                    forward_member_candle(m, inp, n).expect("candle forward pass on checked shapes")
+                    m.forward_gemm(&inp, n)
                 } else {
                     m.forward_rust(&inp, n)
                 };
@@ -547,5 +604,42 @@ impl Ensemble {
         };
         e.validate().map_err(bad)?;
         Ok(e)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The planner's forward pass through candle's kernel repeats candle's tensors to the bit,
+    /// at the planner's shapes (N = 700 rows, 250 × 250) and at odd ones.
+    #[test]
+    fn forward_gemm_is_candle_to_the_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for (sizes, n) in [
+            (vec![25, 250, 250, 16], 700),
+            (vec![25, 250, 250, 16], 1),
+            (vec![3, 5, 2], 33),
+            (vec![4, 7], 0),
+        ] {
+            let m = Mlp::random(&sizes, &mut rng);
+            let x: Vec<f32> = (0..n * sizes[0])
+                .map(|_| rng.random_range(-3.0..3.0))
+                .collect();
+            let by_candle = forward_member_candle(&m, x.clone(), n).unwrap();
+            let by_gemm = m.forward_gemm(&x, n);
+            assert_eq!(by_candle.len(), by_gemm.len());
+            let differ = by_candle
+                .iter()
+                .zip(&by_gemm)
+                .filter(|(a, b)| a.to_bits() != b.to_bits())
+                .count();
+            assert_eq!(differ, 0, "{sizes:?} × {n}: {differ} outputs differ");
+            // The plain loop sums in another order: equal to f32 rounding only.
+            let by_loop = m.forward_rust(&x, n);
+            for (a, b) in by_gemm.iter().zip(&by_loop) {
+                assert!((a - b).abs() <= 1e-4 * (1.0 + a.abs()), "{a} vs {b}");
+            }
+        }
     }
 }

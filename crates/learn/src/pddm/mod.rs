@@ -13,11 +13,15 @@
 //! data.
 //!
 //! Training uses candle (candle-core/candle-nn 0.11.1). The planner's batched forward pass
-//! (N × K MLP evaluations per horizon step) runs either through candle or through a plain
-//! Rust loop over the same `f32` weights (`pddm.forward = "candle" | "rust"`); both were
-//! measured with `lcsrl bench pddm` (docs/benchmarks.md) and the default is the faster one there:
-//! `candle` (its gemm kernels beat the auto-vectorised plain loop several times over at
-//! N = 700, rows × 250 × 250).
+//! (N × K MLP evaluations per horizon step) runs either through candle's matrix kernel, the
+//! `gemm` crate called directly on one thread ([`Mlp::forward_gemm`](ensemble::Mlp::forward_gemm),
+//! the same bits as candle's tensors), or through a plain Rust loop over the same `f32`
+//! weights (`pddm.forward = "candle" | "rust"`); both were measured with `lcsrl bench pddm`
+//! (docs/benchmarks.md) and the default is the faster one there: `candle` (its gemm kernels
+//! beat the auto-vectorised plain loop several times over at N = 700, rows × 250 × 250).
+//! Evaluations and rollouts run their episodes in parallel, one planner per thread: candle's
+//! tensors there would nest its own thread pools inside, whose spinning workers took half the
+//! CPU of a 2-thread evaluation.
 //!
 //! Every random draw comes from generators seeded by (seed, purpose, iteration, index), and
 //! the run's state between iterations is [`PddmRun`]'s fields (ensemble weights as `f32`,
@@ -82,7 +86,8 @@ pub struct PddmSettings {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Forward {
-    /// candle's batched matrix products (the faster one measured, docs/benchmarks.md).
+    /// candle's batched matrix kernel (`gemm`, one thread per planner; the faster one
+    /// measured, docs/benchmarks.md).
     Candle,
     /// A plain Rust loop.
     Rust,
