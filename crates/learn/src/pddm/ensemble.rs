@@ -155,11 +155,15 @@ impl Mlp {
         let layers = self.weights.len();
         for l in 0..layers {
             let (k, fo) = (self.sizes[l], self.sizes[l + 1]);
+            assert!(
+                self.weights[l].len() == k * fo && self.biases[l].len() == fo,
+                "layer {l}: weights and biases do not match sizes {k} × {fo}"
+            );
             let mut out = vec![0f32; n * fo];
             if n > 0 {
-                // SAFETY: `out` is n × fo, `h` n × k and the weights k × fo, all row-major and
-                // contiguous (checked by `Ensemble::validate` and the lengths above); `out` is
-                // written, not read (read_dst = false), as candle calls it.
+                // SAFETY: `out` is n × fo, `h` n × k and the weights k × fo (asserted above),
+                // all row-major and contiguous; `out` is written, not read (read_dst = false),
+                // as candle calls it.
                 unsafe {
                     gemm::gemm(
                         n,
