@@ -235,6 +235,82 @@ fn evaluation_goals_come_from_the_tasks_goal_range() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// A `--json` evaluation killed part-way resumes from its journal (FILE.partial): the same
+/// command evaluates only the goals not journaled, with another thread count, and writes the
+/// episodes and figures of an evaluation never killed; the journal goes with the record.
+#[test]
+fn a_killed_evaluation_resumes_from_its_journal_with_the_same_result() {
+    let d = tmpdir("eval-resume");
+    let model =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("fixtures/bench/cube-lcsrl-seed1.model.json");
+    let eval = |name: &str, threads: &str| {
+        let mut c = Command::new(BIN);
+        c.args([
+            "eval",
+            "--task",
+            "cube",
+            "--goals",
+            "40",
+            "--seed",
+            "5",
+            "--chunk-goals",
+            "2",
+        ])
+        .arg("--model")
+        .arg(&model)
+        .arg("--json")
+        .arg(d.join(format!("{name}.json")))
+        .arg("--episodes")
+        .arg(d.join(format!("{name}.jsonl")))
+        .env("RAYON_NUM_THREADS", threads);
+        c
+    };
+    ok(&eval("whole", "1").output().unwrap());
+
+    let partial = d.join("killed.json.partial");
+    let mut child = eval("killed", "2")
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = std::time::Instant::now();
+    // Killed once the journal holds its header and two chunks.
+    while std::fs::read_to_string(&partial).map_or(0, |t| t.lines().count()) < 3 {
+        if let Some(status) = child.try_wait().unwrap() {
+            panic!("the evaluation ended ({status}) before it could be killed part-way");
+        }
+        assert!(started.elapsed().as_secs() < 300, "no chunk journaled");
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(
+        !d.join("killed.json").exists(),
+        "a killed evaluation writes no record"
+    );
+
+    let out = ok(&eval("killed", "1").output().unwrap());
+    assert!(out.contains("resuming after"), "{out}");
+    assert!(!partial.exists(), "the journal goes with the record");
+    let read = |f: &str| std::fs::read_to_string(d.join(f)).unwrap();
+    assert_eq!(
+        read("whole.jsonl"),
+        read("killed.jsonl"),
+        "the same episodes"
+    );
+    let (a, b) = (json(&d.join("whole.json")), json(&d.join("killed.json")));
+    for k in [
+        "success_rate",
+        "ci95",
+        "mean_pos_err",
+        "mean_yaw_err",
+        "n_goals",
+        "mpc_failures",
+    ] {
+        assert_eq!(a[k], b[k], "{k}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 /// `lcsrl front`: every point of a grid's models evaluated once (a second run evaluates
 /// nothing and rewrites the same table), each point's figures those of `lcsrl eval` with the
 /// same budget, the run's own budget taken from its final evaluation, a run still training

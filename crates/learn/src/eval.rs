@@ -88,7 +88,20 @@ pub fn evaluate_timed(
     LearnError,
 > {
     let specs = eval_specs(seed, n_goals, &task.goal);
-    let (eps, cpu) = crate::collect::collect_timed(
+    let (eps, cpu) = episodes_timed(task, lcs, settings, bounds, &specs)?;
+    Ok((summarise(&eps), eps, cpu))
+}
+
+/// The LCS-MPC policy (no exploration noise) on the episodes `specs` (a goal set, or part of
+/// one: each episode is a function of its spec alone), with the loop's CPU.
+pub fn episodes_timed(
+    task: &Task,
+    lcs: &lcs::Lcs,
+    settings: &MpcSettings,
+    bounds: &Bounds,
+    specs: &[EpisodeSpec],
+) -> Result<(Vec<crate::buffer::Episode>, crate::collect::StepCpu), LearnError> {
+    crate::collect::collect_timed(
         task,
         Behaviour::Mpc {
             lcs,
@@ -96,9 +109,8 @@ pub fn evaluate_timed(
             bounds,
             explore_std: 0.0,
         },
-        &specs,
-    )?;
-    Ok((summarise(&eps), eps, cpu))
+        specs,
+    )
 }
 
 /// The evaluation of training: on the run's fixed goal set after iteration `completed`

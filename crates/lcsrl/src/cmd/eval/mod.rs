@@ -7,17 +7,20 @@
 //! `RUN/policy.json`. A `--task` other than the run's is refused unless `--other-task` says it
 //! is meant. The output and the JSON say where each setting came from.
 //!
+//! With `--json FILE` the goals run in chunks journaled to FILE.partial, so that the same
+//! command resumes a killed evaluation with the same result (`journal`).
+//!
 //! The command here; the run and settings a model comes with in `provenance`, the bounds and
 //! policy files in `bounds`, the printed summary and the JSON record in `output`.
 
 use crate::outln;
 use std::path::{Path, PathBuf};
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 
 use learn::config::MpcSettings;
-use learn::eval::{eval_specs, evaluate_timed, summarise};
+use learn::eval::{episodes_timed, eval_specs, summarise};
 use learn::pddm::{collect_mppi, Ensemble};
 use learn::policy::Bounds;
 
@@ -25,6 +28,7 @@ use super::train::is_task_file;
 use crate::files::{check_outputs, check_writable_file};
 
 mod bounds;
+mod journal;
 mod output;
 mod provenance;
 
@@ -81,9 +85,14 @@ pub struct EvalArgs {
     /// configuration's (LCS models only).
     #[arg(long)]
     pub shrink_horizon: bool,
-    /// Write the result, with the settings it was made with, to this JSON file.
+    /// Write the result, with the settings it was made with, to this JSON file. The goals run
+    /// in chunks of --chunk-goals, each journaled to FILE.partial once done: the same command,
+    /// run again after a kill, evaluates only the goals not yet there, with the same result.
     #[arg(long, value_name = "FILE")]
     pub json: Option<PathBuf>,
+    /// Goals per journaled chunk of a --json evaluation (how much a kill can cost).
+    #[arg(long, default_value_t = journal::CHUNK_GOALS, value_name = "N", value_parser = crate::opts::count(1, crate::opts::MAX_COUNT))]
+    pub chunk_goals: usize,
     /// Write every episode (goal, states, actions, success, errors) to this file, one JSON
     /// per line.
     #[arg(long, value_name = "FILE")]
@@ -148,14 +157,20 @@ pub fn run(args: EvalArgs) -> Result<()> {
     };
     let settings = mpc_settings(&args, &prov, bounds_path.as_deref())?;
     let started = std::time::Instant::now();
-    let (r, eps, cpu) = evaluate_timed(
-        task,
-        &params.to_lcs(),
-        &settings,
-        &bounds,
-        args.seed,
-        args.goals,
+    let lcs = params.to_lcs();
+    let key = journal_key(&args, &prov, "lcs-mpc", &settings, Some(&bounds))?;
+    let done = journal::evaluate_in_chunks(
+        journal_path(&args).as_deref(),
+        &key,
+        &eval_specs(args.seed, args.goals, &task.goal),
+        args.chunk_goals,
+        |specs| {
+            let (eps, cpu) = episodes_timed(task, &lcs, &settings, &bounds, specs)?;
+            Ok((eps, Vec::new(), cpu))
+        },
     )?;
+    let (eps, cpu) = (done.episodes, done.cpu);
+    let r = summarise(&eps);
     let wall = started.elapsed().as_secs_f64();
     print_result(&args, &prov, &r);
     outln!("MPC failures  {}", r.mpc_failures);
@@ -173,7 +188,43 @@ pub fn run(args: EvalArgs) -> Result<()> {
         pddm: None,
         ..record(&args, &prov, &r, wall)
     };
-    write_outputs(&args, &record, &eps)
+    write_outputs(&args, &record, &eps)?;
+    remove_journal(&args)
+}
+
+/// The journal of a --json evaluation (FILE.partial).
+fn journal_path(args: &EvalArgs) -> Option<PathBuf> {
+    args.json.as_deref().map(journal::path_for)
+}
+
+/// What a journal's episodes depend on: another model, task, goal set, planner, settings or
+/// bounds starts a journal afresh.
+fn journal_key(
+    args: &EvalArgs,
+    prov: &Provenance,
+    planner: &str,
+    settings: &impl serde::Serialize,
+    bounds: Option<&Bounds>,
+) -> Result<serde_json::Value> {
+    Ok(serde_json::json!({
+        "model_digest": crate::experiment::final_eval::digest(&args.model)?,
+        "task": &prov.task,
+        "goals_seed": args.seed,
+        "n_goals": args.goals,
+        "planner": planner,
+        "settings": settings,
+        "bounds": bounds,
+    }))
+}
+
+/// The record written, its journal goes.
+fn remove_journal(args: &EvalArgs) -> Result<()> {
+    match journal_path(args).map(|p| (std::fs::remove_file(&p), p)) {
+        Some((Err(e), p)) if e.kind() != std::io::ErrorKind::NotFound => {
+            Err(e).with_context(|| format!("removing {}", p.display()))
+        }
+        _ => Ok(()),
+    }
 }
 
 /// The output files writable, and none of them one of the inputs.
@@ -184,6 +235,11 @@ fn check_files(args: &EvalArgs) -> Result<()> {
             check_writable_file(p, option)?;
             outputs.push((option, p));
         }
+    }
+    // The journal (FILE.partial) neither an input nor another output: it is removed at the end.
+    let journal = journal_path(args);
+    if let Some(j) = &journal {
+        outputs.push(("--json's journal", j));
     }
     let mut inputs: Vec<(&str, &Path)> = vec![("--model", &args.model)];
     for (p, option) in [(&args.bounds, "--bounds"), (&args.config, "--config")] {
@@ -255,12 +311,15 @@ fn run_pddm(args: &EvalArgs, prov: &Provenance) -> Result<()> {
     }
     settings.validate()?;
     let started = std::time::Instant::now();
-    let (eps, mut times, cpu) = collect_mppi(
-        task,
-        &ensemble,
-        &settings,
+    let key = journal_key(args, prov, "mppi", &settings, None)?;
+    let done = journal::evaluate_in_chunks(
+        journal_path(args).as_deref(),
+        &key,
         &eval_specs(args.seed, args.goals, &task.goal),
+        args.chunk_goals,
+        |specs| Ok(collect_mppi(task, &ensemble, &settings, specs)?),
     )?;
+    let (eps, mut times, cpu) = (done.episodes, done.plan_wall_s, done.cpu);
     let r = summarise(&eps);
     let wall = started.elapsed().as_secs_f64();
     print_result(args, prov, &r);
@@ -289,5 +348,6 @@ fn run_pddm(args: &EvalArgs, prov: &Provenance) -> Result<()> {
         pddm: Some(&settings),
         ..record(args, prov, &r, wall)
     };
-    write_outputs(args, &record, &eps)
+    write_outputs(args, &record, &eps)?;
+    remove_journal(args)
 }
