@@ -141,6 +141,8 @@ pub fn evaluate(
         // Or a configuration with `mpc.shrink_horizon = true` (`config=`).
         shrink_horizon,
         json: Some(path.clone()),
+        // Journaled beside the record (resumable by the same call after a kill).
+        chunk_goals: lcsrl::cmd::eval::CHUNK_GOALS,
         episodes,
         // The CLI's summary only when asked: the record is the return value.
         quiet: !verbose,
@@ -152,6 +154,7 @@ pub fn evaluate(
     });
     if temporary {
         let _ = std::fs::remove_file(&path);
+        let _ = std::fs::remove_file(lcsrl::cmd::eval::journal_path_for(&path));
     }
     text.map_err(|e| {
         // The exception's class from the error, its message in this function's words.

@@ -34,6 +34,7 @@ mod provenance;
 
 use bounds::read_bounds;
 pub use bounds::{parse_bounds, read_plan_cost};
+pub use journal::{path_for as journal_path_for, CHUNK_GOALS};
 use output::{from, print_cpu, print_mpc, print_result, record, write_outputs, EvalRecord};
 use provenance::{bounds_file, provenance, Provenance};
 
